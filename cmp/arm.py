@@ -1,0 +1,174 @@
+"""The N-link planar arm as a Pinocchio model built in code.
+
+Revolute joints about the world z axis, links along their local x axis, the task space is the
+end effector's (x, y) position in the plane. Forward dynamics is Pinocchio's ABA, inverse
+dynamics its RNEA; nothing here writes dynamics by hand.
+
+Each :class:`PlanarArm` owns one ``pinocchio.Data``; it must not be shared across threads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+
+from cmp.errors import ParameterError
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    """Geometry and inertia of the planar arm (all links alike).
+
+    The two scales are the paper's "inertia parameter" and a harder variant: ``inertia_scale``
+    multiplies each link's rotational inertia about its centre of mass; ``mass_scale`` makes
+    each link heavier as a body of the same shape would be, multiplying its mass and its
+    rotational inertia.
+    """
+
+    n_links: int = 3  # [-]
+    link_length: float = 1.0  # [m], Sec. 3
+    link_mass: float = 1.0  # [kg]
+    com_ratio: float = 0.5  # [-], centre of mass at com_ratio * link_length along the link
+    link_inertia: float | None = None  # [kg m^2] about the CoM; None: slender rod m l^2 / 12
+    inertia_scale: float = 1.0  # [-], Sec. 3: x5 at iteration 26
+    mass_scale: float = 1.0  # [-]
+    gravity: bool = False  # gravity -g * y_hat in the plane of motion (a vertical arm)
+    g: float = 9.81  # [m/s^2]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_links, int | np.integer) or not 2 <= self.n_links <= 12:
+            raise ParameterError(f"n_links must be an integer in [2, 12], got {self.n_links!r}")
+        for name, lo, hi in (("link_length", 0.05, 10.0), ("link_mass", 1e-3, 1e3),
+                             ("com_ratio", 0.0, 1.0), ("inertia_scale", 1e-3, 1e3),
+                             ("mass_scale", 1e-3, 1e3), ("g", 0.0, 100.0)):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and lo <= v <= hi):
+                raise ParameterError(f"{name} must be in [{lo}, {hi}], got {v!r}")
+        if self.link_inertia is not None and not (np.isfinite(self.link_inertia) and 0 < self.link_inertia < 1e3):
+            raise ParameterError(f"link_inertia must be in (0, 1000) kg m^2, got {self.link_inertia!r}")
+
+    @property
+    def mass(self) -> float:
+        """Effective mass of one link [kg]."""
+        return self.link_mass * self.mass_scale
+
+    @property
+    def rotational_inertia(self) -> float:
+        """Effective rotational inertia of one link about its CoM [kg m^2]."""
+        base = self.link_inertia if self.link_inertia is not None else self.link_mass * self.link_length**2 / 12
+        return base * self.inertia_scale * self.mass_scale
+
+    @property
+    def reach(self) -> float:
+        """Fully stretched length [m]."""
+        return self.n_links * self.link_length
+
+
+def build_model(params: ArmParams) -> pin.Model:
+    """Pinocchio model: joints ``joint1..n``, frames ``tip1..n`` at each link's end, ``ee`` = tip n."""
+    model = pin.Model()
+    model.name = f"planar_{params.n_links}r"
+    parent, l = 0, params.link_length
+    inertia = pin.Inertia(params.mass, np.array([params.com_ratio * l, 0.0, 0.0]),
+                          np.eye(3) * params.rotational_inertia)
+    for i in range(params.n_links):
+        placement = pin.SE3(np.eye(3), np.array([l if i else 0.0, 0.0, 0.0]))
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
+        model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"tip{i + 1}", jid, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])),
+                                 pin.FrameType.OP_FRAME))
+        parent = jid
+    model.addFrame(pin.Frame("ee", parent, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])),
+                             pin.FrameType.OP_FRAME))
+    model.gravity = pin.Motion(np.array([0.0, -params.g if params.gravity else 0.0, 0.0]), np.zeros(3))
+    return model
+
+
+class PlanarArm:
+    """Kinematics and dynamics of the planar arm through Pinocchio.
+
+    Shapes: q, v, a, tau (n,); task positions y (2,); task Jacobian J (2, n).
+    """
+
+    def __init__(self, params: ArmParams | None = None):
+        self.params = params or ArmParams()
+        self.model = build_model(self.params)
+        self.data = self.model.createData()
+        self.n = self.model.nv
+        self.ee = self.model.getFrameId("ee")
+        self.tips = [self.model.getFrameId(f"tip{i + 1}") for i in range(self.n)]
+
+    def with_params(self, **changes) -> PlanarArm:
+        """A new arm (own model and data) with some parameters changed."""
+        return PlanarArm(replace(self.params, **changes))
+
+    # --- kinematics -------------------------------------------------------------------------
+    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
+        """End-effector position y [m], shape (2,)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.ee].translation[:2].copy()
+
+    def points(self, q: np.ndarray) -> np.ndarray:
+        """Base, joints and end effector in the plane [m], shape (n + 1, 2)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return np.vstack([np.zeros(2)] + [self.data.oMf[f].translation[:2] for f in self.tips])
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Task Jacobian dy/dq, shape (2, n)."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.ee, _LWA)[:2].copy()
+
+    def task_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """End-effector position y, velocity y' = J v and Jacobian J in one kinematic pass."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        J = pin.getFrameJacobian(self.model, self.data, self.ee, _LWA)[:2]
+        return self.data.oMf[self.ee].translation[:2].copy(), J @ v, J.copy()
+
+    def tip_jacobians(self) -> list[np.ndarray]:
+        """Jacobians (2, n) of every link tip, valid after :meth:`task_state` or :meth:`points`
+        followed by ``computeJointJacobians`` on the same q."""
+        return [pin.getFrameJacobian(self.model, self.data, f, _LWA)[:2] for f in self.tips]
+
+    def task_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """End-effector acceleration y'' = J a + J' v [m/s^2], shape (2,)."""
+        pin.forwardKinematics(self.model, self.data, q, v, a)
+        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.ee, _LWA)
+        return acc.linear[:2].copy()
+
+    def inverse_kinematics(self, y: np.ndarray, q_seed: np.ndarray, tol: float = 1e-10,
+                           max_iter: int = 200) -> np.ndarray:
+        """Joint angles placing the end effector at y, by damped least squares from q_seed."""
+        y = np.asarray(y, float)
+        if np.linalg.norm(y) > self.params.reach * (1 - 1e-6):
+            raise ParameterError(f"point {y.tolist()} is out of reach ({self.params.reach} m)")
+        q = np.array(q_seed, float)
+        for _ in range(max_iter):
+            err = y - self.forward_kinematics(q)
+            if np.linalg.norm(err) < tol:
+                return q
+            J = self.jacobian(q)
+            q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(2), err)
+        raise ParameterError(f"inverse kinematics did not converge for {y.tolist()}")
+
+    # --- dynamics ---------------------------------------------------------------------------
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations by Pinocchio's ABA, shape (n,)."""
+        return pin.aba(self.model, self.data, q, v, tau).copy()
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Joint torques by Pinocchio's RNEA [N m], shape (n,)."""
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia M(q) by CRBA, shape (n, n), symmetric."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic plus potential energy [J]."""
+        return float(pin.computeKineticEnergy(self.model, self.data, q, v)
+                     + pin.computePotentialEnergy(self.model, self.data, q))

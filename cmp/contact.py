@@ -1,0 +1,58 @@
+"""A wall: a half-plane with penalty (spring-damper) contact at the link tips.
+
+A straight link penetrates a plane deepest at one of its ends, so contact points at every
+link tip (the joints after the base and the end effector) catch both end-effector and link
+contact. The force at a point of depth d along the wall normal n is
+
+    F = max(0, k d + c d') n     for d > 0, else 0
+
+(no adhesion: the damper may only push).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmp.errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A wall through ``point`` whose unit ``normal`` points to the free side."""
+
+    point: tuple[float, float] = (1.5, 1.5)  # [m]
+    normal: tuple[float, float] = (-1.0, 0.0)  # [-], normalised on construction
+    stiffness: float = 1e5  # [N/m]
+    damping: float = 200.0  # [N s/m]
+
+    def __post_init__(self) -> None:
+        p, n = np.asarray(self.point, float), np.asarray(self.normal, float)
+        if p.shape != (2,) or n.shape != (2,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
+            raise ParameterError("wall point and normal must be finite 2-vectors")
+        norm = float(np.hypot(*n))
+        if norm < 1e-9:
+            raise ParameterError("wall normal must not be zero")
+        if not (np.isfinite(self.stiffness) and 0 < self.stiffness <= 1e7):
+            raise ParameterError(f"wall stiffness must be in (0, 1e7] N/m, got {self.stiffness!r}")
+        if not (np.isfinite(self.damping) and 0 <= self.damping <= 1e5):
+            raise ParameterError(f"wall damping must be in [0, 1e5] N s/m, got {self.damping!r}")
+        object.__setattr__(self, "point", (float(p[0]), float(p[1])))
+        object.__setattr__(self, "normal", (float(n[0] / norm), float(n[1] / norm)))
+
+    def signed_distance(self, p: np.ndarray) -> np.ndarray:
+        """Distance of points (…, 2) to the wall [m]: positive on the free side."""
+        return (np.asarray(p) - self.point) @ np.asarray(self.normal)
+
+    def force(self, p: np.ndarray, p_dot: np.ndarray) -> np.ndarray:
+        """Penalty force on points p (…, 2) moving at p_dot [N], shape (…, 2)."""
+        n = np.asarray(self.normal)
+        depth = -self.signed_distance(p)
+        magnitude = np.where(depth > 0, np.maximum(0.0, self.stiffness * depth - self.damping * (p_dot @ n)), 0.0)
+        return magnitude[..., None] * n
+
+
+def impulse(force: np.ndarray, dt: float) -> float:
+    """Force impulse integral |F| dt [N s] of a force series (K, 2) sampled every dt."""
+    return float(np.sum(np.linalg.norm(force, axis=-1)) * dt)

@@ -1,0 +1,73 @@
+"""The low-gain task-space controller of Eq. (8) and the high-gain feedback baseline.
+
+    tau = J# (Kp (y_d - y) + Kd (y_d' - y') + Ki (y_d'' - y'')) - N Kn q' + tau_f(phi)   Eq. (8)
+
+J# = J^T (J J^T)^-1 is the right pseudo-inverse of the 2 x n task Jacobian and N = I - J# J
+projects onto its null space. The paper writes "+ N Kn q'" with Kn left unspecified; here
+Kn >= 0 and the sign is explicit, so the null-space term always damps self-motion.
+Gains are scalars (isotropic gain matrices), as the paper gives no direction preference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmp.errors import ParameterError
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Feedback gains of Eq. (8); the defaults are the lab's low, compliant gains."""
+
+    kp: float = 100.0  # [N/m] (through J#: [N m / m]), Eq. (8)
+    kd: float = 20.0  # [N s/m], Eq. (8)
+    ki: float = 0.0  # [N s^2/m], Eq. (8); on the measured acceleration, off by default
+    kn: float = 2.0  # [N m s/rad], null-space damping, Eq. (8)
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd", "ki", "kn"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float | np.floating) and np.isfinite(v) and 0.0 <= v <= 1e7):
+                raise ParameterError(f"gain {name} must be finite and in [0, 1e7], got {v!r}")
+
+    def scaled(self, factor: float) -> Gains:
+        """Gains with kp x factor^2 and kd x factor: the same damping ratio, a stiffer loop."""
+        return Gains(self.kp * factor**2, self.kd * factor, self.ki, self.kn * factor)
+
+
+def pseudo_inverse(J: np.ndarray) -> np.ndarray:
+    """Right pseudo-inverse J^T (J J^T)^-1 of a full-rank 2 x n Jacobian, by the 2x2 closed form."""
+    a, b, d = J[0] @ J[0], J[0] @ J[1], J[1] @ J[1]
+    det = a * d - b * b
+    if not det > 1e-12:
+        det = 1e-12  # singular: regularise instead of dividing by zero
+    inv = np.array([[d, -b], [-b, a]]) / det
+    return J.T @ inv
+
+
+def null_space_projector(J: np.ndarray, J_pinv: np.ndarray) -> np.ndarray:
+    """N = I - J# J, shape (n, n)."""
+    return np.eye(J.shape[1]) - J_pinv @ J
+
+
+def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains) -> np.ndarray:
+    """Eq. (8) for task errors e = y_d - y, e_d = y_d' - y', e_dd = y_d'' - y''.
+
+    Args:
+        J_pinv: J#, shape (n, 2). N: null-space projector, shape (n, n).
+        v: joint velocities q' [rad/s], shape (n,). tau_f: feed-forward TP torques [N m], (n,).
+
+    Returns:
+        Joint torques [N m], shape (n,).
+    """
+    task = gains.kp * e + gains.kd * e_d
+    if gains.ki:
+        task = task + gains.ki * e_dd
+    return J_pinv @ task - N @ (gains.kn * v) + tau_f  # Eq. (8)
+
+
+HIGH_GAIN_BASELINE = Gains(kp=100.0 * 30.0**2, kd=20.0 * 30.0, ki=0.0, kn=2.0 * 30.0)
+"""A stiff feedback controller without TP for comparison (Fig. 3); the experiments tune its
+stiffness to the CMP's free-space tracking rather than using this starting point as is."""

@@ -1,0 +1,253 @@
+"""The experiments of Sec. 3 of [Petric2014]_ as plain functions returning plain results.
+
+- :func:`run_reaching`: 8 targets on a 1 m circle around y0 = [1, 1.5] m, reach and return as
+  one period of the periodic DMP; learning from zero TPs; a change of the arm's dynamics at
+  one iteration (inertia x5 at iteration 26 in the paper) and re-adaptation (Figs. 1-3 left).
+- :func:`run_wall`: an unforeseen wall on the learned path, CMP against a high-gain feedback
+  controller tuned to at least the CMP's free-space accuracy (Fig. 3 right).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmp.arm import ArmParams, PlanarArm
+from cmp.contact import Wall
+from cmp.controller import Gains
+from cmp.errors import ParameterError
+from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques, relative_rms
+from cmp.periodic_dmp import DMPParams, PeriodicDMP
+from cmp.simulation import Execution, SimParams
+from cmp.trajectory import reach_and_return
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class ReachingScenario:
+    """The paper's reaching task (Sec. 3); every field can be varied."""
+
+    y0: tuple[float, float] = (1.0, 1.5)  # [m], initial end-effector position
+    radius: float = 1.0  # [m], targets on a circle of this radius around y0
+    n_targets: int = 8  # [-]
+    angle_offset_deg: float = 0.0  # [deg], angle of the first target (0: to the right)
+    period: float = 2.0  # [s], reach (half the period) and return
+    q0_seed: tuple[float, ...] = (2.4, -1.7, -0.5)  # [rad], seed of the IK for the initial posture
+    arm: ArmParams = field(default_factory=ArmParams)
+    dmp: DMPParams = field(default_factory=DMPParams)
+    cmp: CMPParams = field(default_factory=CMPParams)
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.radius) and 0.0 < self.radius):
+            raise ParameterError(f"radius must be positive, got {self.radius!r}")
+        if not 1 <= self.n_targets <= 64:
+            raise ParameterError(f"n_targets must be in [1, 64], got {self.n_targets!r}")
+        if not (np.isfinite(self.period) and 0.2 <= self.period <= 60.0):
+            raise ParameterError(f"period must be in [0.2, 60] s, got {self.period!r}")
+        if len(self.q0_seed) != self.arm.n_links:
+            object.__setattr__(self, "q0_seed", default_seed(self.arm.n_links))
+        reach = self.arm.reach
+        for t in self.targets():
+            if np.linalg.norm(t) >= 0.98 * reach:
+                raise ParameterError(f"target {np.round(t, 3).tolist()} is out of the arm's reach ({reach} m)")
+
+    def targets(self) -> np.ndarray:
+        """Target positions [m], shape (n_targets, 2), counter-clockwise from the offset angle."""
+        ang = np.deg2rad(self.angle_offset_deg) + 2 * np.pi * np.arange(self.n_targets) / self.n_targets
+        return np.asarray(self.y0) + self.radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+    def initial_configuration(self, arm: PlanarArm) -> np.ndarray:
+        """Joint angles q0 at y0 (the same for every target and iteration)."""
+        return arm.inverse_kinematics(self.y0, self.q0_seed)
+
+    def primitive(self, target: np.ndarray, n_joints: int) -> CompliantMovementPrimitive:
+        """A fresh CMP (zero TP) whose DMP is learned from a reach-and-return demonstration."""
+        demo = reach_and_return(self.y0, target, self.period, self.cmp.sim.dt)
+        return CompliantMovementPrimitive(PeriodicDMP.fit(demo, self.dmp), n_joints, self.cmp)
+
+
+def default_seed(n_links: int) -> tuple[float, ...]:
+    """An elbow-up IK seed for any number of links."""
+    return (2.4,) + (-(np.pi - 0.4) / (n_links - 1),) * (n_links - 1)
+
+
+@dataclass(frozen=True, eq=False)
+class ReachingResult:
+    """Per-iteration tracking errors of every target and what the figures need.
+
+    rms_error, max_error: [m], shape (iterations, n_targets). diverged: reasons or None,
+    per iteration and target. first, pre_bump, last: one Execution per target at iteration
+    1, at the iteration before the change of dynamics, and the last. tp_history: TP of the
+    detail target along its period at every iteration [N m], (iterations, K, n).
+    ideal: RNEA of the pre-bump executions [N m], per target (K, n). tp_vs_rnea: relative RMS
+    per target. tp_weights_pre_bump: TP weights per target before the change.
+    """
+
+    targets: np.ndarray
+    rms_error: np.ndarray
+    max_error: np.ndarray
+    diverged: list[list[str | None]]
+    bump_at: int | None
+    first: list[Execution]
+    pre_bump: list[Execution]
+    last: list[Execution]
+    tp_history: np.ndarray
+    ideal: list[np.ndarray]
+    tp_vs_rnea: np.ndarray
+    tp_weights_pre_bump: list[np.ndarray]
+    detail_target: int
+
+    @property
+    def mean_rms(self) -> np.ndarray:
+        return self.rms_error.mean(axis=1)
+
+    def iterations_to(self, level: float) -> int | None:
+        """First iteration (1-based) whose mean RMS error is at or below level [m]."""
+        hit = np.flatnonzero(self.mean_rms <= level)
+        return int(hit[0]) + 1 if hit.size else None
+
+    def readapt_iterations(self) -> int | None:
+        """Iterations after the change until the mean is back at or below the pre-bump level."""
+        if self.bump_at is None or self.bump_at > len(self.mean_rms):
+            return None
+        level = self.mean_rms[self.bump_at - 2]
+        after = np.flatnonzero(self.mean_rms[self.bump_at - 1 :] <= level * (1 + 1e-9))
+        return int(after[0]) + 1 if after.size else None
+
+
+def run_reaching(scenario: ReachingScenario | None = None, iterations: int = 40, bump_at: int | None = 26,
+                 bump_inertia: float = 5.0, bump_mass: float = 1.0, detail_target: int = 0,
+                 progress: Progress | None = None) -> ReachingResult:
+    """Learn every target's CMP over ``iterations`` iterations from zero TPs.
+
+    From iteration ``bump_at`` on (1-based; None for no change) the arm's rotational inertia is
+    multiplied by ``bump_inertia`` and its masses by ``bump_mass``, and learning continues.
+    """
+    sc = scenario or ReachingScenario()
+    if iterations < 1:
+        raise ParameterError("iterations must be at least 1")
+    arm = PlanarArm(sc.arm)
+    bumped = arm.with_params(inertia_scale=sc.arm.inertia_scale * bump_inertia,
+                             mass_scale=sc.arm.mass_scale * bump_mass) if bump_at else arm
+    q0 = sc.initial_configuration(arm)
+    targets = sc.targets()
+    T = len(targets)
+    rms, mx = np.full((iterations, T), np.nan), np.full((iterations, T), np.nan)
+    diverged: list[list[str | None]] = [[None] * T for _ in range(iterations)]
+    first, pre, last, ideal, weights = [], [], [], [], []
+    tp_vs = np.zeros(T)
+    tp_hist = None
+    pre_iter = (bump_at - 1) if bump_at and bump_at <= iterations else iterations
+    for j, target in enumerate(targets):
+        cmp_ = sc.primitive(target, arm.n)
+        if j == detail_target:
+            tp_hist = np.zeros((iterations,) + cmp_.feedforward().shape)
+        for i in range(iterations):
+            robot = bumped if bump_at and i + 1 >= bump_at else arm
+            if j == detail_target:
+                tp_hist[i] = cmp_.feedforward()
+            ex = cmp_.iterate(robot, q0)
+            rms[i, j], mx[i, j], diverged[i][j] = ex.rms_error, ex.max_error, ex.diverged
+            if i == 0:
+                first.append(ex)
+            if i + 1 == pre_iter:
+                pre.append(ex)
+                tau_id = ideal_torques(robot, ex)
+                ideal.append(tau_id)
+                tp_vs[j] = relative_rms(ex.tau_f, tau_id)
+                weights.append(cmp_.tp.w.copy())
+            if progress:
+                progress(j * iterations + i + 1, T * iterations)
+        last.append(ex)
+    return ReachingResult(targets, rms, mx, diverged, bump_at if bump_at and bump_at <= iterations else None,
+                          first, pre, last, tp_hist, ideal, tp_vs, weights, detail_target)
+
+
+@dataclass(frozen=True, eq=False)
+class WallResult:
+    """The collision test: one wall, the CMP and the high-gain controller (Fig. 3 right)."""
+
+    wall: Wall
+    cmp: Execution
+    high_gain: Execution
+    cmp_free: Execution
+    high_gain_free: Execution
+    high_gain_gains: Gains
+
+    @property
+    def ratio(self) -> float:
+        """Impulse of the high-gain controller over the CMP's."""
+        return self.high_gain.impulse / max(self.cmp.impulse, 1e-12)
+
+
+def wall_across_path(y0: np.ndarray, target: np.ndarray, fraction: float = 0.6, **kw) -> Wall:
+    """A wall perpendicular to the straight reach, ``fraction`` of the way from y0 to target."""
+    y0, target = np.asarray(y0, float), np.asarray(target, float)
+    d = (target - y0) / np.linalg.norm(target - y0)
+    return Wall(point=tuple(y0 + fraction * (target - y0)), normal=tuple(-d), **kw)
+
+
+HIGH_GAIN_SIM = SimParams(dt=0.001, substeps=1)
+"""The high-gain baseline's control step: 1 kHz. Pure feedback stiff enough for sub-millimetre
+tracking is unstable under a 0.01 s zero-order hold, so the baseline gets the faster loop; this
+favours the baseline, never the CMP."""
+
+
+def tune_high_gain(dmp: PeriodicDMP, arm: PlanarArm, q0: np.ndarray, rms_goal: float, base: Gains,
+                   sim: SimParams = HIGH_GAIN_SIM, max_factor: float = 300.0) -> tuple[Gains, CompliantMovementPrimitive]:
+    """The softest pure-feedback gains base.scaled(s) (bandwidth x s) whose free-space RMS error is <= rms_goal.
+
+    Stiffer is not always more accurate: past some s the discrete loop goes unstable. So s grows
+    geometrically from 1 until an execution is accurate enough, then bisection between the last
+    two factors finds the softest one; a diverged execution counts as not accurate enough.
+    Returns the gains and a TP-less primitive on the baseline's control step (to execute them).
+    """
+    baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
+
+    def good(s: float) -> bool:
+        ex = baseline.execute(arm, q0, gains=base.scaled(s), use_tp=False)
+        return ex.diverged is None and ex.rms_error <= rms_goal
+
+    lo = hi = 1.0
+    while not good(hi):
+        lo, hi = hi, hi * 1.5
+        if hi > max_factor:
+            raise ParameterError(f"high-gain feedback cannot reach {rms_goal * 1e3:.2f} mm RMS with gains up to x{max_factor:g}")
+    for _ in range(10 if hi > lo else 0):
+        mid = np.sqrt(lo * hi)
+        lo, hi = (lo, mid) if good(mid) else (mid, hi)
+    return base.scaled(float(hi)), baseline
+
+
+def run_wall(scenario: ReachingScenario | None = None, target: int = 0, iterations: int = 25,
+             tp_weights: np.ndarray | None = None, fraction: float = 0.6, stiffness: float = 1e5,
+             damping: float = 200.0) -> WallResult:
+    """Learn (or load) the CMP of one target, then hit a wall with it and with high gains.
+
+    The high-gain controller is the same law (Eq. 8) without TP, its gains scaled until its
+    free-space RMS error is at most the CMP's: equal or better tracking, as the paper asks.
+    """
+    sc = scenario or ReachingScenario()
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    goal = sc.targets()[target]
+    cmp_ = sc.primitive(goal, arm.n)
+    if tp_weights is not None:
+        cmp_.tp.regression.w = np.array(tp_weights, float)
+    else:
+        for _ in range(iterations):
+            cmp_.iterate(arm, q0)
+    cmp_free = cmp_.execute(arm, q0)
+    gains_hg, baseline = tune_high_gain(cmp_.dmp, arm, q0, cmp_free.rms_error, sc.cmp.gains)
+    hg_free = baseline.execute(arm, q0, gains=gains_hg, use_tp=False)
+    wall = wall_across_path(sc.y0, goal, fraction, stiffness=stiffness, damping=damping)
+    cmp_wall = cmp_.execute(arm, q0, wall=wall)
+    hg_wall = baseline.execute(arm, q0, wall=wall, gains=gains_hg, use_tp=False)
+    return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg)
+
+
+__all__ = ["ReachingScenario", "ReachingResult", "WallResult", "run_reaching", "run_wall", "tune_high_gain",
+           "wall_across_path"]

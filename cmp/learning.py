@@ -1,0 +1,83 @@
+"""A Compliant Movement Primitive (Eq. 1) and its learning by repetition.
+
+A CMP h(t) = [y_d'', y_d', y_d, tau_f] (Eq. 1) pairs a periodic DMP (the kinematics) with a
+torque primitive per joint (the task dynamics). Learning executes the movement from the same
+initial state under the low-gain controller of Eq. (8), then feeds the recorded errors of
+Eq. (10) into the TP (Eqs. 5-6, 9), and repeats (Sec. 3: "learning ... after each iteration").
+
+Everything that is the same in every iteration is computed once: the DMP reference at the
+control step, the phase of every sample and the kernel activations there, so that the TP
+along a whole execution is one matrix product.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmp.arm import PlanarArm
+from cmp.contact import Wall
+from cmp.controller import Gains
+from cmp.periodic_dmp import PeriodicDMP
+from cmp.simulation import Execution, SimParams, execute
+from cmp.torque_primitive import TorquePrimitive, TPParams
+
+
+@dataclass(frozen=True)
+class CMPParams:
+    """Everything that shapes execution and learning besides the DMP and the arm."""
+
+    gains: Gains = field(default_factory=Gains)  # Eq. (8)
+    tp: TPParams = field(default_factory=TPParams)  # Eqs. (9)-(10)
+    sim: SimParams = field(default_factory=SimParams)
+
+
+class CompliantMovementPrimitive:
+    """One task's CMP: its DMP, its TP, and the precomputed reference along one period."""
+
+    def __init__(self, dmp: PeriodicDMP, n_joints: int, params: CMPParams | None = None,
+                 tp: TorquePrimitive | None = None):
+        self.params = params or CMPParams()
+        self.dmp = dmp
+        self.tp = tp or TorquePrimitive(n_joints, self.params.tp)
+        dt = self.params.sim.dt
+        n_samples = int(round(dmp.period / dt))
+        self.reference = dmp.rollout(dt, n_samples)
+        self.phi = dmp.omega * self.reference.t
+        basis = self.tp.params.basis
+        self._psi_norm = basis.normalized_activations(self.phi)  # Eq. (9) along the period
+        self._psi_lead = basis.activations(self.phi - dmp.omega * self.tp.params.lead)
+
+    def feedforward(self) -> np.ndarray:
+        """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
+        return self._psi_norm @ self.tp.w  # Eq. (9)
+
+    def execute(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None,
+                gains: Gains | None = None, use_tp: bool = True) -> Execution:
+        """One execution from (q0, 0) without learning."""
+        tau_f = self.feedforward() if use_tp else np.zeros((len(self.phi), arm.n))
+        p = self.tp.params
+        return execute(arm, q0, self.reference, tau_f, gains or self.params.gains, self.params.sim, wall,
+                       (p.alpha_t, p.beta_t))
+
+    def learn(self, execution: Execution) -> None:
+        """Feed an execution's errors of Eq. (10) into the TP (Eqs. 5-6), with the phase lead."""
+        self.tp.regression.update_many(self._psi_lead[: len(execution.t)], execution.e_learn)  # Eqs. (5)-(6)
+
+    def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
+        """Execute, then learn from it unless it diverged."""
+        ex = self.execute(arm, q0, wall)
+        if ex.diverged is None:
+            self.learn(ex)
+        return ex
+
+
+def ideal_torques(arm: PlanarArm, execution: Execution) -> np.ndarray:
+    """RNEA torques of the executed joint motion (q, q', q'') [N m], shape (K, n) (Fig. 2)."""
+    return np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(execution.q, execution.v, execution.a)])
+
+
+def relative_rms(a: np.ndarray, b: np.ndarray) -> float:
+    """RMS of (a - b) relative to the RMS of b, over all samples and joints."""
+    return float(np.sqrt(np.mean((a - b) ** 2)) / max(np.sqrt(np.mean(b**2)), 1e-12))

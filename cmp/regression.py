@@ -1,0 +1,112 @@
+"""Recursive regression with a forgetting factor, Eqs. (5)-(7) of [Petric2014]_.
+
+Every kernel i keeps its own weight w_i and scalar covariance P_i. One sample with kernel
+activations psi and error e updates them by
+
+    P_i <- (P_i - P_i^2 / (lambda / psi_i + P_i)) / lambda            Eq. (6), corrected
+    w_i <- w_i + psi_i P_i e                                           Eq. (5)
+
+The printed Eq. (6) lacks the "+" in its denominator, P_i^2 / ((lambda / psi_i) P_i); read
+literally it gives P_i (1 - psi_i / lambda) / lambda, which turns negative as soon as
+psi_i > lambda and makes the regression diverge. The form used here is the standard
+recursive least-squares covariance update of the cited source (Schaal & Atkeson's receptive
+field regression, used for periodic DMPs by Gams et al.), which the misprint abbreviates.
+
+For the DMP the error is e_i = f_t - w_i (Eq. 7), a regression of the target f_t. For the
+torque primitive the error is the feedback signal of Eq. (10), the same for all kernels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmp.errors import ParameterError
+
+
+def covariance_update(P: np.ndarray, psi: np.ndarray, lam: float) -> np.ndarray:
+    """Eq. (6) in its standard (corrected) form; returns the new covariances, shape (N,)."""
+    return (P - P * P / (lam / psi + P)) / lam  # Eq. (6)
+
+
+def weight_update(w: np.ndarray, psi: np.ndarray, P: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Eq. (5): w_i + psi_i P_i e.
+
+    Args:
+        w: weights, shape (N, D).
+        psi: activations, shape (N,).
+        P: covariances after Eq. (6), shape (N,).
+        e: error, shape (D,) (shared by all kernels, Eq. 10) or (N, D) (per kernel, Eq. 7).
+    """
+    return w + (psi * P)[:, None] * e  # Eq. (5)
+
+
+def regression_error(f_t: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Eq. (7): e_i = f_t - w_i, shape (N, D) for a target f_t of shape (D,)."""
+    return f_t[None, :] - w  # Eq. (7)
+
+
+def covariance_sequence(P0: np.ndarray, psi_seq: np.ndarray, lam: float) -> np.ndarray:
+    """Covariances after each of K samples, shape (K, N).
+
+    The sequence depends on the activations only, never on the data, so a whole execution's
+    updates can be applied as one matrix product (see :func:`accumulate_errors`).
+    """
+    out = np.empty_like(psi_seq)
+    P = P0
+    for k, psi in enumerate(psi_seq):
+        P = covariance_update(P, psi, lam)
+        out[k] = P
+    return out
+
+
+def accumulate_errors(psi_seq: np.ndarray, P_seq: np.ndarray, e_seq: np.ndarray) -> np.ndarray:
+    """Sum of the Eq. (5) increments of K samples whose error does not depend on w.
+
+    Equal to applying :func:`weight_update` sample by sample when e is shared by all kernels
+    (the torque primitive, Eq. 10). Shapes: psi_seq and P_seq (K, N), e_seq (K, D) -> (N, D).
+    """
+    return (psi_seq * P_seq).T @ e_seq
+
+
+@dataclass(frozen=True)
+class RegressionParams:
+    """Initial state and forgetting factor of the recursive regression."""
+
+    lam: float = 0.995  # [-], forgetting factor lambda, Eq. (6)
+    P0: float = 1.0  # [-], initial covariance P_i, Sec. 2
+    w0: float = 0.0  # initial weight w_i, Sec. 2
+
+    def __post_init__(self) -> None:
+        if not 0.5 <= self.lam <= 1.0:
+            raise ParameterError(f"forgetting factor lambda must be in [0.5, 1], got {self.lam!r}")
+        if not (np.isfinite(self.P0) and self.P0 > 0.0):
+            raise ParameterError(f"initial covariance P0 must be positive, got {self.P0!r}")
+        if not np.isfinite(self.w0):
+            raise ParameterError(f"initial weight must be finite, got {self.w0!r}")
+
+
+class RecursiveRegression:
+    """Weights w (N, D) and covariances P (N,) of N kernels for D signals, Eqs. (5)-(7)."""
+
+    def __init__(self, n_kernels: int, n_dof: int, params: RegressionParams | None = None):
+        self.params = params or RegressionParams()
+        self.w = np.full((n_kernels, n_dof), self.params.w0, dtype=float)
+        self.P = np.full(n_kernels, self.params.P0, dtype=float)
+
+    def update(self, psi: np.ndarray, e: np.ndarray) -> None:
+        """One sample with a shared error e (D,), Eqs. (5)-(6)."""
+        self.P = covariance_update(self.P, psi, self.params.lam)
+        self.w = weight_update(self.w, psi, self.P, e)
+
+    def update_many(self, psi_seq: np.ndarray, e_seq: np.ndarray) -> None:
+        """K samples with shared errors e_seq (K, D), exactly as K calls of :meth:`update`."""
+        P_seq = covariance_sequence(self.P, psi_seq, self.params.lam)
+        self.w = self.w + accumulate_errors(psi_seq, P_seq, e_seq)
+        self.P = P_seq[-1].copy()
+
+    def fit_target(self, psi: np.ndarray, f_t: np.ndarray) -> None:
+        """One sample regressing the target f_t (D,), Eqs. (5)-(7)."""
+        self.P = covariance_update(self.P, psi, self.params.lam)
+        self.w = weight_update(self.w, psi, self.P, regression_error(f_t, self.w))

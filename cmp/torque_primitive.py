@@ -1,0 +1,90 @@
+"""Torque primitives, Eq. (9), learned with the feedback error of Eq. (10) of [Petric2014]_.
+
+    tau_f(phi) = sum_i psi_i(phi) w_i / sum_i psi_i(phi)                     Eq. (9)
+    e(t) = J# (alpha_t (y_d - y) + beta_t (y_d' - y'))                      Eq. (10)
+
+one primitive per joint, the error fed into the recursive regression of Eqs. (5)-(6) after
+each execution.
+
+Departure from the paper: the error observed at time t updates the kernels active at the
+phase of t - lead rather than t. A torque changes the position only through two integrations
+(relative degree two), so the torque that caused an error acted earlier; without the lead the
+update chases the error and learning stalls at centimetres. The paper's law is lead = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cmp.errors import ParameterError
+from cmp.kernels import VonMisesBasis, weighted_sum
+from cmp.regression import RecursiveRegression, RegressionParams
+
+
+@dataclass(frozen=True)
+class TPParams:
+    """Parameters of the torque primitive and its learning."""
+
+    basis: VonMisesBasis = field(default_factory=lambda: VonMisesBasis(50))  # Eq. (9)
+    regression: RegressionParams = field(default_factory=RegressionParams)  # Eqs. (5)-(6)
+    alpha_t: float = 20.0  # [1/s^2]-like learning gain on position error, Eq. (10)
+    beta_t: float = 10.0  # [1/s]-like learning gain on velocity error, Eq. (10)
+    lead: float = 0.08  # [s], phase lead of the update (departure, see module docstring)
+
+    def __post_init__(self) -> None:
+        for name in ("alpha_t", "beta_t"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and 0.0 <= v <= 1e4):
+                raise ParameterError(f"{name} must be in [0, 1e4], got {v!r}")
+        if not (np.isfinite(self.lead) and 0.0 <= self.lead <= 1.0):
+            raise ParameterError(f"lead must be in [0, 1] s, got {self.lead!r}")
+
+
+def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float,
+                   beta_t: float) -> np.ndarray:
+    """Eq. (10) for task errors e = y_d - y (…, 2) and e_d = y_d' - y'; J# (…, n, 2) -> (…, n)."""
+    return np.einsum("...ij,...j->...i", J_pinv, alpha_t * e + beta_t * e_d)  # Eq. (10)
+
+
+class TorquePrimitive:
+    """One TP per joint: weights w (N, n) and covariances P (N,) of the recursive regression."""
+
+    def __init__(self, n_joints: int, params: TPParams | None = None):
+        self.params = params or TPParams()
+        self.n_joints = n_joints
+        self.regression = RecursiveRegression(self.params.basis.n, n_joints, self.params.regression)
+
+    @property
+    def w(self) -> np.ndarray:
+        return self.regression.w
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.regression.P
+
+    def set_state(self, w: np.ndarray, P: np.ndarray) -> None:
+        """Load weights (N, n) and covariances (N,), validated."""
+        w, P = np.array(w, float), np.array(P, float)
+        shape = (self.params.basis.n, self.n_joints)
+        if w.shape != shape or P.shape != shape[:1]:
+            raise ParameterError(f"TP weights must have shape {shape} and P {shape[:1]}, got {w.shape}, {P.shape}")
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(P)) and np.all(P > 0)):
+            raise ParameterError("TP weights must be finite and covariances positive")
+        self.regression.w, self.regression.P = w, P
+
+    def torque(self, phi: np.ndarray | float) -> np.ndarray:
+        """Eq. (9): tau_f(phi) [N m], shape S + (n,)."""
+        return weighted_sum(self.params.basis.activations(phi), self.w)
+
+    def learn(self, phi: np.ndarray, e: np.ndarray, omega: float) -> None:
+        """Feed one execution's errors of Eq. (10) into Eqs. (5)-(6).
+
+        Args:
+            phi: phases of the samples [rad], shape (K,).
+            e: errors of Eq. (10), shape (K, n).
+            omega: phase velocity Omega [rad/s], to turn the lead into a phase.
+        """
+        psi = self.params.basis.activations(phi - omega * self.params.lead)
+        self.regression.update_many(psi, e)
