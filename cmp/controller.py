@@ -24,7 +24,7 @@ class Gains:
     kp: float = 100.0  # [N/m] (through J#: [N m / m]), Eq. (8)
     kd: float = 20.0  # [N s/m], Eq. (8)
     ki: float = 0.0  # [N s^2/m], Eq. (8); on the measured acceleration, off by default
-    kn: float = 2.0  # [N m s/rad], null-space damping, Eq. (8)
+    kn: float = 0.5  # [N m s/rad], null-space damping, Eq. (8)
 
     def __post_init__(self) -> None:
         for name in ("kp", "kd", "ki", "kn"):
@@ -68,6 +68,3 @@ def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains) -> np.ndarray:
     return J_pinv @ task - N @ (gains.kn * v) + tau_f  # Eq. (8)
 
 
-HIGH_GAIN_BASELINE = Gains(kp=100.0 * 30.0**2, kd=20.0 * 30.0, ki=0.0, kn=2.0 * 30.0)
-"""A stiff feedback controller without TP for comparison (Fig. 3); the experiments tune its
-stiffness to the CMP's free-space tracking rather than using this starting point as is."""

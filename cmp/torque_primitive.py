@@ -6,8 +6,11 @@
 one primitive per joint, the error fed into the recursive regression of Eqs. (5)-(6) after
 each execution.
 
-Departure from the paper: the error observed at time t updates the kernels active at the
-phase of t - lead rather than t. A torque changes the position only through two integrations
+Departures from the paper. (1) The TP's forgetting factor is lambda = 0.99 rather than the
+DMP's 0.995: one execution feeds K = 200 samples, so lambda^K sets how much of the previous
+iteration the regression remembers (0.13 here, 0.37 with 0.995); the shorter memory halves the
+iterations to converge and leaves the converged error unchanged. (2) The error observed at
+time t updates the kernels active at the phase of t - lead rather than t. A torque changes the position only through two integrations
 (relative degree two), so the torque that caused an error acted earlier; without the lead the
 update chases the error and learning stalls at centimetres. The paper's law is lead = 0.
 """
@@ -28,7 +31,7 @@ class TPParams:
     """Parameters of the torque primitive and its learning."""
 
     basis: VonMisesBasis = field(default_factory=lambda: VonMisesBasis(50))  # Eq. (9)
-    regression: RegressionParams = field(default_factory=RegressionParams)  # Eqs. (5)-(6)
+    regression: RegressionParams = field(default_factory=lambda: RegressionParams(lam=0.99))  # Eqs. (5)-(6)
     alpha_t: float = 20.0  # [1/s^2]-like learning gain on position error, Eq. (10)
     beta_t: float = 10.0  # [1/s]-like learning gain on velocity error, Eq. (10)
     lead: float = 0.08  # [s], phase lead of the update (departure, see module docstring)

@@ -1,0 +1,1 @@
+"""CMP Lab: the web lab (FastAPI + viser) and the command line around the :mod:`cmp` library."""

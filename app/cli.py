@@ -1,0 +1,33 @@
+"""The ``cmp-lab`` command: ``cmp-lab`` starts the lab, ``cmp-lab reproduce`` the paper's experiments."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cmp-lab", description=__doc__)
+    sub = parser.add_subparsers(dest="command")
+    from app import reproduce
+
+    reproduce.add_arguments(sub.add_parser("reproduce", help="reproduce the paper's experiments and figures"))
+    from app import server
+
+    server.add_arguments(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "reproduce":
+        from app import reproduce
+
+        return reproduce.run(args)
+    from app import server
+
+    return server.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

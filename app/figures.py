@@ -1,0 +1,114 @@
+"""The reproduction's figures (matplotlib, written to PNG): Figs. 1-3 of [Petric2014]_."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cmp.arm import PlanarArm  # noqa: E402
+from cmp.experiments import ReachingResult, ReachingScenario, WallResult  # noqa: E402
+
+BLUE, RED, GREEN = "#1f5fbf", "#d62728", "#2ca02c"
+
+
+def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
+    """Initial (blue) and learned (red) paths for every target; one target in detail."""
+    fig = plt.figure(figsize=(11, 5.2), layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1])
+    ax = fig.add_subplot(gs[:, 0])
+    arm = PlanarArm(scenario.arm)
+    pts = arm.points(scenario.initial_configuration(arm))
+    ax.plot(pts[:, 0], pts[:, 1], "-o", color=GREEN, lw=3, ms=5, label="initial posture")
+    for j, (first, last) in enumerate(zip(r.first, r.pre_bump)):
+        ax.plot(first.y_d[:, 0], first.y_d[:, 1], ":", color="k", lw=1.2, label="desired" if j == 0 else None)
+        ax.plot(first.y[:, 0], first.y[:, 1], color=BLUE, lw=1, label="iteration 1" if j == 0 else None)
+        ax.plot(last.y[:, 0], last.y[:, 1], color=RED, lw=1.4,
+                label=f"iteration {r.rms_error.shape[0] if r.bump_at is None else r.bump_at - 1}" if j == 0 else None)
+    ax.plot(*r.targets.T, "kx", ms=7)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Eight reaches: before and after learning")
+    ax.legend(loc="lower left", fontsize=8)
+    ax.grid(alpha=0.3)
+    j = r.detail_target
+    for row, (ex, title) in enumerate(((r.first[j], "iteration 1 (TP = 0)"), (r.pre_bump[j], "after learning"))):
+        a = fig.add_subplot(gs[row, 1])
+        half = len(ex.t) // 2
+        for d, name in ((0, "x"), (1, "y")):
+            a.plot(ex.t[:half], ex.y_d[:half, d], ":", color="k", lw=1.5)
+            a.plot(ex.t[:half], ex.y[:half, d], color=BLUE if d == 0 else RED, lw=1.3, label=f"{name} actual")
+        a.set_title(f"target {j + 1}, first half of the movement, {title}: RMS {ex.rms_error * 1e3:.2f} mm",
+                    fontsize=9)
+        a.set_ylabel("position [m]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8, loc="center right")
+    a.set_xlabel("t [s]")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def fig2(r: ReachingResult, path: Path) -> None:
+    """TPs of the detail target over the learning iterations against the RNEA ideal torques."""
+    j = r.detail_target
+    n_pre = len(r.tp_history) if r.bump_at is None else r.bump_at - 1
+    hist, ideal, t = r.tp_history[:n_pre], r.ideal[j], r.pre_bump[j].t
+    n = hist.shape[2]
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, layout="constrained")
+    cmap = plt.get_cmap("Blues")
+    for k, ax in enumerate(np.atleast_1d(axes)):
+        for i in range(1, n_pre):
+            ax.plot(t, hist[i, :, k], color=cmap(0.25 + 0.6 * i / n_pre), lw=0.7)
+        ax.plot(t, hist[0, :, k], color=RED, lw=1.5, label="initial TP")
+        final = r.pre_bump[j].tau_f[:, k]
+        ax.plot(t, final, color=BLUE, lw=2.5, label=f"TP after {n_pre} iterations")
+        ax.plot(t, ideal[:, k], ":", color="k", lw=1.8, label="ideal (RNEA)")
+        ax.set_ylabel(f"joint {k + 1} [N m]")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(fontsize=8, ncol=3, loc="upper right")
+    np.atleast_1d(axes)[0].set_title(
+        f"Torque primitives of target {j + 1} over {n_pre} iterations; relative RMS to RNEA "
+        f"{r.tp_vs_rnea[j] * 100:.1f} %")
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
+    """Mean +- std tracking error over iterations with the change of dynamics; wall forces."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    it = np.arange(1, len(r.mean_rms) + 1)
+    m, s = r.mean_rms * 1e3, r.rms_error.std(axis=1) * 1e3
+    a.fill_between(it, np.maximum(m - s, 1e-3), m + s, color=BLUE, alpha=0.25, label="± std over targets")
+    a.plot(it, m, "-o", color=BLUE, ms=3, label="mean RMS error")
+    if r.bump_at:
+        a.axvline(r.bump_at - 0.5, color=RED, ls="--", lw=1, label=f"dynamics change (iteration {r.bump_at})")
+    a.axhline(10, color="gray", ls=":", lw=1)
+    a.set_yscale("log")
+    a.set_xlabel("iteration")
+    a.set_ylabel("RMS tracking error [mm]")
+    a.set_title("Learning and re-adaptation")
+    a.grid(alpha=0.3, which="both")
+    a.legend(fontsize=8)
+    for ex, name, color in ((w.cmp, "CMP", BLUE), (w.high_gain, "high-gain feedback", RED)):
+        f = np.linalg.norm(ex.force, axis=1)
+        b.plot(ex.t, f, color=color, lw=1.5, label=f"{name}: impulse {ex.impulse:.3g} N s")
+    b.set_xlabel("t [s]")
+    b.set_ylabel("contact force |F| [N]")
+    b.set_yscale("symlog", linthresh=10)
+    b.set_title(f"Unforeseen wall: impulse ratio {w.ratio:.1f}")
+    b.grid(alpha=0.3)
+    b.legend(fontsize=8)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def save_all(out: Path, scenario: ReachingScenario, r: ReachingResult, w: WallResult) -> None:
+    fig1(scenario, r, out / "fig1.png")
+    fig2(r, out / "fig2.png")
+    fig3(r, w, out / "fig3.png")
