@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from cmp.errors import ParameterError
 
@@ -42,9 +43,14 @@ class ArmParams:
     def __post_init__(self) -> None:
         if not isinstance(self.n_links, int | np.integer) or not 2 <= self.n_links <= 12:
             raise ParameterError(f"n_links must be an integer in [2, 12], got {self.n_links!r}")
-        for name, lo, hi in (("link_length", 0.05, 10.0), ("link_mass", 1e-3, 1e3),
-                             ("com_ratio", 0.0, 1.0), ("inertia_scale", 1e-3, 1e3),
-                             ("mass_scale", 1e-3, 1e3), ("g", 0.0, 100.0)):
+        for name, lo, hi in (
+            ("link_length", 0.05, 10.0),
+            ("link_mass", 1e-3, 1e3),
+            ("com_ratio", 0.0, 1.0),
+            ("inertia_scale", 1e-3, 1e3),
+            ("mass_scale", 1e-3, 1e3),
+            ("g", 0.0, 100.0),
+        ):
             v = getattr(self, name)
             if not (np.isfinite(v) and lo <= v <= hi):
                 raise ParameterError(f"{name} must be in [{lo}, {hi}], got {v!r}")
@@ -73,17 +79,18 @@ def build_model(params: ArmParams) -> pin.Model:
     model = pin.Model()
     model.name = f"planar_{params.n_links}r"
     parent, l = 0, params.link_length
-    inertia = pin.Inertia(params.mass, np.array([params.com_ratio * l, 0.0, 0.0]),
-                          np.eye(3) * params.rotational_inertia)
+    inertia = pin.Inertia(
+        params.mass, np.array([params.com_ratio * l, 0.0, 0.0]), np.eye(3) * params.rotational_inertia
+    )
     for i in range(params.n_links):
         placement = pin.SE3(np.eye(3), np.array([l if i else 0.0, 0.0, 0.0]))
         jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
         model.appendBodyToJoint(jid, inertia, pin.SE3.Identity())
-        model.addFrame(pin.Frame(f"tip{i + 1}", jid, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])),
-                                 pin.FrameType.OP_FRAME))
+        model.addFrame(
+            pin.Frame(f"tip{i + 1}", jid, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])), pin.FrameType.OP_FRAME)
+        )
         parent = jid
-    model.addFrame(pin.Frame("ee", parent, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])),
-                             pin.FrameType.OP_FRAME))
+    model.addFrame(pin.Frame("ee", parent, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])), pin.FrameType.OP_FRAME))
     model.gravity = pin.Motion(np.array([0.0, -params.g if params.gravity else 0.0, 0.0]), np.zeros(3))
     return model
 
@@ -139,8 +146,9 @@ class PlanarArm:
         acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.ee, _LWA)
         return acc.linear[:2].copy()
 
-    def inverse_kinematics(self, y: np.ndarray, q_seed: np.ndarray, tol: float = 1e-10,
-                           max_iter: int = 200) -> np.ndarray:
+    def inverse_kinematics(
+        self, y: ArrayLike, q_seed: ArrayLike, tol: float = 1e-10, max_iter: int = 200
+    ) -> np.ndarray:
         """Joint angles placing the end effector at y, by damped least squares from q_seed."""
         y = np.asarray(y, float)
         if np.linalg.norm(y) > self.params.reach * (1 - 1e-6):
@@ -170,5 +178,6 @@ class PlanarArm:
 
     def energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """Kinetic plus potential energy [J]."""
-        return float(pin.computeKineticEnergy(self.model, self.data, q, v)
-                     + pin.computePotentialEnergy(self.model, self.data, q))
+        return float(
+            pin.computeKineticEnergy(self.model, self.data, q, v) + pin.computePotentialEnergy(self.model, self.data, q)
+        )

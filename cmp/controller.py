@@ -66,5 +66,3 @@ def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains) -> np.ndarray:
     if gains.ki:
         task = task + gains.ki * e_dd
     return J_pinv @ task - N @ (gains.kn * v) + tau_f  # Eq. (8)
-
-

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.contact import Wall
@@ -118,9 +119,15 @@ class ReachingResult:
         return int(after[0]) + 1 if after.size else None
 
 
-def run_reaching(scenario: ReachingScenario | None = None, iterations: int = 40, bump_at: int | None = 26,
-                 bump_inertia: float = 5.0, bump_mass: float = 1.0, detail_target: int = 0,
-                 progress: Progress | None = None) -> ReachingResult:
+def run_reaching(
+    scenario: ReachingScenario | None = None,
+    iterations: int = 40,
+    bump_at: int | None = 26,
+    bump_inertia: float = 5.0,
+    bump_mass: float = 1.0,
+    detail_target: int = 0,
+    progress: Progress | None = None,
+) -> ReachingResult:
     """Learn every target's CMP over ``iterations`` iterations from zero TPs.
 
     From iteration ``bump_at`` on (1-based; None for no change) the arm's rotational inertia is
@@ -129,9 +136,14 @@ def run_reaching(scenario: ReachingScenario | None = None, iterations: int = 40,
     sc = scenario or ReachingScenario()
     if iterations < 1:
         raise ParameterError("iterations must be at least 1")
+    if bump_at is not None and bump_at < 2:
+        raise ParameterError(f"bump_at must be >= 2 (an iteration before the change sets the level), got {bump_at}")
     arm = PlanarArm(sc.arm)
-    bumped = arm.with_params(inertia_scale=sc.arm.inertia_scale * bump_inertia,
-                             mass_scale=sc.arm.mass_scale * bump_mass) if bump_at else arm
+    bumped = (
+        arm.with_params(inertia_scale=sc.arm.inertia_scale * bump_inertia, mass_scale=sc.arm.mass_scale * bump_mass)
+        if bump_at
+        else arm
+    )
     q0 = sc.initial_configuration(arm)
     targets = sc.targets()
     T = len(targets)
@@ -139,7 +151,7 @@ def run_reaching(scenario: ReachingScenario | None = None, iterations: int = 40,
     diverged: list[list[str | None]] = [[None] * T for _ in range(iterations)]
     first, pre, last, ideal, weights = [], [], [], [], []
     tp_vs = np.zeros(T)
-    tp_hist = None
+    tp_hist = np.zeros((iterations, 0, arm.n))
     pre_iter = (bump_at - 1) if bump_at and bump_at <= iterations else iterations
     for j, target in enumerate(targets):
         cmp_ = sc.primitive(target, arm.n)
@@ -162,8 +174,21 @@ def run_reaching(scenario: ReachingScenario | None = None, iterations: int = 40,
             if progress:
                 progress(j * iterations + i + 1, T * iterations)
         last.append(ex)
-    return ReachingResult(targets, rms, mx, diverged, bump_at if bump_at and bump_at <= iterations else None,
-                          first, pre, last, tp_hist, ideal, tp_vs, weights, detail_target)
+    return ReachingResult(
+        targets,
+        rms,
+        mx,
+        diverged,
+        bump_at if bump_at and bump_at <= iterations else None,
+        first,
+        pre,
+        last,
+        tp_hist,
+        ideal,
+        tp_vs,
+        weights,
+        detail_target,
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,7 +208,7 @@ class WallResult:
         return self.high_gain.impulse / max(self.cmp.impulse, 1e-12)
 
 
-def wall_across_path(y0: np.ndarray, target: np.ndarray, fraction: float = 0.6, **kw) -> Wall:
+def wall_across_path(y0: ArrayLike, target: ArrayLike, fraction: float = 0.6, **kw) -> Wall:
     """A wall perpendicular to the straight reach, ``fraction`` of the way from y0 to target."""
     y0, target = np.asarray(y0, float), np.asarray(target, float)
     d = (target - y0) / np.linalg.norm(target - y0)
@@ -196,8 +221,15 @@ tracking is unstable under a 0.01 s zero-order hold, so the baseline gets the fa
 favours the baseline, never the CMP."""
 
 
-def tune_high_gain(dmp: PeriodicDMP, arm: PlanarArm, q0: np.ndarray, rms_goal: float, base: Gains,
-                   sim: SimParams = HIGH_GAIN_SIM, max_factor: float = 300.0) -> tuple[Gains, CompliantMovementPrimitive]:
+def tune_high_gain(
+    dmp: PeriodicDMP,
+    arm: PlanarArm,
+    q0: np.ndarray,
+    rms_goal: float,
+    base: Gains,
+    sim: SimParams = HIGH_GAIN_SIM,
+    max_factor: float = 300.0,
+) -> tuple[Gains, CompliantMovementPrimitive]:
     """The softest pure-feedback gains base.scaled(s) (bandwidth x s) whose free-space RMS error is <= rms_goal.
 
     Stiffer is not always more accurate: past some s the discrete loop goes unstable. So s grows
@@ -215,16 +247,24 @@ def tune_high_gain(dmp: PeriodicDMP, arm: PlanarArm, q0: np.ndarray, rms_goal: f
     while not good(hi):
         lo, hi = hi, hi * 1.5
         if hi > max_factor:
-            raise ParameterError(f"high-gain feedback cannot reach {rms_goal * 1e3:.2f} mm RMS with gains up to x{max_factor:g}")
+            raise ParameterError(
+                f"high-gain feedback cannot reach {rms_goal * 1e3:.2f} mm RMS with gains up to x{max_factor:g}"
+            )
     for _ in range(10 if hi > lo else 0):
         mid = np.sqrt(lo * hi)
         lo, hi = (lo, mid) if good(mid) else (mid, hi)
     return base.scaled(float(hi)), baseline
 
 
-def run_wall(scenario: ReachingScenario | None = None, target: int = 0, iterations: int = 25,
-             tp_weights: np.ndarray | None = None, fraction: float = 0.6, stiffness: float = 1e5,
-             damping: float = 200.0) -> WallResult:
+def run_wall(
+    scenario: ReachingScenario | None = None,
+    target: int = 0,
+    iterations: int = 25,
+    tp_weights: np.ndarray | None = None,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+) -> WallResult:
     """Learn (or load) the CMP of one target, then hit a wall with it and with high gains.
 
     The high-gain controller is the same law (Eq. 8) without TP, its gains scaled until its
@@ -236,7 +276,7 @@ def run_wall(scenario: ReachingScenario | None = None, target: int = 0, iteratio
     goal = sc.targets()[target]
     cmp_ = sc.primitive(goal, arm.n)
     if tp_weights is not None:
-        cmp_.tp.regression.w = np.array(tp_weights, float)
+        cmp_.tp.set_state(tp_weights, cmp_.tp.P)
     else:
         for _ in range(iterations):
             cmp_.iterate(arm, q0)
@@ -249,5 +289,12 @@ def run_wall(scenario: ReachingScenario | None = None, target: int = 0, iteratio
     return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg)
 
 
-__all__ = ["ReachingScenario", "ReachingResult", "WallResult", "run_reaching", "run_wall", "tune_high_gain",
-           "wall_across_path"]
+__all__ = [
+    "ReachingScenario",
+    "ReachingResult",
+    "WallResult",
+    "run_reaching",
+    "run_wall",
+    "tune_high_gain",
+    "wall_across_path",
+]

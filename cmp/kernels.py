@@ -51,7 +51,8 @@ class VonMisesBasis:
             phi: phase [rad], any shape S.
 
         Returns:
-            psi, shape S + (N,), every entry in (0, 1].
+            psi, shape S + (N,), every entry in [0, 1] (far from its centre a narrow kernel
+            underflows to exactly 0).
         """
         phi = np.asarray(phi, dtype=float)
         return np.exp(self.width * (np.cos(phi[..., None] - self.centers) - 1.0))  # Eq. (3)

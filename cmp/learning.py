@@ -36,8 +36,9 @@ class CMPParams:
 class CompliantMovementPrimitive:
     """One task's CMP: its DMP, its TP, and the precomputed reference along one period."""
 
-    def __init__(self, dmp: PeriodicDMP, n_joints: int, params: CMPParams | None = None,
-                 tp: TorquePrimitive | None = None):
+    def __init__(
+        self, dmp: PeriodicDMP, n_joints: int, params: CMPParams | None = None, tp: TorquePrimitive | None = None
+    ):
         self.params = params or CMPParams()
         self.dmp = dmp
         self.tp = tp or TorquePrimitive(n_joints, self.params.tp)
@@ -53,13 +54,15 @@ class CompliantMovementPrimitive:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
         return self._psi_norm @ self.tp.w  # Eq. (9)
 
-    def execute(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None,
-                gains: Gains | None = None, use_tp: bool = True) -> Execution:
+    def execute(
+        self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
+    ) -> Execution:
         """One execution from (q0, 0) without learning."""
         tau_f = self.feedforward() if use_tp else np.zeros((len(self.phi), arm.n))
         p = self.tp.params
-        return execute(arm, q0, self.reference, tau_f, gains or self.params.gains, self.params.sim, wall,
-                       (p.alpha_t, p.beta_t))
+        return execute(
+            arm, q0, self.reference, tau_f, gains or self.params.gains, self.params.sim, wall, (p.alpha_t, p.beta_t)
+        )
 
     def learn(self, execution: Execution) -> None:
         """Feed an execution's errors of Eq. (10) into the TP (Eqs. 5-6), with the phase lead."""

@@ -81,8 +81,15 @@ def discretize(omega: float, dt: float, params: DMPParams) -> tuple[np.ndarray, 
 class PeriodicDMP:
     """A learned periodic DMP: frequency Omega [rad/s], anchor g (D,), weights w (N, D)."""
 
-    def __init__(self, omega: float, g: np.ndarray, w: np.ndarray, y0: np.ndarray, z0: np.ndarray,
-                 params: DMPParams | None = None):
+    def __init__(
+        self,
+        omega: float,
+        g: np.ndarray,
+        w: np.ndarray,
+        y0: np.ndarray,
+        z0: np.ndarray,
+        params: DMPParams | None = None,
+    ):
         self.params = params or DMPParams()
         self.omega = float(omega)
         self.g = np.asarray(g, float).copy()

@@ -26,8 +26,13 @@ from cmp.errors import ParameterError
 
 
 def covariance_update(P: np.ndarray, psi: np.ndarray, lam: float) -> np.ndarray:
-    """Eq. (6) in its standard (corrected) form; returns the new covariances, shape (N,)."""
-    return (P - P * P / (lam / psi + P)) / lam  # Eq. (6)
+    """Eq. (6) in its standard (corrected) form; returns the new covariances, shape (N,).
+
+    (P - P^2 / (lambda / psi + P)) / lambda is computed as the algebraically equal
+    P / (lambda + psi P), which never divides by psi: far from its centre a kernel's
+    activation underflows to exactly 0, and the update must then only forget (P / lambda).
+    """
+    return P / (lam + psi * P)  # Eq. (6)
 
 
 def weight_update(w: np.ndarray, psi: np.ndarray, P: np.ndarray, e: np.ndarray) -> np.ndarray:

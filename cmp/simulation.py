@@ -104,9 +104,16 @@ def _contact(arm: PlanarArm, wall: Wall, q: np.ndarray, v: np.ndarray) -> tuple[
     return np.einsum("kij,ki->j", Js, F), F.sum(axis=0)
 
 
-def execute(arm: PlanarArm, q0: np.ndarray, reference: Trajectory, tau_f: np.ndarray, gains: Gains,
-            sim: SimParams | None = None, wall: Wall | None = None,
-            learning_gains: tuple[float, float] = (20.0, 10.0)) -> Execution:
+def execute(
+    arm: PlanarArm,
+    q0: np.ndarray,
+    reference: Trajectory,
+    tau_f: np.ndarray,
+    gains: Gains,
+    sim: SimParams | None = None,
+    wall: Wall | None = None,
+    learning_gains: tuple[float, float] = (20.0, 10.0),
+) -> Execution:
     """Run one execution from (q0, v = 0) along the reference, K = reference.n_samples steps.
 
     Args:
@@ -166,10 +173,20 @@ def execute(arm: PlanarArm, q0: np.ndarray, reference: Trajectory, tau_f: np.nda
             break
     s = slice(0, k_end)
     return Execution(
-        t=reference.t[s].copy(), y_d=reference.y[s].copy(), y=rec["y"][s], yd_d=reference.yd[s].copy(),
-        yd=rec["yd"][s], q=rec["q"][s], v=rec["v"][s], a=rec["a"][s], tau=rec["tau"][s],
-        tau_f=np.array(tau_f[s]), e_learn=rec["e_learn"][s], force=rec["force"][s],
-        impulse=total_impulse, diverged=diverged,
+        t=reference.t[s].copy(),
+        y_d=reference.y[s].copy(),
+        y=rec["y"][s],
+        yd_d=reference.yd[s].copy(),
+        yd=rec["yd"][s],
+        q=rec["q"][s],
+        v=rec["v"][s],
+        a=rec["a"][s],
+        tau=rec["tau"][s],
+        tau_f=np.array(tau_f[s]),
+        e_learn=rec["e_learn"][s],
+        force=rec["force"][s],
+        impulse=total_impulse,
+        diverged=diverged,
     )
 
 

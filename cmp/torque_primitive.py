@@ -10,9 +10,10 @@ Departures from the paper. (1) The TP's forgetting factor is lambda = 0.99 rathe
 DMP's 0.995: one execution feeds K = 200 samples, so lambda^K sets how much of the previous
 iteration the regression remembers (0.13 here, 0.37 with 0.995); the shorter memory halves the
 iterations to converge and leaves the converged error unchanged. (2) The error observed at
-time t updates the kernels active at the phase of t - lead rather than t. A torque changes the position only through two integrations
-(relative degree two), so the torque that caused an error acted earlier; without the lead the
-update chases the error and learning stalls at centimetres. The paper's law is lead = 0.
+time t updates the kernels active at the phase of t - lead rather than t. A torque changes
+the position only through two integrations (relative degree two), so the torque that caused an
+error acted earlier; without the lead the update chases the error and learning stalls at
+centimetres. The paper's law is lead = 0.
 """
 
 from __future__ import annotations
@@ -45,8 +46,7 @@ class TPParams:
             raise ParameterError(f"lead must be in [0, 1] s, got {self.lead!r}")
 
 
-def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float,
-                   beta_t: float) -> np.ndarray:
+def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
     """Eq. (10) for task errors e = y_d - y (…, 2) and e_d = y_d' - y'; J# (…, n, 2) -> (…, n)."""
     return np.einsum("...ij,...j->...i", J_pinv, alpha_t * e + beta_t * e_d)  # Eq. (10)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from cmp.errors import ParameterError
 
@@ -69,7 +70,7 @@ class Trajectory:
         return cls(dt, y, yd, ydd)
 
 
-def minimum_jerk(s: np.ndarray) -> np.ndarray:
+def minimum_jerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 and its first two derivatives in s."""
     return (
         10 * s**3 - 15 * s**4 + 6 * s**5,
@@ -78,7 +79,7 @@ def minimum_jerk(s: np.ndarray) -> np.ndarray:
     )
 
 
-def reach_and_return(start: np.ndarray, goal: np.ndarray, duration: float, dt: float) -> Trajectory:
+def reach_and_return(start: ArrayLike, goal: ArrayLike, duration: float, dt: float) -> Trajectory:
     """One period: minimum-jerk reach from start to goal in duration/2, and back.
 
     Velocity and acceleration are zero at both turning points, so the period closes smoothly

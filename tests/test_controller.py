@@ -1,0 +1,124 @@
+"""The task-space controller of Eq. (8): pseudo-inverse, null-space projector, control law and gains."""
+
+import numpy as np
+import pytest
+
+from cmp.arm import PlanarArm
+from cmp.controller import Gains, control_law, null_space_projector, pseudo_inverse
+from cmp.errors import ParameterError
+
+RNG = np.random.default_rng(7)
+JACOBIANS = [RNG.normal(size=(2, n)) for n in (2, 3, 3, 4, 7)] + [PlanarArm().jacobian(np.array([2.4, -1.7, -0.5]))]
+
+
+@pytest.mark.parametrize("J", JACOBIANS)
+def test_pseudo_inverse_equals_numpy_pinv(J):
+    """J# = J^T (J J^T)^-1 equals np.linalg.pinv for a full-rank 2 x n Jacobian."""
+    np.testing.assert_allclose(pseudo_inverse(J), np.linalg.pinv(J), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("J", JACOBIANS)
+def test_pseudo_inverse_is_a_right_inverse(J):
+    """J J# = I (2 x 2)."""
+    np.testing.assert_allclose(J @ pseudo_inverse(J), np.eye(2), atol=1e-12)
+
+
+@pytest.mark.parametrize("J", JACOBIANS)
+def test_null_space_projector_is_an_orthogonal_projector_onto_the_kernel(J):
+    """N = I - J# J satisfies J N = 0, N N = N, N = N^T, and has rank n - 2."""
+    N = null_space_projector(J, pseudo_inverse(J))
+    np.testing.assert_allclose(J @ N, 0.0, atol=1e-12)
+    np.testing.assert_allclose(N @ N, N, atol=1e-12)
+    np.testing.assert_allclose(N, N.T, atol=1e-12)
+    assert np.trace(N) == pytest.approx(J.shape[1] - 2)
+
+
+def test_pseudo_inverse_of_a_singular_jacobian_stays_finite():
+    """A rank-deficient J (stretched arm) is regularised: J# is finite, not a division by zero."""
+    J = PlanarArm().jacobian(np.zeros(3))
+    assert np.linalg.matrix_rank(J) == 1
+    assert np.all(np.isfinite(pseudo_inverse(J)))
+
+
+def _frame(J):
+    Jp = pseudo_inverse(J)
+    return Jp, null_space_projector(J, Jp)
+
+
+def test_control_law_gives_the_feedforward_when_errors_and_velocity_vanish():
+    """e = e' = e'' = 0 and q' = 0: tau = tau_f exactly, whatever the gains."""
+    tau_f = np.array([1.5, -0.25, 3.0])
+    for J in JACOBIANS[1:3]:
+        Jp, N = _frame(J)
+        z = np.zeros(2)
+        tau = control_law(Jp, N, z, z, z, np.zeros(3), tau_f, Gains(kp=500.0, kd=50.0, ki=3.0, kn=7.0))
+        np.testing.assert_array_equal(tau, tau_f)
+
+
+def test_control_law_maps_the_task_force_through_the_pseudo_inverse():
+    """J (tau - tau_f) = Kp e + Kd e' + Ki e'' : the null-space term produces no task force."""
+    gains = Gains(kp=120.0, kd=15.0, ki=0.5, kn=4.0)
+    for J in JACOBIANS:
+        n = J.shape[1]
+        Jp, N = _frame(J)
+        e, e_d, e_dd, v, tau_f = (
+            RNG.normal(size=2),
+            RNG.normal(size=2),
+            RNG.normal(size=2),
+            RNG.normal(size=n),
+            RNG.normal(size=n),
+        )
+        tau = control_law(Jp, N, e, e_d, e_dd, v, tau_f, gains)
+        np.testing.assert_allclose(J @ (tau - tau_f), 120.0 * e + 15.0 * e_d + 0.5 * e_dd, atol=1e-10)
+        expected = Jp @ (120.0 * e + 15.0 * e_d + 0.5 * e_dd) - 4.0 * N @ v + tau_f
+        np.testing.assert_allclose(tau, expected, atol=1e-12)
+
+
+def test_acceleration_gain_off_ignores_the_acceleration_error():
+    """ki = 0: the acceleration error has no effect on the torque."""
+    Jp, N = _frame(JACOBIANS[2])
+    args = (np.ones(2), np.ones(2))
+    a = control_law(Jp, N, *args, np.zeros(2), np.ones(3), np.zeros(3), Gains(ki=0.0))
+    b = control_law(Jp, N, *args, np.array([1e3, -1e3]), np.ones(3), np.zeros(3), Gains(ki=0.0))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_null_space_term_dissipates_power():
+    """The null-space part -N Kn q' never adds energy: q'^T (-N Kn q') <= 0 for random q'."""
+    gains = Gains(kp=0.0, kd=0.0, kn=3.0)
+    z = np.zeros(2)
+    for J in JACOBIANS:
+        n = J.shape[1]
+        Jp, N = _frame(J)
+        for _ in range(50):
+            v = RNG.normal(size=n)
+            tau = control_law(Jp, N, z, z, z, v, np.zeros(n), gains)
+            assert v @ tau <= 1e-12
+        # and it damps pure self-motion: a velocity in the null space is opposed
+        v_null = N @ RNG.normal(size=n)
+        if np.linalg.norm(v_null) > 1e-9:
+            assert v_null @ control_law(Jp, N, z, z, z, v_null, np.zeros(n), gains) < 0
+
+
+def test_scaled_gains_keep_the_damping_ratio():
+    """scaled(s) multiplies kp by s^2 and kd, kn by s: kd / sqrt(kp) is unchanged, ki stays."""
+    g = Gains(kp=100.0, kd=20.0, ki=0.3, kn=2.0)
+    s = g.scaled(7.0)
+    assert (s.kp, s.kd, s.ki, s.kn) == pytest.approx((4900.0, 140.0, 0.3, 14.0))
+    assert s.kd / np.sqrt(s.kp) == pytest.approx(g.kd / np.sqrt(g.kp))
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"kp": -1.0}, {"kd": float("nan")}, {"ki": float("inf")}, {"kn": 1.1e7}, {"kp": "100"}, {"kd": None}]
+)
+def test_invalid_gains_raise_parameter_error(kwargs):
+    """Negative, non-finite, non-numeric or > 1e7 gains raise ParameterError."""
+    with pytest.raises(ParameterError):
+        Gains(**kwargs)
+
+
+def test_boundary_gains_are_accepted():
+    """Zero gains and gains of exactly 1e7 are valid."""
+    Gains(kp=0.0, kd=0.0, ki=0.0, kn=0.0)
+    Gains(kp=1e7, kd=1e7, ki=1e7, kn=1e7)
+    Gains(kp=100, kd=20, ki=0, kn=2)  # integers too

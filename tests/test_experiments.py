@@ -1,0 +1,198 @@
+"""The paper's experiments (Sec. 3): reaching with a change of dynamics, and the unforeseen wall."""
+
+import numpy as np
+import pytest
+
+from cmp.arm import ArmParams, PlanarArm
+from cmp.errors import ParameterError
+from cmp.experiments import ReachingScenario, default_seed, run_reaching, run_wall, wall_across_path
+
+ITERATIONS, BUMP_AT, N_TARGETS = 10, 5, 2
+
+
+@pytest.fixture(scope="module")
+def reaching():
+    calls = []
+    result = run_reaching(
+        ReachingScenario(n_targets=N_TARGETS),
+        iterations=ITERATIONS,
+        bump_at=BUMP_AT,
+        progress=lambda done, total: calls.append((done, total)),
+    )
+    return result, calls
+
+
+@pytest.fixture(scope="module")
+def wall_result():
+    return run_wall(ReachingScenario(), target=0, iterations=12)
+
+
+@pytest.mark.parametrize("n, radius, offset", [(8, 1.0, 0.0), (5, 0.6, 30.0), (1, 0.5, -90.0)])
+def test_targets_lie_equally_spaced_on_the_circle(n, radius, offset):
+    """Targets are on the circle of the given radius around y0, 2 pi / n apart, the first at the offset angle."""
+    sc = ReachingScenario(radius=radius, n_targets=n, angle_offset_deg=offset)
+    t = sc.targets()
+    assert t.shape == (n, 2)
+    rel = t - np.asarray(sc.y0)
+    np.testing.assert_allclose(np.linalg.norm(rel, axis=1), radius, rtol=1e-12)
+    ang = np.arctan2(rel[:, 1], rel[:, 0])
+    assert ang[0] == pytest.approx(np.deg2rad(offset))
+    np.testing.assert_allclose(np.angle(np.exp(1j * (np.diff(ang) - 2 * np.pi / n))), 0.0, atol=1e-12)
+
+
+def test_paper_scenario_first_target_is_to_the_right():
+    """The default scenario: 8 targets on a 1 m circle around (1, 1.5) m, the first at (2, 1.5) m."""
+    t = ReachingScenario().targets()
+    assert t.shape == (8, 2)
+    np.testing.assert_allclose(t[0], [2.0, 1.5], atol=1e-12)
+
+
+def test_out_of_reach_scenario_raises_parameter_error():
+    """A target circle leaving the arm's workspace raises ParameterError."""
+    with pytest.raises(ParameterError):
+        ReachingScenario(radius=2.0)
+    with pytest.raises(ParameterError):
+        ReachingScenario(arm=ArmParams(link_length=0.5))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"radius": 0.0}, {"radius": -1.0}, {"n_targets": 0}, {"n_targets": 65}, {"period": 0.1}, {"period": 100.0}],
+)
+def test_invalid_scenario_raises_parameter_error(kwargs):
+    """Non-positive radius, a target count outside [1, 64] or a period outside [0.2, 60] s raise ParameterError."""
+    with pytest.raises(ParameterError):
+        ReachingScenario(**kwargs)
+
+
+def test_initial_configuration_places_the_end_effector_at_y0():
+    """q0 from IK puts the end effector at y0, also for another number of links (default seed)."""
+    for arm_params in (ArmParams(), ArmParams(n_links=4, link_length=0.8)):
+        sc = ReachingScenario(arm=arm_params, radius=0.5)
+        arm = PlanarArm(arm_params)
+        assert len(sc.q0_seed) == arm_params.n_links
+        np.testing.assert_allclose(arm.forward_kinematics(sc.initial_configuration(arm)), sc.y0, atol=1e-9)
+    assert len(default_seed(5)) == 5
+
+
+def test_run_reaching_returns_the_documented_shapes(reaching):
+    """Per-iteration errors (iterations, targets), one execution per target for first/pre-bump/last, TP history
+    (iterations, K, n), RNEA and TP weights per target."""
+    r, calls = reaching
+    K, n = 200, 3
+    assert r.targets.shape == (N_TARGETS, 2)
+    assert r.rms_error.shape == r.max_error.shape == (ITERATIONS, N_TARGETS)
+    assert len(r.diverged) == ITERATIONS and all(len(row) == N_TARGETS for row in r.diverged)
+    assert all(d is None for row in r.diverged for d in row)
+    assert len(r.first) == len(r.pre_bump) == len(r.last) == N_TARGETS
+    assert r.tp_history.shape == (ITERATIONS, K, n)
+    assert len(r.ideal) == N_TARGETS and all(tau.shape == (K, n) for tau in r.ideal)
+    assert r.tp_vs_rnea.shape == (N_TARGETS,)
+    assert len(r.tp_weights_pre_bump) == N_TARGETS
+    assert r.bump_at == BUMP_AT and r.detail_target == 0
+    assert r.mean_rms.shape == (ITERATIONS,)
+    assert np.all(r.max_error >= r.rms_error)
+    assert calls[-1] == (N_TARGETS * ITERATIONS, N_TARGETS * ITERATIONS) and len(calls) == N_TARGETS * ITERATIONS
+
+
+def test_run_reaching_records_the_executions_it_reports(reaching):
+    """first, pre_bump and last are the executions of iterations 1, bump_at - 1 and the last."""
+    r, _ = reaching
+    for j in range(N_TARGETS):
+        assert r.first[j].rms_error == r.rms_error[0, j]
+        assert r.pre_bump[j].rms_error == r.rms_error[BUMP_AT - 2, j]
+        assert r.last[j].rms_error == r.rms_error[-1, j]
+    np.testing.assert_array_equal(r.tp_history[0], 0.0)  # learning starts from zero TPs
+    np.testing.assert_array_equal(r.first[0].tau_f, 0.0)
+    np.testing.assert_allclose(r.pre_bump[0].tau_f, r.tp_history[BUMP_AT - 2])
+
+
+def test_learning_lowers_the_reaching_error_before_the_bump(reaching):
+    """Before the change of dynamics the mean error falls every iteration, to under a third of the first."""
+    r, _ = reaching
+    pre = r.mean_rms[: BUMP_AT - 1]
+    assert np.all(np.diff(pre) < 0)
+    assert pre[-1] < pre[0] / 3
+    assert np.all(r.rms_error[BUMP_AT - 2] < r.rms_error[0])  # for every target
+
+
+def test_change_of_dynamics_raises_the_error_and_learning_recovers(reaching):
+    """The inertia bump at bump_at raises the mean error; continued learning brings it back down."""
+    r, _ = reaching
+    m = r.mean_rms
+    assert m[BUMP_AT - 1] > m[BUMP_AT - 2]
+    assert m[-1] < m[BUMP_AT - 1]
+
+
+def test_iteration_counts_agree_with_the_mean_error(reaching):
+    """iterations_to(level) and readapt_iterations() are the first iterations reaching their levels in mean_rms."""
+    r, _ = reaching
+    m = r.mean_rms
+    for level in (m[0] * 2, m[2], (m[1] + m[2]) / 2, m.min(), m.min() / 2):
+        it = r.iterations_to(level)
+        hits = [i + 1 for i, x in enumerate(m) if x <= level]
+        assert it == (hits[0] if hits else None)
+    assert r.iterations_to(m.min() / 2) is None
+    level = m[BUMP_AT - 2]
+    readapt = r.readapt_iterations()
+    after = m[BUMP_AT - 1 :]
+    if readapt is None:
+        assert np.all(after > level)
+    else:
+        assert readapt >= 2  # the bump iteration itself is worse
+        assert after[readapt - 1] <= level * (1 + 1e-9)
+        assert np.all(after[: readapt - 1] > level)
+
+
+def test_tp_before_the_bump_resembles_the_inverse_dynamics(reaching):
+    """The TP learned before the change is closer to the RNEA torques than the zero TP it started from."""
+    r, _ = reaching
+    assert np.all(r.tp_vs_rnea < 1.0)
+
+
+def test_run_reaching_without_a_bump():
+    """bump_at = None: no change of dynamics, no re-adaptation count."""
+    r = run_reaching(ReachingScenario(n_targets=1), iterations=2, bump_at=None)
+    assert r.bump_at is None and r.readapt_iterations() is None
+    assert r.rms_error.shape == (2, 1)
+    assert r.rms_error[1, 0] < r.rms_error[0, 0]
+    with pytest.raises(ParameterError):
+        run_reaching(ReachingScenario(n_targets=1), iterations=0)
+
+
+def test_wall_across_path_is_perpendicular_at_the_fraction():
+    """The wall passes through y0 + fraction (target - y0) with its normal pointing back to y0."""
+    y0, target = np.array([1.0, 1.5]), np.array([1.0, 0.5])
+    wall = wall_across_path(y0, target, 0.6, stiffness=2e4, damping=50.0)
+    np.testing.assert_allclose(wall.point, [1.0, 0.9], atol=1e-12)
+    np.testing.assert_allclose(wall.normal, [0.0, 1.0], atol=1e-12)
+    assert wall.signed_distance(y0) > 0 > wall.signed_distance(target)
+    assert (wall.stiffness, wall.damping) == (2e4, 50.0)
+
+
+def test_high_gain_feedback_hits_the_wall_harder_than_the_cmp(wall_result):
+    """With equal or better free-space tracking, high-gain feedback gives a larger contact impulse (Fig. 3 right)."""
+    w = wall_result
+    assert w.high_gain_free.rms_error <= w.cmp_free.rms_error
+    assert w.cmp.impulse > 0.0
+    assert w.ratio > 1.0
+    assert w.ratio == pytest.approx(w.high_gain.impulse / w.cmp.impulse)
+    assert w.high_gain_gains.kp > ReachingScenario().cmp.gains.kp
+    assert w.cmp_free.impulse == 0.0 and w.high_gain_free.impulse == 0.0
+    assert w.cmp.diverged is None and w.high_gain.diverged is None
+
+
+def test_bump_at_the_first_iteration_has_no_pre_bump_level():
+    """bump_at = 1 leaves no iteration before the change: run_reaching rejects it, or reports no re-adaptation
+    count instead of comparing against some other iteration."""
+    try:
+        r = run_reaching(ReachingScenario(n_targets=1), iterations=3, bump_at=1)
+    except ParameterError:
+        return
+    assert r.readapt_iterations() is None
+
+
+def test_run_wall_rejects_misshapen_tp_weights():
+    """Loaded TP weights of the wrong shape raise the library's ParameterError, not a bare numpy error."""
+    with pytest.raises(ParameterError):
+        run_wall(ReachingScenario(), tp_weights=np.zeros((7, 3)))

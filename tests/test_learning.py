@@ -1,0 +1,135 @@
+"""The CMP (Eq. 1) and its learning by repetition: execute under Eq. (8), learn the TP from Eq. (10)."""
+
+import numpy as np
+import pytest
+
+from cmp.arm import ArmParams, PlanarArm
+from cmp.controller import Gains
+from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques, relative_rms
+from cmp.periodic_dmp import PeriodicDMP
+from cmp.simulation import SimParams
+from cmp.trajectory import reach_and_return
+
+SEED = np.array([2.4, -1.7, -0.5])
+Y0, GOAL = np.array([1.0, 1.5]), np.array([2.0, 1.5])
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return PlanarArm(ArmParams())
+
+
+@pytest.fixture(scope="module")
+def q0(arm):
+    return arm.inverse_kinematics(Y0, SEED)
+
+
+@pytest.fixture(scope="module")
+def dmp():
+    return PeriodicDMP.fit(reach_and_return(Y0, GOAL, 2.0, 0.01))
+
+
+@pytest.fixture(scope="module")
+def learned(arm, q0, dmp):
+    """A CMP after 15 learning iterations on one target, with the RMS error of every iteration."""
+    cmp_ = CompliantMovementPrimitive(dmp, arm.n)
+    errors = [cmp_.iterate(arm, q0).rms_error for _ in range(15)]
+    return cmp_, errors
+
+
+def test_reference_is_one_period_of_the_dmp_at_the_control_step(dmp):
+    """The precomputed reference is the DMP rollout over one period at sim.dt, with phase Omega t."""
+    cmp_ = CompliantMovementPrimitive(dmp, 3)
+    K = int(round(dmp.period / 0.01))
+    assert cmp_.reference.n_samples == K
+    np.testing.assert_allclose(cmp_.reference.y, dmp.rollout(0.01, K).y)
+    np.testing.assert_allclose(cmp_.phi, dmp.omega * 0.01 * np.arange(K))
+
+
+def test_feedforward_equals_the_torque_primitive_along_the_phase(dmp):
+    """feedforward() = tp.torque(phi) at every control step (Eq. 9)."""
+    cmp_ = CompliantMovementPrimitive(dmp, 3)
+    rng = np.random.default_rng(5)
+    cmp_.tp.set_state(rng.normal(size=cmp_.tp.w.shape), np.ones(cmp_.tp.P.shape))
+    np.testing.assert_allclose(cmp_.feedforward(), cmp_.tp.torque(cmp_.phi), rtol=1e-12, atol=1e-12)
+
+
+def test_learn_feeds_the_recorded_errors_to_the_torque_primitive(arm, q0, dmp):
+    """learn(execution) equals tp.learn(phi, e_learn, Omega), the lagged update of Eqs. (5)-(6)."""
+    a, b = CompliantMovementPrimitive(dmp, arm.n), CompliantMovementPrimitive(dmp, arm.n)
+    ex = a.execute(arm, q0)
+    a.learn(ex)
+    b.tp.learn(b.phi, ex.e_learn, dmp.omega)
+    np.testing.assert_allclose(a.tp.w, b.tp.w, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(a.tp.P, b.tp.P, rtol=1e-12)
+
+
+def test_execute_without_tp_uses_pure_feedback(arm, q0, learned):
+    """use_tp=False executes with zero feed-forward even when the TP has been learned."""
+    cmp_, _ = learned
+    assert np.abs(cmp_.feedforward()).max() > 0.1
+    ex = cmp_.execute(arm, q0, use_tp=False)
+    np.testing.assert_array_equal(ex.tau_f, 0.0)
+
+
+def test_learning_reduces_the_tracking_error(learned):
+    """Repeating the movement cuts the RMS error by more than 5x and it keeps falling (Fig. 3 left)."""
+    _, errors = learned
+    assert errors[-1] < errors[0] / 5
+    assert errors[-1] < min(errors[:5])
+    decreasing = sum(b < a for a, b in zip(errors, errors[1:]))
+    assert decreasing >= len(errors) - 3  # monotone apart from at most two blips
+
+
+def test_learned_tp_approaches_the_inverse_dynamics(arm, q0, learned):
+    """After 15 iterations the TP is within 30 % RMS of the RNEA torques of the executed motion (Fig. 2)."""
+    cmp_, _ = learned
+    ex = cmp_.execute(arm, q0)
+    assert relative_rms(ex.tau_f, ideal_torques(arm, ex)) < 0.3
+    first = CompliantMovementPrimitive(cmp_.dmp, arm.n).execute(arm, q0)
+    assert relative_rms(first.tau_f, ideal_torques(arm, first)) == pytest.approx(1.0)  # zero TP at the start
+
+
+def test_iterate_skips_learning_on_a_diverged_execution(arm, q0, dmp):
+    """A diverged execution is returned but not learned from: the TP stays untouched."""
+    params = CMPParams(gains=Gains(kp=1e7), sim=SimParams(dt=0.01, substeps=1))
+    cmp_ = CompliantMovementPrimitive(dmp, arm.n, params)
+    w, P = cmp_.tp.w.copy(), cmp_.tp.P.copy()
+    ex = cmp_.iterate(arm, q0)
+    assert ex.diverged is not None
+    np.testing.assert_array_equal(cmp_.tp.w, w)
+    np.testing.assert_array_equal(cmp_.tp.P, P)
+
+
+def test_iterate_learns_from_a_normal_execution(arm, q0, dmp):
+    """A successful execution changes the TP weights."""
+    cmp_ = CompliantMovementPrimitive(dmp, arm.n)
+    ex = cmp_.iterate(arm, q0)
+    assert ex.diverged is None
+    assert np.abs(cmp_.tp.w).max() > 0.0
+
+
+def test_ideal_torques_are_rnea_of_the_recorded_motion(arm, q0, dmp):
+    """ideal_torques(arm, ex)[k] = RNEA(q_k, q'_k, q''_k), shape (K, n)."""
+    ex = CompliantMovementPrimitive(dmp, arm.n).execute(arm, q0)
+    tau = ideal_torques(arm, ex)
+    assert tau.shape == ex.q.shape
+    for k in (0, 50, 150):
+        np.testing.assert_allclose(tau[k], arm.inverse_dynamics(ex.q[k], ex.v[k], ex.a[k]), rtol=1e-12)
+
+
+def test_relative_rms_known_answers():
+    """relative_rms(b, b) = 0, relative_rms(0, b) = 1, relative_rms(2 b, b) = 1, relative_rms(1.1 b, b) = 0.1."""
+    b = np.array([[1.0, -2.0], [3.0, 0.5]])
+    assert relative_rms(b, b) == 0.0
+    assert relative_rms(np.zeros_like(b), b) == pytest.approx(1.0)
+    assert relative_rms(2 * b, b) == pytest.approx(1.0)
+    assert relative_rms(1.1 * b, b) == pytest.approx(0.1)
+    assert np.isfinite(relative_rms(b, np.zeros_like(b)))
+
+
+def test_a_shared_tp_instance_is_used_as_given(dmp):
+    """A CMP built with an existing TorquePrimitive uses that very object."""
+    first = CompliantMovementPrimitive(dmp, 3)
+    second = CompliantMovementPrimitive(dmp, 3, tp=first.tp)
+    assert second.tp is first.tp
