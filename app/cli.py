@@ -19,11 +19,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from cmp.errors import CMPError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if args.command == "reproduce":
         from app import reproduce
 
-        return reproduce.run(args)
+        try:
+            return reproduce.run(args)
+        except CMPError as exc:
+            parser.exit(2, f"cmp-lab reproduce: {exc}\n")
     from app import server
 
     return server.run(args)

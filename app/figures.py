@@ -27,8 +27,13 @@ def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
     for j, (first, last) in enumerate(zip(r.first, r.pre_bump)):
         ax.plot(first.y_d[:, 0], first.y_d[:, 1], ":", color="k", lw=1.2, label="desired" if j == 0 else None)
         ax.plot(first.y[:, 0], first.y[:, 1], color=BLUE, lw=1, label="iteration 1" if j == 0 else None)
-        ax.plot(last.y[:, 0], last.y[:, 1], color=RED, lw=1.4,
-                label=f"iteration {r.rms_error.shape[0] if r.bump_at is None else r.bump_at - 1}" if j == 0 else None)
+        ax.plot(
+            last.y[:, 0],
+            last.y[:, 1],
+            color=RED,
+            lw=1.4,
+            label=f"iteration {r.rms_error.shape[0] if r.bump_at is None else r.bump_at - 1}" if j == 0 else None,
+        )
     ax.plot(*r.targets.T, "kx", ms=7)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -43,8 +48,7 @@ def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
         for d, name in ((0, "x"), (1, "y")):
             a.plot(ex.t[:half], ex.y_d[:half, d], ":", color="k", lw=1.5)
             a.plot(ex.t[:half], ex.y[:half, d], color=BLUE if d == 0 else RED, lw=1.3, label=f"{name} actual")
-        a.set_title(f"target {j + 1}, first half of the movement, {title}: RMS {ex.rms_error * 1e3:.2f} mm",
-                    fontsize=9)
+        a.set_title(f"target {j + 1}, first half of the movement, {title}: RMS {ex.rms_error * 1e3:.2f} mm", fontsize=9)
         a.set_ylabel("position [m]")
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc="center right")
@@ -73,7 +77,8 @@ def fig2(r: ReachingResult, path: Path) -> None:
     np.atleast_1d(axes)[0].legend(fontsize=8, ncol=3, loc="upper right")
     np.atleast_1d(axes)[0].set_title(
         f"Torque primitives of target {j + 1} over {n_pre} iterations; relative RMS to RNEA "
-        f"{r.tp_vs_rnea[j] * 100:.1f} %")
+        f"{r.tp_vs_rnea[j] * 100:.1f} %"
+    )
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
     fig.savefig(path, dpi=130)
     plt.close(fig)

@@ -33,8 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--angle-offset-deg", type=float, default=0.0, help="angle of the first target [deg] (0)")
     p.add_argument("--link-mass", type=float, default=1.0, help="mass of each link [kg] (1)")
     p.add_argument("--gravity", action=argparse.BooleanOptionalAction, default=False, help="gravity in the plane")
-    p.add_argument("--seed", type=int, default=None,
-                   help="perturb the scenario at random (angle offset, radius +-10%%, link mass x0.5-2)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="perturb the scenario at random (angle offset, radius +-10%%, link mass x0.5-2)",
+    )
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 
@@ -59,10 +63,16 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
     b = reaching.bump_at
     pre = (b - 1) if b else len(reaching.mean_rms)
     rows = [
-        {"iteration": i + 1, "mean_rms_error_m": float(m), "std_rms_error_m": float(s), "max_error_m": float(x),
-         "diverged": [d for d in reaching.diverged[i] if d]}
-        for i, (m, s, x) in enumerate(zip(reaching.mean_rms, reaching.rms_error.std(axis=1),
-                                          reaching.max_error.max(axis=1)))
+        {
+            "iteration": i + 1,
+            "mean_rms_error_m": float(m),
+            "std_rms_error_m": float(s),
+            "max_error_m": float(x),
+            "diverged": [d for d in reaching.diverged[i] if d],
+        }
+        for i, (m, s, x) in enumerate(
+            zip(reaching.mean_rms, reaching.rms_error.std(axis=1), reaching.max_error.max(axis=1))
+        )
     ]
     return {
         "iterations": rows,
@@ -71,6 +81,7 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
         "converged_worst_rms_error_m": float(reaching.rms_error[pre - 1].max()),
         "iterations_to_1cm": reaching.iterations_to(0.01),
         "readapt_iterations": reaching.readapt_iterations(),
+        "readapt_iterations_to_2x_pre_bump": reaching.readapt_iterations(2.0),
         "tp_vs_rnea_relative_rms": float(np.median(reaching.tp_vs_rnea)),
         "tp_vs_rnea_relative_rms_per_target": [float(x) for x in reaching.tp_vs_rnea],
         "wall": {
@@ -87,12 +98,21 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
             "wall_normal": list(wall.wall.normal),
         },
         "scenario": {
-            "y0_m": list(scenario.y0), "radius_m": scenario.radius, "n_targets": scenario.n_targets,
-            "angle_offset_deg": scenario.angle_offset_deg, "period_s": scenario.period,
-            "link_mass_kg": scenario.arm.link_mass, "gravity": scenario.arm.gravity,
-            "gains": vars(scenario.cmp.gains) | {"alpha_t": scenario.cmp.tp.alpha_t, "beta_t": scenario.cmp.tp.beta_t,
-                                                 "lead_s": scenario.cmp.tp.lead, "lambda": scenario.cmp.tp.regression.lam,
-                                                 "n_kernels": scenario.cmp.tp.basis.n},
+            "y0_m": list(scenario.y0),
+            "radius_m": scenario.radius,
+            "n_targets": scenario.n_targets,
+            "angle_offset_deg": scenario.angle_offset_deg,
+            "period_s": scenario.period,
+            "link_mass_kg": scenario.arm.link_mass,
+            "gravity": scenario.arm.gravity,
+            "gains": vars(scenario.cmp.gains)
+            | {
+                "alpha_t": scenario.cmp.tp.alpha_t,
+                "beta_t": scenario.cmp.tp.beta_t,
+                "lead_s": scenario.cmp.tp.lead,
+                "lambda": scenario.cmp.tp.regression.lam,
+                "n_kernels": scenario.cmp.tp.basis.n,
+            },
         },
         "seconds": seconds,
     }
@@ -101,20 +121,37 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
 def table(m: dict, inertia: float, mass: float) -> str:
     """The paper's claims beside ours, as aligned plain text."""
     w = m["wall"]
-    r = m["readapt_iterations"]
+    r, r2 = m["readapt_iterations"], m["readapt_iterations_to_2x_pre_bump"]
     change = f"inertia x{inertia:g}" + (f", mass x{mass:g}" if mass != 1 else "")
     rows = [
         ("claim", "paper", "ours"),
-        ("tracking after learning (mean / worst RMS)", PAPER["converged"],
-         f"{m['converged_mean_rms_error_m'] * 1e3:.2f} / {m['converged_worst_rms_error_m'] * 1e3:.2f} mm"),
+        (
+            "tracking after learning (mean / worst RMS)",
+            PAPER["converged"],
+            f"{m['converged_mean_rms_error_m'] * 1e3:.2f} / {m['converged_worst_rms_error_m'] * 1e3:.2f} mm",
+        ),
         ("iterations until mean RMS < 1 cm", PAPER["to_1cm"], str(m["iterations_to_1cm"])),
-        (f"re-adaptation after {change}", PAPER["readapt"], "not within the run" if r is None else f"{r} iterations"),
-        ("learned TP vs ideal (RNEA) torques", PAPER["tp_vs_rnea"],
-         f"{m['tp_vs_rnea_relative_rms'] * 100:.1f} % relative RMS (median)"),
-        ("wall impulse, high gain / CMP", PAPER["ratio"],
-         f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)"),
-        ("free-space RMS, CMP vs high gain", "similar", f"{w['cmp_free_rms_error_m'] * 1e3:.2f} vs "
-         f"{w['high_gain_free_rms_error_m'] * 1e3:.2f} mm"),
+        (
+            f"re-adaptation after {change}",
+            PAPER["readapt"],
+            ("not back to the pre-bump level within the run" if r is None else f"{r} iterations")
+            + ("" if r2 is None else f"; to 2x that level: {r2}"),
+        ),
+        (
+            "learned TP vs ideal (RNEA) torques",
+            PAPER["tp_vs_rnea"],
+            f"{m['tp_vs_rnea_relative_rms'] * 100:.1f} % relative RMS (median)",
+        ),
+        (
+            "wall impulse, high gain / CMP",
+            PAPER["ratio"],
+            f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)",
+        ),
+        (
+            "free-space RMS, CMP vs high gain",
+            "similar",
+            f"{w['cmp_free_rms_error_m'] * 1e3:.2f} vs {w['high_gain_free_rms_error_m'] * 1e3:.2f} mm",
+        ),
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(3)]
     lines = ["  ".join(c.ljust(wd) for c, wd in zip(r, widths)) for r in rows]
@@ -134,8 +171,9 @@ def run(args: argparse.Namespace) -> int:
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
 
-        reaching = run_reaching(scenario, args.iterations, args.bump_at or None, args.inertia_scale,
-                                args.mass_scale, progress=progress)
+        reaching = run_reaching(
+            scenario, args.iterations, args.bump_at or None, args.inertia_scale, args.mass_scale, progress=progress
+        )
         bar.set_description("wall test")
         wall = run_wall(replace(scenario), target=0, tp_weights=reaching.tp_weights_pre_bump[0])
         bar.update(1)

@@ -110,11 +110,12 @@ class ReachingResult:
         hit = np.flatnonzero(self.mean_rms <= level)
         return int(hit[0]) + 1 if hit.size else None
 
-    def readapt_iterations(self) -> int | None:
-        """Iterations after the change until the mean is back at or below the pre-bump level."""
+    def readapt_iterations(self, factor: float = 1.0) -> int | None:
+        """Iterations after the change until the mean is back at or below factor x the
+        pre-bump level (1 at the bump iteration itself; None if not within the run)."""
         if self.bump_at is None or self.bump_at > len(self.mean_rms):
             return None
-        level = self.mean_rms[self.bump_at - 2]
+        level = factor * self.mean_rms[self.bump_at - 2]
         after = np.flatnonzero(self.mean_rms[self.bump_at - 1 :] <= level * (1 + 1e-9))
         return int(after[0]) + 1 if after.size else None
 

@@ -21,7 +21,7 @@ from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams, execute
-from cmp.torque_primitive import TorquePrimitive, TPParams
+from cmp.torque_primitive import TorquePrimitive, TPParams, secant_gain
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,8 @@ class CompliantMovementPrimitive:
         basis = self.tp.params.basis
         self._psi_norm = basis.normalized_activations(self.phi)  # Eq. (9) along the period
         self._psi_lead = basis.activations(self.phi - dmp.omega * self.tp.params.lead)
+        self.learning_gain = 1.0  # adapted by secant_gain when tp.params.adaptive_gain
+        self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
 
     def feedforward(self) -> np.ndarray:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
@@ -65,8 +67,19 @@ class CompliantMovementPrimitive:
         )
 
     def learn(self, execution: Execution) -> None:
-        """Feed an execution's errors of Eq. (10) into the TP (Eqs. 5-6), with the phase lead."""
-        self.tp.regression.update_many(self._psi_lead[: len(execution.t)], execution.e_learn)  # Eqs. (5)-(6)
+        """Feed an execution's errors of Eq. (10) into the TP (Eqs. 5-6), with the phase lead
+        and, if enabled, the adapted learning gain (:func:`cmp.torque_primitive.secant_gain`)."""
+        e = execution.e_learn
+        full = len(e) == len(self.phi)
+        p = self.tp.params
+        if p.adaptive_gain and full and self._last_error is not None:
+            self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
+        self._last_error = e if full else None
+        self.tp.regression.update_many(self._psi_lead[: len(e)], e, self.learning_gain)  # Eqs. (5)-(6)
+
+    def reset_learning_gain(self) -> None:
+        """Forget the gain adaptation (after the task or the gains changed)."""
+        self.learning_gain, self._last_error = 1.0, None
 
     def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
         """Execute, then learn from it unless it diverged."""

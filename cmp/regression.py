@@ -105,10 +105,11 @@ class RecursiveRegression:
         self.P = covariance_update(self.P, psi, self.params.lam)
         self.w = weight_update(self.w, psi, self.P, e)
 
-    def update_many(self, psi_seq: np.ndarray, e_seq: np.ndarray) -> None:
-        """K samples with shared errors e_seq (K, D), exactly as K calls of :meth:`update`."""
+    def update_many(self, psi_seq: np.ndarray, e_seq: np.ndarray, gain: float = 1.0) -> None:
+        """K samples with shared errors e_seq (K, D), exactly as K calls of :meth:`update`
+        (with ``gain`` != 1 the summed Eq. (5) increments are scaled by it)."""
         P_seq = covariance_sequence(self.P, psi_seq, self.params.lam)
-        self.w = self.w + accumulate_errors(psi_seq, P_seq, e_seq)
+        self.w = self.w + gain * accumulate_errors(psi_seq, P_seq, e_seq)
         self.P = P_seq[-1].copy()
 
     def fit_target(self, psi: np.ndarray, f_t: np.ndarray) -> None:

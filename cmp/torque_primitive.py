@@ -36,8 +36,13 @@ class TPParams:
     alpha_t: float = 20.0  # [1/s^2]-like learning gain on position error, Eq. (10)
     beta_t: float = 10.0  # [1/s]-like learning gain on velocity error, Eq. (10)
     lead: float = 0.08  # [s], phase lead of the update (departure, see module docstring)
+    adaptive_gain: bool = True  # [-], secant adaptation of the learning gain (departure, see secant_gain)
+    gain_bounds: tuple[float, float] = (0.2, 10.0)  # [-], limits of the adapted learning gain
 
     def __post_init__(self) -> None:
+        lo, hi = self.gain_bounds
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= 1.0 <= hi <= 100.0):
+            raise ParameterError(f"gain_bounds must satisfy 0 < low <= 1 <= high <= 100, got {self.gain_bounds!r}")
         for name in ("alpha_t", "beta_t"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0.0 <= v <= 1e4):
@@ -49,6 +54,36 @@ class TPParams:
 def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
     """Eq. (10) for task errors e = y_d - y (…, 2) and e_d = y_d' - y'; J# (…, n, 2) -> (…, n)."""
     return np.einsum("...ij,...j->...i", J_pinv, alpha_t * e + beta_t * e_d)  # Eq. (10)
+
+
+def secant_gain(
+    gain: float, e_prev: np.ndarray, e: np.ndarray, bounds: tuple[float, float] = (0.2, 10.0), jump: float = 2.0
+) -> float:
+    """Adapt the learning gain from how the last update changed the error (departure).
+
+    The last TP update, made with learning gain ``gain`` after the execution whose errors of
+    Eq. (10) were ``e_prev``, produced the errors ``e`` in the next execution. For a plant that
+    responds linearly to the TP, the gain that would have minimised ||e|| along that update is
+    the secant step g* = gain <e_prev, e_prev - e> / ||e_prev - e||^2. The next gain is the
+    geometric mean of gain and g*, clipped to ``bounds``: it grows while updates undershoot (a
+    heavy arm), shrinks when they overshoot (a light arm, or a high-frequency ripple that
+    starts to grow near convergence). When ||e|| grows by more than ``jump`` the dynamics or
+    the task changed and the update is no guide: the gain restarts at 1, the paper's law.
+    The paper's fixed-gain law is ``TPParams(adaptive_gain=False)``.
+
+    Args:
+        gain: learning gain used for the last update [-].
+        e_prev, e: errors of Eq. (10) of the two executions, same shape (K, n).
+    """
+    de = e - e_prev
+    den = float(np.sum(de * de))
+    if np.sqrt(np.sum(e * e)) > jump * np.sqrt(np.sum(e_prev * e_prev)):
+        return 1.0
+    if not den > 0:
+        return gain  # the update changed nothing measurable: no evidence either way
+    g_star = gain * float(-np.sum(e_prev * de)) / den
+    lo, hi = bounds
+    return float(np.sqrt(gain * min(max(g_star, lo), hi)))
 
 
 class TorquePrimitive:

@@ -157,3 +157,52 @@ def test_paper_learning_gains_are_the_defaults():
     """Sec. 3: alpha_t = 20 and beta_t = 10."""
     p = TPParams()
     assert (p.alpha_t, p.beta_t) == (20.0, 10.0)
+
+
+def test_secant_gain_finds_the_gain_that_cancels_a_linear_response():
+    """If the error shrinks by a factor (1 - c*gain), the secant step is 1/c; the new gain is the geometric mean."""
+    from cmp.torque_primitive import secant_gain
+
+    rng = np.random.default_rng(3)
+    e_prev = rng.normal(size=(50, 3))
+    gain, c = 1.0, 0.25  # the update removed only a quarter of the error: the ideal gain is 4
+    e = e_prev * (1 - c * gain)
+    assert secant_gain(gain, e_prev, e) == pytest.approx(np.sqrt(gain * 4.0))
+
+
+def test_secant_gain_shrinks_after_an_overshoot_and_respects_its_bounds():
+    """An update that overshot (error flipped sign) lowers the gain, never below the lower bound."""
+    from cmp.torque_primitive import secant_gain
+
+    e_prev = np.ones((20, 3))
+    overshoot = secant_gain(2.0, e_prev, -0.8 * e_prev)
+    assert overshoot < 2.0
+    assert secant_gain(1.0, e_prev, 1.5 * e_prev, bounds=(0.2, 10.0)) == pytest.approx(np.sqrt(0.2))
+
+
+def test_secant_gain_restarts_at_one_when_the_error_jumps():
+    """A jump of the error (the dynamics changed) is no guide for the gain: it restarts at 1."""
+    from cmp.torque_primitive import secant_gain
+
+    e_prev = np.ones((20, 3))
+    assert secant_gain(5.0, e_prev, 3.0 * e_prev) == 1.0
+    assert secant_gain(5.0, e_prev, e_prev.copy()) == 5.0
+
+
+def test_fixed_gain_learning_keeps_the_paper_law():
+    """With adaptive_gain=False the learning gain stays 1 through iterations."""
+    from cmp.arm import PlanarArm
+    from cmp.learning import CMPParams, CompliantMovementPrimitive
+    from cmp.periodic_dmp import PeriodicDMP
+    from cmp.trajectory import reach_and_return
+
+    arm = PlanarArm()
+    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
+    dmp = PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 2.0, 0.01))
+    fixed = CompliantMovementPrimitive(dmp, 3, CMPParams(tp=TPParams(adaptive_gain=False)))
+    adaptive = CompliantMovementPrimitive(dmp, 3)
+    for _ in range(4):
+        fixed.iterate(arm, q0)
+        adaptive.iterate(arm, q0)
+    assert fixed.learning_gain == 1.0
+    assert adaptive.learning_gain != 1.0
