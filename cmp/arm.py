@@ -108,6 +108,7 @@ class PlanarArm:
         self.n = self.model.nv
         self.ee = self.model.getFrameId("ee")
         self.tips = [self.model.getFrameId(f"tip{i + 1}") for i in range(self.n)]
+        self._pools: dict[int, pin.ModelPool] = {}
 
     def with_params(self, **changes) -> PlanarArm:
         """A new arm (own model and data) with some parameters changed."""
@@ -162,7 +163,13 @@ class PlanarArm:
             q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(2), err)
         raise ParameterError(f"inverse kinematics did not converge for {y.tolist()}")
 
-    # --- dynamics ---------------------------------------------------------------------------
+    # --- dynamics -------------------------------------------------------------------------
+    def model_pool(self, size: int) -> pin.ModelPool:
+        """A pool of ``size`` model/data pairs for batched ABA (``pinocchio.abaInParallel``)."""
+        if size not in self._pools:
+            self._pools[size] = pin.ModelPool(self.model, size)
+        return self._pools[size]
+
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Joint accelerations by Pinocchio's ABA, shape (n,)."""
         return pin.aba(self.model, self.data, q, v, tau).copy()

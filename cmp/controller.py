@@ -10,7 +10,9 @@ Gains are scalars (isotropic gain matrices), as the paper gives no direction pre
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -37,32 +39,55 @@ class Gains:
         return Gains(self.kp * factor**2, self.kd * factor, self.ki, self.kn * factor)
 
 
+class BatchGains(NamedTuple):
+    """Gains of B controllers at once, each a (B, 1) array (duck-types :class:`Gains`)."""
+
+    kp: np.ndarray
+    kd: np.ndarray
+    ki: np.ndarray
+    kn: np.ndarray
+
+    @classmethod
+    def stack(cls, gains: Sequence[Gains]) -> BatchGains:
+        return cls(*(np.array([getattr(g, f) for g in gains], float)[:, None] for f in ("kp", "kd", "ki", "kn")))
+
+
 def pseudo_inverse(J: np.ndarray) -> np.ndarray:
-    """Right pseudo-inverse J^T (J J^T)^-1 of a full-rank 2 x n Jacobian, by the 2x2 closed form."""
-    a, b, d = J[0] @ J[0], J[0] @ J[1], J[1] @ J[1]
-    det = a * d - b * b
-    if not det > 1e-12:
-        det = 1e-12  # singular: regularise instead of dividing by zero
-    inv = np.array([[d, -b], [-b, a]]) / det
-    return J.T @ inv
+    """Right pseudo-inverse J^T (J J^T)^-1 of full-rank 2 x n Jacobians, by the 2x2 closed form.
+
+    Args:
+        J: shape (..., 2, n). Returns shape (..., n, 2).
+    """
+    J0, J1 = J[..., 0, :], J[..., 1, :]
+    a, b, d = (J0 * J0).sum(-1), (J0 * J1).sum(-1), (J1 * J1).sum(-1)
+    det = np.maximum(a * d - b * b, 1e-12)  # near a singularity: regularise, never divide by 0
+    inv = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+    return np.swapaxes(J, -1, -2) @ inv
 
 
 def null_space_projector(J: np.ndarray, J_pinv: np.ndarray) -> np.ndarray:
-    """N = I - J# J, shape (n, n)."""
-    return np.eye(J.shape[1]) - J_pinv @ J
+    """N = I - J# J, shape (..., n, n)."""
+    return np.eye(J.shape[-1]) - J_pinv @ J
 
 
-def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains) -> np.ndarray:
+def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Matrix-vector product over leading batch axes: (..., i, j) x (..., j) -> (..., i)."""
+    return (M @ x[..., None])[..., 0]
+
+
+def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains | BatchGains) -> np.ndarray:
     """Eq. (8) for task errors e = y_d - y, e_d = y_d' - y', e_dd = y_d'' - y''.
 
     Args:
-        J_pinv: J#, shape (n, 2). N: null-space projector, shape (n, n).
-        v: joint velocities q' [rad/s], shape (n,). tau_f: feed-forward TP torques [N m], (n,).
+        J_pinv: J#, shape (..., n, 2). N: null-space projector, shape (..., n, n).
+        e, e_d, e_dd: task errors, (..., 2). v: joint velocities q' [rad/s], (..., n).
+        tau_f: feed-forward TP torques [N m], (..., n).
+        gains: scalars, or (B, 1) arrays for a batch of B controllers.
 
     Returns:
-        Joint torques [N m], shape (n,).
+        Joint torques [N m], shape (..., n).
     """
     task = gains.kp * e + gains.kd * e_d
-    if gains.ki:
+    if np.any(gains.ki):
         task = task + gains.ki * e_dd
-    return J_pinv @ task - N @ (gains.kn * v) + tau_f  # Eq. (8)
+    return _mv(J_pinv, task) - _mv(N, gains.kn * v) + tau_f  # Eq. (8)

@@ -19,9 +19,9 @@ from cmp.arm import ArmParams, PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
-from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques, relative_rms
+from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques, iterate_batch, relative_rms
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
-from cmp.simulation import Execution, SimParams
+from cmp.simulation import Execution, SimParams, execute_batch
 from cmp.trajectory import reach_and_return
 
 Progress = Callable[[int, int], None]
@@ -128,8 +128,12 @@ def run_reaching(
     bump_mass: float = 1.0,
     detail_target: int = 0,
     progress: Progress | None = None,
+    batched: bool = True,
 ) -> ReachingResult:
     """Learn every target's CMP over ``iterations`` iterations from zero TPs.
+
+    ``batched`` simulates all targets of an iteration in one batch (one ABA call per physics
+    step for all); False runs them one at a time. Both give the same numbers.
 
     From iteration ``bump_at`` on (1-based; None for no change) the arm's rotational inertia is
     multiplied by ``bump_inertia`` and its masses by ``bump_mass``, and learning continues.
@@ -150,31 +154,33 @@ def run_reaching(
     T = len(targets)
     rms, mx = np.full((iterations, T), np.nan), np.full((iterations, T), np.nan)
     diverged: list[list[str | None]] = [[None] * T for _ in range(iterations)]
-    first, pre, last, ideal, weights = [], [], [], [], []
-    tp_vs = np.zeros(T)
-    tp_hist = np.zeros((iterations, 0, arm.n))
+    primitives = [sc.primitive(t, arm.n) for t in targets]
+    tp_hist = np.zeros((iterations,) + primitives[detail_target].feedforward().shape)
     pre_iter = (bump_at - 1) if bump_at and bump_at <= iterations else iterations
-    for j, target in enumerate(targets):
-        cmp_ = sc.primitive(target, arm.n)
-        if j == detail_target:
-            tp_hist = np.zeros((iterations,) + cmp_.feedforward().shape)
-        for i in range(iterations):
-            robot = bumped if bump_at and i + 1 >= bump_at else arm
-            if j == detail_target:
-                tp_hist[i] = cmp_.feedforward()
-            ex = cmp_.iterate(robot, q0)
+    first: list[Execution] = []
+    pre: list[Execution] = []
+    ideal: list[np.ndarray] = []
+    weights: list[np.ndarray] = []
+    tp_vs = np.zeros(T)
+    for i in range(iterations):
+        robot = bumped if bump_at and i + 1 >= bump_at else arm
+        tp_hist[i] = primitives[detail_target].feedforward()
+        if batched:
+            executions = iterate_batch(primitives, robot, q0)
+        else:
+            executions = [c.iterate(robot, q0) for c in primitives]
+        for j, ex in enumerate(executions):
             rms[i, j], mx[i, j], diverged[i][j] = ex.rms_error, ex.max_error, ex.diverged
-            if i == 0:
-                first.append(ex)
-            if i + 1 == pre_iter:
-                pre.append(ex)
-                tau_id = ideal_torques(robot, ex)
-                ideal.append(tau_id)
-                tp_vs[j] = relative_rms(ex.tau_f, tau_id)
-                weights.append(cmp_.tp.w.copy())
-            if progress:
-                progress(j * iterations + i + 1, T * iterations)
-        last.append(ex)
+        if i == 0:
+            first = executions
+        if i + 1 == pre_iter:
+            pre = executions
+            ideal = [ideal_torques(robot, ex) for ex in executions]
+            tp_vs = np.array([relative_rms(ex.tau_f, tau) for ex, tau in zip(executions, ideal)])
+            weights = [c.tp.w.copy() for c in primitives]
+        if progress:
+            progress((i + 1) * T, iterations * T)
+    last = executions
     return ReachingResult(
         targets,
         rms,
@@ -230,31 +236,47 @@ def tune_high_gain(
     base: Gains,
     sim: SimParams = HIGH_GAIN_SIM,
     max_factor: float = 300.0,
+    points: int = 16,
+    rounds: int = 2,
 ) -> tuple[Gains, CompliantMovementPrimitive]:
     """The softest pure-feedback gains base.scaled(s) (bandwidth x s) whose free-space RMS error is <= rms_goal.
 
-    Stiffer is not always more accurate: past some s the discrete loop goes unstable. So s grows
-    geometrically from 1 until an execution is accurate enough, then bisection between the last
-    two factors finds the softest one; a diverged execution counts as not accurate enough.
+    Stiffer is not always more accurate: past some s the discrete loop goes unstable. So the
+    search scans s upwards on a geometric grid over [1, max_factor] and keeps the first factor
+    that is accurate enough, then refines between it and the grid point below, ``rounds``
+    times; a diverged execution counts as not accurate enough. Every grid is one batch.
     Returns the gains and a TP-less primitive on the baseline's control step (to execute them).
     """
     baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
+    ref, zeros = baseline.reference, np.zeros((baseline.reference.n_samples, arm.n))
 
-    def good(s: float) -> bool:
-        ex = baseline.execute(arm, q0, gains=base.scaled(s), use_tp=False)
-        return ex.diverged is None and ex.rms_error <= rms_goal
+    def first_good(factors: np.ndarray) -> int | None:
+        runs = execute_batch(
+            arm,
+            q0,
+            [ref] * len(factors),
+            np.stack([zeros] * len(factors)),
+            [base.scaled(float(f)) for f in factors],
+            sim,
+        )
+        good = [ex.diverged is None and ex.rms_error <= rms_goal for ex in runs]
+        return good.index(True) if True in good else None
 
-    lo = hi = 1.0
-    while not good(hi):
-        lo, hi = hi, hi * 1.5
-        if hi > max_factor:
-            raise ParameterError(
-                f"high-gain feedback cannot reach {rms_goal * 1e3:.2f} mm RMS with gains up to x{max_factor:g}"
-            )
-    for _ in range(10 if hi > lo else 0):
-        mid = np.sqrt(lo * hi)
-        lo, hi = (lo, mid) if good(mid) else (mid, hi)
-    return base.scaled(float(hi)), baseline
+    factors = np.geomspace(1.0, max_factor, points)
+    i = first_good(factors)
+    if i is None:
+        raise ParameterError(
+            f"high-gain feedback cannot reach {rms_goal * 1e3:.2f} mm RMS with gains up to x{max_factor:g}"
+        )
+    for _ in range(rounds if i > 0 else 0):
+        lo, hi = factors[i - 1], factors[i]
+        factors = np.geomspace(lo, hi, points + 1)[1:]  # hi itself is known to be good
+        i = first_good(factors)
+        assert i is not None
+        if i == 0:
+            factors = np.concatenate([[lo], factors])
+            i = 1
+    return base.scaled(float(factors[i])), baseline
 
 
 def run_wall(

@@ -12,6 +12,7 @@ along a whole execution is one matrix product.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +21,7 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, SimParams, execute
+from cmp.simulation import Execution, SimParams, execute, execute_batch
 from cmp.torque_primitive import TorquePrimitive, TPParams, secant_gain
 
 
@@ -87,6 +88,30 @@ class CompliantMovementPrimitive:
         if ex.diverged is None:
             self.learn(ex)
         return ex
+
+
+def iterate_batch(
+    primitives: Sequence[CompliantMovementPrimitive],
+    arm: PlanarArm,
+    q0: np.ndarray,
+    walls: Sequence[Wall | None] | None = None,
+) -> list[Execution]:
+    """Execute several CMPs (same period, step and learning gains) in one batch, then let each learn.
+
+    The same numbers as calling :meth:`CompliantMovementPrimitive.iterate` on each in turn.
+    """
+    if not primitives:
+        return []
+    p0 = primitives[0].params
+    tau_f = np.stack([c.feedforward() for c in primitives])
+    gains = [c.params.gains for c in primitives]
+    executions = execute_batch(
+        arm, q0, [c.reference for c in primitives], tau_f, gains, p0.sim, walls, (p0.tp.alpha_t, p0.tp.beta_t)
+    )
+    for c, ex in zip(primitives, executions):
+        if ex.diverged is None:
+            c.learn(ex)
+    return executions
 
 
 def ideal_torques(arm: PlanarArm, execution: Execution) -> np.ndarray:

@@ -9,6 +9,7 @@ paper's 0.01 s control step remove both.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,10 +17,12 @@ import pinocchio as pin
 
 from cmp.arm import PlanarArm
 from cmp.contact import Wall
-from cmp.controller import Gains, control_law, null_space_projector, pseudo_inverse
+from cmp.controller import BatchGains, Gains, control_law, null_space_projector, pseudo_inverse
 from cmp.errors import ParameterError
 from cmp.torque_primitive import learning_error
 from cmp.trajectory import Trajectory
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 @dataclass(frozen=True)
@@ -127,67 +130,127 @@ def execute(
         wall: optional wall.
         learning_gains: (alpha_t, beta_t) for the errors of Eq. (10) recorded on the way.
     """
+    tau_f = np.asarray(tau_f, float)
+    if tau_f.shape != (reference.n_samples, arm.n):
+        raise ParameterError(f"tau_f must have shape {(reference.n_samples, arm.n)}, got {tau_f.shape}")
+    return execute_batch(arm, q0, [reference], tau_f[None], [gains], sim, [wall], learning_gains)[0]
+
+
+def execute_batch(
+    arm: PlanarArm,
+    q0: np.ndarray,
+    references: Sequence[Trajectory],
+    tau_f: np.ndarray,
+    gains: Sequence[Gains],
+    sim: SimParams | None = None,
+    walls: Sequence[Wall | None] | None = None,
+    learning_gains: tuple[float, float] = (20.0, 10.0),
+) -> list[Execution]:
+    """B executions of the same arm in lockstep, each with its own reference, TP and gains.
+
+    The physics of all B arms advances by one ``pinocchio.abaInParallel`` call per substep;
+    kinematics, Eq. (8) and Eq. (10) are vectorised over the batch. Each execution's numbers
+    are the same as when it runs alone (``execute`` is this function with B = 1).
+
+    Args:
+        references: B trajectories with the same number of samples K.
+        tau_f: feed-forward torques [N m], shape (B, K, n).
+        gains: B gain sets. walls: B optional walls (None: no walls at all).
+    """
     sim = sim or SimParams()
-    if abs(reference.dt - sim.dt) > 1e-12:
-        raise ParameterError(f"reference step {reference.dt} s differs from control step {sim.dt} s")
-    K, n, h = reference.n_samples, arm.n, sim.h
-    if tau_f.shape != (K, n):
-        raise ParameterError(f"tau_f must have shape {(K, n)}, got {tau_f.shape}")
+    B, n, h = len(references), arm.n, sim.h
+    K = references[0].n_samples
+    for r in references:
+        if abs(r.dt - sim.dt) > 1e-12 or r.n_samples != K:
+            raise ParameterError(f"every reference needs step {sim.dt} s and {K} samples")
+    if tau_f.shape != (B, K, n) or len(gains) != B:
+        raise ParameterError(f"tau_f must have shape {(B, K, n)} and gains {B} entries")
+    walls = list(walls) if walls is not None else [None] * B
+    g = BatchGains.stack(gains)
     alpha_t, beta_t = learning_gains
-    rec = {k: np.zeros((K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
-    rec.update({k: np.zeros((K, 2)) for k in ("y", "yd", "force")})
-    q, v, a = np.array(q0, float), np.zeros(n), np.zeros(n)
-    total_impulse, diverged, k_end = 0.0, None, K
-    y_dd = np.zeros(2)
+    y_ref = np.stack([r.y for r in references])
+    yd_ref = np.stack([r.yd for r in references])
+    ydd_ref = np.stack([r.ydd for r in references])
+    rec = {k: np.zeros((B, K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
+    rec.update({k: np.zeros((B, K, 2)) for k in ("y", "yd", "force")})
+    q0 = np.asarray(q0, float)
+    q, v, a = np.tile(q0[:, None], (1, B)), np.zeros((n, B)), np.zeros((n, B))  # (n, B): Pinocchio's batch layout
+    J, y, y_dd = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2))
+    model, data, pool = arm.model, arm.data, arm.model_pool(B)
+    alive, k_end = np.ones(B, bool), np.full(B, K)
+    reasons: list[str | None] = [None] * B
+    impulse = np.zeros(B)
+    with_ki, with_walls = bool(np.any(g.ki)), any(w is not None for w in walls)
     for k in range(K):
-        y, yd, J = arm.task_state(q, v)
+        for b in range(B):
+            J[b] = pin.computeFrameJacobian(model, data, q[:, b], arm.ee, _LWA)[:2]
+            y[b] = pin.updateFramePlacement(model, data, arm.ee).translation[:2]
+        vb = v.T
+        yd = (J @ vb[..., None])[..., 0]
         Jp = pseudo_inverse(J)
-        e, e_d = reference.y[k] - y, reference.yd[k] - yd
-        if gains.ki:
-            y_dd = arm.task_acceleration(q, v, a)  # measured, from the last ABA step
-        tau = control_law(Jp, null_space_projector(J, Jp), e, e_d, reference.ydd[k] - y_dd, v, tau_f[k], gains)
-        rec["y"][k], rec["yd"][k], rec["q"][k], rec["v"][k], rec["tau"][k] = y, yd, q, v, tau
-        rec["e_learn"][k] = Jp @ (alpha_t * e + beta_t * e_d)  # Eq. (10), = learning_error(...)
-        force_sum = np.zeros(2)
+        e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
+        if with_ki:  # measured task acceleration J a + J' v of the last ABA step
+            y_dd = np.array([arm.task_acceleration(q[:, b], v[:, b], a[:, b]) for b in range(B)])
+        tau = control_law(Jp, null_space_projector(J, Jp), e, e_d, ydd_ref[:, k] - y_dd, vb, tau_f[:, k], g)
+        tau[~alive] = 0.0
+        rec["y"][:, k], rec["yd"][:, k], rec["q"][:, k], rec["v"][:, k], rec["tau"][:, k] = y, yd, q.T, vb, tau
+        rec["e_learn"][:, k] = (Jp @ (alpha_t * e + beta_t * e_d)[..., None])[..., 0]  # Eq. (10)
+        tau_cols = np.ascontiguousarray(tau.T)
         for sub in range(sim.substeps):
-            tau_total = tau
-            if wall is not None:
-                tau_c, F = _contact(arm, wall, q, v)
-                tau_total = tau + tau_c
-                force_sum += F
-                total_impulse += float(np.hypot(*F)) * h
-            a = pin.aba(arm.model, arm.data, q, v, tau_total)
+            total = tau_cols
+            if with_walls:
+                total = tau_cols.copy()
+                for b, wall in enumerate(walls):
+                    if wall is not None and alive[b]:
+                        tau_c, F = _contact(arm, wall, q[:, b], v[:, b])
+                        total[:, b] += tau_c
+                        rec["force"][b, k] += F / sim.substeps
+                        impulse[b] += float(np.hypot(*F)) * h
+            pin.abaInParallel(1, pool, q, v, total, a)
             if sub == 0:
-                rec["a"][k] = a
-            v = v + a * h
-            q = q + v * h
-        rec["force"][k] = force_sum / sim.substeps
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(tau))):
-            diverged = f"non-finite state at t = {k * sim.dt:.2f} s"
-        elif np.abs(v).max() > sim.max_joint_speed:
-            diverged = f"joint speed {np.abs(v).max():.3g} rad/s > {sim.max_joint_speed:g} at t = {k * sim.dt:.2f} s"
-        elif np.abs(tau).max() > sim.max_torque:
-            diverged = f"torque {np.abs(tau).max():.3g} N m > {sim.max_torque:g} at t = {k * sim.dt:.2f} s"
-        if diverged:
-            k_end = k + 1
+                rec["a"][:, k] = a.T
+            v += a * h
+            q += v * h
+        for b in np.flatnonzero(alive):
+            reason = _divergence(v[:, b], tau[b], sim)
+            if reason:
+                reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
+                q[:, b], v[:, b] = q0, 0.0  # park it: finite, no longer recorded
+        if not alive.any():
             break
-    s = slice(0, k_end)
-    return Execution(
-        t=reference.t[s].copy(),
-        y_d=reference.y[s].copy(),
-        y=rec["y"][s],
-        yd_d=reference.yd[s].copy(),
-        yd=rec["yd"][s],
-        q=rec["q"][s],
-        v=rec["v"][s],
-        a=rec["a"][s],
-        tau=rec["tau"][s],
-        tau_f=np.array(tau_f[s]),
-        e_learn=rec["e_learn"][s],
-        force=rec["force"][s],
-        impulse=total_impulse,
-        diverged=diverged,
-    )
+    out = []
+    for b, r in enumerate(references):
+        s = slice(0, int(k_end[b]))
+        out.append(
+            Execution(
+                t=r.t[s].copy(),
+                y_d=r.y[s].copy(),
+                y=rec["y"][b, s],
+                yd_d=r.yd[s].copy(),
+                yd=rec["yd"][b, s],
+                q=rec["q"][b, s],
+                v=rec["v"][b, s],
+                a=rec["a"][b, s],
+                tau=rec["tau"][b, s],
+                tau_f=np.array(tau_f[b, s]),
+                e_learn=rec["e_learn"][b, s],
+                force=rec["force"][b, s],
+                impulse=float(impulse[b]),
+                diverged=reasons[b],
+            )
+        )
+    return out
 
 
-__all__ = ["Execution", "SimParams", "execute", "learning_error"]
+def _divergence(v: np.ndarray, tau: np.ndarray, sim: SimParams) -> str | None:
+    """Why a state counts as diverged, or None."""
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(tau))):
+        return "non-finite state"
+    if np.abs(v).max() > sim.max_joint_speed:
+        return f"joint speed {np.abs(v).max():.3g} rad/s > {sim.max_joint_speed:g}"
+    if np.abs(tau).max() > sim.max_torque:
+        return f"torque {np.abs(tau).max():.3g} N m > {sim.max_torque:g}"
+    return None
+
+
+__all__ = ["Execution", "SimParams", "execute", "execute_batch", "learning_error"]

@@ -92,7 +92,9 @@ def test_run_reaching_returns_the_documented_shapes(reaching):
     assert r.bump_at == BUMP_AT and r.detail_target == 0
     assert r.mean_rms.shape == (ITERATIONS,)
     assert np.all(r.max_error >= r.rms_error)
-    assert calls[-1] == (N_TARGETS * ITERATIONS, N_TARGETS * ITERATIONS) and len(calls) == N_TARGETS * ITERATIONS
+    total = N_TARGETS * ITERATIONS
+    assert calls[-1] == (total, total) and all(t == total for _, t in calls)
+    assert [d for d, _ in calls] == sorted({d for d, _ in calls})  # strictly increasing progress
 
 
 def test_run_reaching_records_the_executions_it_reports(reaching):
@@ -196,3 +198,12 @@ def test_run_wall_rejects_misshapen_tp_weights():
     """Loaded TP weights of the wrong shape raise the library's ParameterError, not a bare numpy error."""
     with pytest.raises(ParameterError):
         run_wall(ReachingScenario(), tp_weights=np.zeros((7, 3)))
+
+
+def test_batched_and_one_at_a_time_reaching_give_the_same_numbers():
+    """run_reaching(batched=True) and (batched=False) agree on every error and TP."""
+    sc = ReachingScenario(n_targets=3)
+    a = run_reaching(sc, 4, 3, batched=True)
+    b = run_reaching(sc, 4, 3, batched=False)
+    np.testing.assert_allclose(a.rms_error, b.rms_error, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(a.tp_history, b.tp_history, rtol=0, atol=1e-10)

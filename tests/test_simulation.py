@@ -216,3 +216,40 @@ def test_physics_step_is_control_step_over_substeps():
     """h = dt / substeps (Sec. 3: a 0.01 s control step)."""
     assert SimParams(dt=0.01, substeps=10).h == pytest.approx(1e-3)
     assert SimParams().dt == 0.01
+
+
+def test_a_batch_gives_each_execution_the_numbers_it_has_alone():
+    """execute_batch of B different references, TPs, gains and walls equals B separate executions."""
+    from cmp.contact import Wall
+    from cmp.simulation import execute_batch
+
+    arm = PlanarArm()
+    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
+    refs = [reach_and_return([1.0, 1.5], goal, 1.0, 0.01) for goal in ([1.6, 1.5], [1.0, 2.0], [0.6, 1.2])]
+    rng = np.random.default_rng(0)
+    tau_f = rng.normal(scale=2.0, size=(3, refs[0].n_samples, 3))
+    gains = [Gains(kp=100, kd=20), Gains(kp=150, kd=25, kn=1.0), Gains(kp=80, kd=15)]
+    walls = [None, Wall(point=(1.0, 1.8), normal=(0.0, -1.0)), None]
+    batch = execute_batch(arm, q0, refs, tau_f, gains, SimParams(), walls)
+    for b in range(3):
+        alone = execute(arm, q0, refs[b], tau_f[b], gains[b], SimParams(), walls[b])
+        for name in ("y", "q", "v", "a", "tau", "e_learn", "force"):
+            np.testing.assert_allclose(getattr(batch[b], name), getattr(alone, name), rtol=0, atol=1e-12)
+        assert batch[b].impulse == pytest.approx(alone.impulse, rel=1e-12, abs=1e-12)
+    assert batch[1].impulse > 0 and batch[0].impulse == 0
+
+
+def test_a_diverging_member_does_not_disturb_the_rest_of_its_batch():
+    """One absurd controller in a batch diverges alone; its neighbours run as they would alone."""
+    from cmp.simulation import execute_batch
+
+    arm = PlanarArm()
+    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
+    ref = reach_and_return([1.0, 1.5], [1.5, 1.5], 1.0, 0.01)
+    zeros = np.zeros((2, ref.n_samples, 3))
+    sim = SimParams(substeps=1)
+    good, bad = execute_batch(arm, q0, [ref, ref], zeros, [Gains(), Gains(kp=1e7, kd=1e5)], sim)
+    assert bad.diverged is not None and len(bad.t) < ref.n_samples
+    alone = execute(arm, q0, ref, zeros[0], Gains(), sim)
+    assert good.diverged is None
+    np.testing.assert_allclose(good.y, alone.y, rtol=0, atol=1e-12)
