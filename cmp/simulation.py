@@ -211,7 +211,7 @@ def execute_batch(
                 rec["a"][:, k] = a.T
             v += a * h
             q += v * h
-        for b in np.flatnonzero(alive):
+        for b in map(int, np.flatnonzero(alive)):
             reason = _divergence(v[:, b], tau[b], sim)
             if reason:
                 reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
