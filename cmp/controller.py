@@ -60,9 +60,11 @@ def pseudo_inverse(J: np.ndarray) -> np.ndarray:
     """
     J0, J1 = J[..., 0, :], J[..., 1, :]
     a, b, d = (J0 * J0).sum(-1), (J0 * J1).sum(-1), (J1 * J1).sum(-1)
-    det = np.maximum(a * d - b * b, 1e-12)  # near a singularity: regularise, never divide by 0
-    inv = np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
-    return np.swapaxes(J, -1, -2) @ inv
+    det = np.maximum(a * d - b * b, 1e-12)[..., None]  # near a singularity: regularise, never divide by 0
+    out = np.empty(J.shape[:-2] + (J.shape[-1], 2))
+    out[..., 0] = (d[..., None] * J0 - b[..., None] * J1) / det  # J^T (J J^T)^-1, column by column
+    out[..., 1] = (a[..., None] * J1 - b[..., None] * J0) / det
+    return out
 
 
 def null_space_projector(J: np.ndarray, J_pinv: np.ndarray) -> np.ndarray:

@@ -174,7 +174,12 @@ def execute_batch(
     rec = {k: np.zeros((B, K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
     rec.update({k: np.zeros((B, K, 2)) for k in ("y", "yd", "force")})
     q0 = np.asarray(q0, float)
-    q, v, a = np.tile(q0[:, None], (1, B)), np.zeros((n, B)), np.zeros((n, B))  # (n, B): Pinocchio's batch layout
+    # (n, B) in column-major order: Pinocchio's batch layout, and every column contiguous
+    q = np.asfortranarray(np.tile(q0[:, None], (1, B)))
+    v, a, dv = (np.zeros((n, B), order="F") for _ in range(3))
+    y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
+    tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
+    v_max, tau_max = sim.max_joint_speed, sim.max_torque
     J, y, y_dd = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2))
     model, data, pool = arm.model, arm.data, arm.model_pool(B)
     alive, k_end = np.ones(B, bool), np.full(B, K)
@@ -193,29 +198,32 @@ def execute_batch(
             y_dd = np.array([arm.task_acceleration(q[:, b], v[:, b], a[:, b]) for b in range(B)])
         tau = control_law(Jp, null_space_projector(J, Jp), e, e_d, ydd_ref[:, k] - y_dd, vb, tau_f[:, k], g)
         tau[~alive] = 0.0
-        rec["y"][:, k], rec["yd"][:, k], rec["q"][:, k], rec["v"][:, k], rec["tau"][:, k] = y, yd, q.T, vb, tau
-        rec["e_learn"][:, k] = (Jp @ (alpha_t * e + beta_t * e_d)[..., None])[..., 0]  # Eq. (10)
-        tau_cols = np.ascontiguousarray(tau.T)
+        y_rec[:, k], yd_rec[:, k], q_rec[:, k], v_rec[:, k], tau_rec[:, k] = y, yd, q.T, vb, tau
+        e_rec[:, k] = (Jp @ (alpha_t * e + beta_t * e_d)[..., None])[..., 0]  # Eq. (10)
+        tau_cols = np.asfortranarray(tau.T)
         for sub in range(sim.substeps):
             total = tau_cols
             if with_walls:
-                total = tau_cols.copy()
+                total = tau_cols.copy(order="F")
                 for b, wall in enumerate(walls):
                     if wall is not None and alive[b]:
                         tau_c, F = _contact(arm, wall, q[:, b], v[:, b])
                         total[:, b] += tau_c
-                        rec["force"][b, k] += F / sim.substeps
+                        f_rec[b, k] += F / sim.substeps
                         impulse[b] += float(np.hypot(*F)) * h
             pin.abaInParallel(1, pool, q, v, total, a)
             if sub == 0:
-                rec["a"][:, k] = a.T
-            v += a * h
-            q += v * h
-        for b in map(int, np.flatnonzero(alive)):
-            reason = _divergence(v[:, b], tau[b], sim)
-            if reason:
-                reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
-                q[:, b], v[:, b] = q0, 0.0  # park it: finite, no longer recorded
+                a_rec[:, k] = a.T
+            np.multiply(a, h, out=dv)  # semi-implicit Euler, in place
+            v += dv
+            np.multiply(v, h, out=dv)
+            q += dv
+        # NaN fails every comparison, so non-finite states are caught here too
+        ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
+        for b in map(int, np.flatnonzero(alive & ~ok)):
+            reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
+            reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
+            q[:, b], v[:, b] = q0, 0.0  # park it: finite, no longer recorded
         if not alive.any():
             break
     out = []
