@@ -1,0 +1,126 @@
+"""The FastAPI application: ``create_app(settings)``, its lifespan and its error handling.
+
+The lifespan starts the engine thread and the viser viewer and stops both (threads joined,
+ports released). Invalid input is a 422 with a ``message`` that says what is wrong, whether
+pydantic or the library found it.
+"""
+
+from __future__ import annotations
+
+import sys
+from concurrent.futures import TimeoutError as FutureTimeout
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.engine import Engine, EngineStopped
+from app.routes import router
+from app.settings import Settings
+from cmp.errors import CMPError
+
+STATIC = Path(__file__).resolve().parent.parent / "static"
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for e in exc.errors():
+        loc = ".".join(str(x) for x in e.get("loc", ()) if x != "body")
+        parts.append(f"{loc or 'body'}: {e.get('msg')}")
+    return "; ".join(parts)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The lab's app; tests pass fast settings (no real-time pacing, viewer off or on port 0)."""
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        # The engine thread runs long pure-Python loops; a shorter GIL switch interval (default
+        # 5 ms) lets request threads in sooner, which keeps REST latency low while learning.
+        previous_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(previous_interval, settings.switch_interval))
+        engine = Engine(settings)
+        engine.start()
+        viewer = None
+        app.state.engine, app.state.viewer = engine, None
+        try:
+            if settings.viewer:
+                from app.viewer import Viewer
+
+                viewer = Viewer(engine, settings)
+                viewer.start()
+                app.state.viewer = viewer
+            if settings.announce:
+                announce(settings, viewer.port if viewer else None)
+            yield
+        finally:
+            if viewer is not None:
+                viewer.stop()
+            engine.stop()
+            sys.setswitchinterval(previous_interval)
+
+    app = FastAPI(
+        title="CMP Lab",
+        version="0.1.0",
+        lifespan=lifespan,
+        description="Compliant Movement Primitives: a learning arm you can steer. SI units throughout.",
+    )
+    app.state.settings = settings
+    app.include_router(router)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_body(request: Request, exc: RequestValidationError):
+        return JSONResponse(
+            status_code=422, content={"message": _validation_message(exc), "detail": jsonable_errors(exc)}
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        return JSONResponse(
+            status_code=exc.status_code,
+            content={"message": str(exc.detail), "detail": exc.detail},
+            headers=getattr(exc, "headers", None),
+        )
+
+    @app.exception_handler(CMPError)
+    @app.exception_handler(ValueError)
+    async def invalid_value(request: Request, exc: Exception):
+        return JSONResponse(status_code=422, content={"message": str(exc), "detail": str(exc)})
+
+    @app.exception_handler(EngineStopped)
+    async def stopped(request: Request, exc: Exception):
+        return JSONResponse(status_code=503, content={"message": str(exc), "detail": str(exc)})
+
+    @app.exception_handler(FutureTimeout)
+    async def timeout(request: Request, exc: Exception):
+        msg = f"the engine did not answer within {settings.command_timeout} s"
+        return JSONResponse(status_code=504, content={"message": msg, "detail": msg})
+
+    @app.get("/api/info", tags=["lab"])
+    async def info(request: Request) -> dict:
+        """Where the viewer is (port, or null when it is off) and the API docs."""
+        viewer = request.app.state.viewer
+        return {"viewer_port": viewer.port if viewer else None, "docs": "/docs", "openapi": "/openapi.json"}
+
+    @app.get("/", include_in_schema=False)
+    async def landing():
+        return FileResponse(STATIC / "index.html")
+
+    return app
+
+
+def announce(settings: Settings, viewer_port: int | None) -> None:
+    host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
+    lines = [f"  CMP Lab        http://{host}:{settings.port}/"]
+    if viewer_port is not None:
+        lines.append(f"  viewer only    http://{host}:{viewer_port}/")
+    lines += [f"  REST API docs  http://{host}:{settings.port}/docs", "  Ctrl-C to stop."]
+    print("\n" + "\n".join(lines) + "\n", flush=True)
+
+
+def jsonable_errors(exc: RequestValidationError) -> list[dict]:
+    return [{"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")} for e in exc.errors()]

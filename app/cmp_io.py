@@ -1,0 +1,111 @@
+"""A CMP as plain JSON-able data and back (``GET``/``PUT /api/cmp``).
+
+Loading goes through the library's own constructors, so every check the library makes
+(shapes, finiteness, parameter ranges) applies to a CMP that comes in over HTTP.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cmp.controller import Gains
+from cmp.kernels import VonMisesBasis
+from cmp.learning import CompliantMovementPrimitive
+from cmp.periodic_dmp import DMPParams, PeriodicDMP
+from cmp.regression import RegressionParams
+from cmp.torque_primitive import TPParams
+
+
+def _basis(b: VonMisesBasis) -> dict:
+    return {"n_kernels": b.n, "h": b.width}
+
+
+def _regression(r: RegressionParams) -> dict:
+    return {"lam": r.lam, "P0": r.P0, "w0": r.w0}
+
+
+def _basis_from(n: int, h: float) -> VonMisesBasis:
+    """The basis of n kernels of width h (None when h is the default width, so bases compare equal)."""
+    return VonMisesBasis(n, None if abs(h - VonMisesBasis(n).width) < 1e-12 else h)
+
+
+def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
+    """Everything that defines one target's CMP; arrays as nested lists."""
+    d, tp = c.dmp, c.tp
+    return {
+        "target": target,
+        "dmp": {
+            "omega": d.omega,
+            "g": d.g.tolist(),
+            "w": d.w.tolist(),
+            "y0": d.y0.tolist(),
+            "z0": d.z0.tolist(),
+            "params": {
+                "alpha_z": d.params.alpha_z,
+                "beta_z": d.params.beta_z,
+                "passes": d.params.passes,
+                **_basis(d.params.basis),
+                **_regression(d.params.regression),
+            },
+        },
+        "tp": {
+            "w": tp.w.tolist(),
+            "P": tp.P.tolist(),
+            "params": {
+                "alpha_t": tp.params.alpha_t,
+                "beta_t": tp.params.beta_t,
+                "lead": tp.params.lead,
+                **_basis(tp.params.basis),
+                **_regression(tp.params.regression),
+            },
+        },
+        "gains": {"kp": c.params.gains.kp, "kd": c.params.gains.kd, "ki": c.params.gains.ki, "kn": c.params.gains.kn},
+        "sim": {"dt": c.params.sim.dt, "substeps": c.params.sim.substeps},
+    }
+
+
+@dataclass(frozen=True)
+class LoadedCMP:
+    """Validated library objects built from JSON, ready to hand to the engine."""
+
+    dmp: PeriodicDMP
+    tp_params: TPParams
+    tp_w: np.ndarray
+    tp_P: np.ndarray
+    gains: Gains
+
+
+def build_cmp(data: dict[str, Any]) -> LoadedCMP:
+    """Library objects from :func:`export_cmp`'s format; raises ParameterError on bad input."""
+    dm, tp = data["dmp"], data["tp"]
+    dp = dm["params"]
+    dmp_params = DMPParams(
+        alpha_z=dp["alpha_z"],
+        beta_z=dp["beta_z"],
+        passes=dp["passes"],
+        basis=_basis_from(dp["n_kernels"], dp["h"]),
+        regression=RegressionParams(dp["lam"], dp["P0"], dp["w0"]),
+    )
+    dmp = PeriodicDMP(
+        dm["omega"],
+        np.array(dm["g"], float),
+        np.array(dm["w"], float),
+        np.array(dm["y0"], float),
+        np.array(dm["z0"], float),
+        dmp_params,
+    )
+    tpp = tp["params"]
+    tp_params = TPParams(
+        basis=_basis_from(tpp["n_kernels"], tpp["h"]),
+        regression=RegressionParams(tpp["lam"], tpp["P0"], tpp["w0"]),
+        alpha_t=tpp["alpha_t"],
+        beta_t=tpp["beta_t"],
+        lead=tpp["lead"],
+    )
+    g = data["gains"]
+    return LoadedCMP(
+        dmp, tp_params, np.array(tp["w"], float), np.array(tp["P"], float), Gains(g["kp"], g["kd"], g["ki"], g["kn"])
+    )

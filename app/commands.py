@@ -1,0 +1,125 @@
+"""Frozen commands: the only way routes and viewer callbacks change the lab.
+
+Every command carries a ``reply`` future. The engine thread applies commands in the order they
+were queued, between two executions, and resolves the future with a result (or with the
+exception that made the command invalid, which routes turn into a 422).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future
+from dataclasses import dataclass, field
+from typing import Any
+
+Items = tuple[tuple[str, Any], ...]
+
+
+def freeze(mapping: dict[str, Any] | None) -> Items:
+    """A partial update as a sorted tuple of (name, value) pairs, None and empty alike."""
+    return tuple(sorted((mapping or {}).items()))
+
+
+@dataclass(frozen=True)
+class Command:
+    """Base class; ``reply`` is resolved by the engine once the command is applied."""
+
+    reply: Future = field(default_factory=Future, compare=False, repr=False, kw_only=True)
+
+
+@dataclass(frozen=True)
+class Start(Command):
+    """Learn continuously (clears an error status)."""
+
+
+@dataclass(frozen=True)
+class Pause(Command):
+    """Stop after the current execution."""
+
+
+@dataclass(frozen=True)
+class Step(Command):
+    """Run exactly one iteration (every target once), then pause; replies when it is done."""
+
+
+@dataclass(frozen=True)
+class Reset(Command):
+    """``scope="tp"``: zero the torque primitives and the history; ``"all"``: back to the preset."""
+
+    scope: str = "all"
+
+
+@dataclass(frozen=True)
+class Configure(Command):
+    """Partial updates of gains, robot, wall, pace and speed (names as in the REST state)."""
+
+    gains: Items = ()
+    robot: Items = ()
+    wall: Items = ()
+    pace: str | None = None
+    speed: float | None = None
+
+
+@dataclass(frozen=True)
+class BumpInertia(Command):
+    """Multiply the arm's rotational inertia by ``factor`` (the paper's x5 at iteration 26)."""
+
+    factor: float = 5.0
+
+
+@dataclass(frozen=True)
+class SetTargets(Command):
+    """Replace the targets (None keeps them) and choose the active one (None keeps it)."""
+
+    targets: tuple[tuple[float, float], ...] | None = None
+    active_target: int | None = None
+
+
+@dataclass(frozen=True)
+class MoveTarget(Command):
+    """Move one target (a dragged gizmo); its DMP is relearned, its TP kept."""
+
+    index: int
+    position: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class LearnDemonstration(Command):
+    """Learn the active target's DMP from a demonstrated path; replies with the fit error [m]."""
+
+    dt: float
+    positions: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class ExportCMP(Command):
+    """Reply with the CMP of one target (None: the active one) as plain JSON-able data."""
+
+    target: int | None = None
+
+
+@dataclass(frozen=True)
+class LoadCMP(Command):
+    """Load a CMP into one target (None: the active one); ``loaded`` is an :class:`app.cmp_io.LoadedCMP`
+    of validated library objects, handed over by the route, which keeps no reference."""
+
+    target: int | None
+    loaded: Any
+
+
+@dataclass(frozen=True)
+class PrepareWallExperiment(Command):
+    """Reply with an :class:`app.wall_experiment.WallSetup` (copies) for one target (None: active)."""
+
+    target: int | None = None
+
+
+@dataclass(frozen=True)
+class ApplyPreset(Command):
+    """Load a named preset (see :mod:`app.presets`) and reset learning."""
+
+    name: str
+
+
+@dataclass(frozen=True)
+class Shutdown(Command):
+    """Stop the engine thread."""

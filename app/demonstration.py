@@ -1,0 +1,75 @@
+"""Turning a demonstrated path into one period a periodic DMP can learn.
+
+A dragged or scripted path rarely ends where it started. It is closed into one period by a
+minimum-jerk return to its start (duration proportional to the gap, at the path's mean speed),
+resampled at the control step, and smoothed by a short circular moving average so that the
+central differences of :meth:`cmp.trajectory.Trajectory.from_periodic_positions` stay sane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cmp.errors import ParameterError
+from cmp.trajectory import Trajectory, minimum_jerk
+
+MIN_PERIOD = 0.4  # [s]
+MAX_PERIOD = 30.0  # [s]
+
+
+def close_path(dt: float, positions: np.ndarray) -> tuple[np.ndarray, float]:
+    """Append a return to the start; returns the closed path's samples (M', 2) at step dt."""
+    y = np.asarray(positions, float)
+    gap = float(np.linalg.norm(y[-1] - y[0]))
+    length = float(np.sum(np.linalg.norm(np.diff(y, axis=0), axis=1)))
+    duration = len(y) * dt
+    if gap < 1e-3:
+        return y, dt
+    speed = max(length / max(duration, dt), 1e-3)
+    n_back = max(int(np.ceil(1.5 * gap / speed / dt)), 4)  # 1.5: minimum jerk peaks at 1.9x mean
+    s = minimum_jerk(np.arange(1, n_back + 1) / (n_back + 1))[0]
+    back = y[-1] + s[:, None] * (y[0] - y[-1])
+    return np.vstack([y, back]), dt
+
+
+def resample_periodic(dt_in: float, y: np.ndarray, dt_out: float) -> np.ndarray:
+    """Linear resampling of one period (wrapping to the start) onto a grid of step dt_out."""
+    period = len(y) * dt_in
+    n_out = int(round(period / dt_out))
+    t_in = np.arange(len(y) + 1) * dt_in
+    closed = np.vstack([y, y[:1]])
+    t_out = np.arange(n_out) * (period / n_out)
+    return np.stack([np.interp(t_out, t_in, closed[:, d]) for d in range(y.shape[1])], axis=1)
+
+
+def smooth_periodic(y: np.ndarray, window: int) -> np.ndarray:
+    """Circular moving average over ``window`` samples (odd)."""
+    if window <= 1:
+        return y
+    k = np.ones(window) / window
+    pad = window // 2
+    ext = np.vstack([y[-pad:], y, y[:pad]])
+    return np.stack([np.convolve(ext[:, d], k, mode="valid") for d in range(y.shape[1])], axis=1)
+
+
+def demonstration_trajectory(dt: float, positions, control_dt: float, reach: float) -> Trajectory:
+    """Validate, close, resample and smooth a demonstrated path into one period at control_dt."""
+    y = np.asarray(positions, float)
+    if y.ndim != 2 or y.shape[1] != 2 or len(y) < 4:
+        raise ParameterError(f"positions must be at least 4 points [x, y], got shape {y.shape}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ParameterError(f"dt must be positive, got {dt!r}")
+    if not np.all(np.isfinite(y)):
+        raise ParameterError("positions must be finite")
+    far = float(np.linalg.norm(y, axis=1).max())
+    if far >= 0.98 * reach:
+        raise ParameterError(f"the path leaves the arm's reach ({far:.2f} m >= {0.98 * reach:.2f} m)")
+    closed, _ = close_path(dt, y)
+    period = len(closed) * dt
+    if not MIN_PERIOD <= period <= MAX_PERIOD:
+        raise ParameterError(
+            f"the closed demonstration lasts {period:.2f} s; it must be in [{MIN_PERIOD}, {MAX_PERIOD}] s"
+        )
+    y_c = resample_periodic(dt, closed, control_dt)
+    y_c = smooth_periodic(y_c, 5)
+    return Trajectory.from_periodic_positions(control_dt, y_c)

@@ -1,0 +1,250 @@
+"""The engine: one thread that owns the lab, applies commands in order and publishes snapshots.
+
+    routes / viewer callbacks --(frozen commands on a queue)--> engine thread --> Lab (mutable)
+    routes / viewer  <--(immutable Snapshot, one reference swapped under a lock)-- engine thread
+
+Learning advances one execution (one target) at a time; commands are applied between two
+executions, and in the live pace also while an execution plays back at real time x speed.
+An exception in the engine, or a diverged execution, becomes ``status == "error"`` with the
+message; the thread keeps serving commands (Start or Reset recovers).
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from concurrent.futures import Future
+from dataclasses import replace
+
+from app import commands as c
+from app.cmp_io import export_cmp
+from app.lab import Lab
+from app.settings import Settings
+from app.snapshot import Snapshot
+
+
+class EngineStopped(RuntimeError):
+    """The engine thread is not running: commands cannot be applied."""
+
+
+class Engine:
+    """Owner of all mutable learning state; see the module docstring."""
+
+    def __init__(self, settings: Settings | None = None, preset: str = "paper"):
+        self.settings = settings or Settings()
+        self._queue: queue.Queue[c.Command] = queue.Queue()
+        self._lock = threading.Lock()
+        self._lab = Lab(preset, self.settings.n_targets, self.settings.max_stored_iterations)
+        self._running = False
+        self._stepping: list[Future] = []
+        self._pace, self._speed = self.settings.pace, self.settings.speed
+        self._error: str | None = None
+        self._notice: str | None = None
+        self._version = 0
+        self._snapshot = self._build(None)
+        self._thread = threading.Thread(target=self._run, name="cmp-engine", daemon=True)
+
+    # --- the public, thread-safe side --------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Ask the thread to finish and join it."""
+        if self._thread.is_alive():
+            self._queue.put(c.Shutdown())
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def snapshot(self) -> Snapshot:
+        """The latest published snapshot (immutable)."""
+        with self._lock:
+            return self._snapshot
+
+    def submit(self, command: c.Command) -> Future:
+        """Queue a command; its ``reply`` future resolves once the engine has applied it."""
+        if not self._thread.is_alive():
+            raise EngineStopped("the engine is not running")
+        self._queue.put(command)
+        return command.reply
+
+    def call(self, command: c.Command, timeout: float | None = None):
+        """Submit and wait for the result (re-raises the command's error)."""
+        return self.submit(command).result(timeout or self.settings.command_timeout)
+
+    # --- the engine thread -------------------------------------------------------------------
+    def _run(self) -> None:
+        while True:
+            try:
+                busy = self._running or bool(self._stepping)
+                if not self._drain(block=not busy):
+                    break
+                if self._running or self._stepping:
+                    self._advance()
+            except Exception as exc:  # noqa: BLE001 - every failure becomes visible state
+                self._fail(f"{type(exc).__name__}: {exc}")
+        for f in self._stepping:
+            f.set_exception(EngineStopped("the engine stopped"))
+        self._drain_rejecting()
+
+    def _drain(self, block: bool, timeout: float = 0.5) -> bool:
+        """Apply queued commands (waiting up to timeout for the first if block); False on Shutdown."""
+        try:
+            cmd = self._queue.get(timeout=timeout) if block else self._queue.get_nowait()
+        except queue.Empty:
+            return True
+        done: list[tuple[c.Command, object, BaseException | None]] = []
+        running = True
+        while True:
+            if isinstance(cmd, c.Shutdown):
+                done.append((cmd, None, None))
+                running = False
+                break
+            done.append((cmd, *self._apply(cmd)))
+            try:
+                cmd = self._queue.get_nowait()
+            except queue.Empty:
+                break
+        self._publish(self._shown())
+        for cmd, result, exc in done:  # replies after publishing: a caller then sees its own change
+            if exc is not None:
+                cmd.reply.set_exception(exc)
+            elif not isinstance(cmd, c.Step):
+                cmd.reply.set_result(result)
+        return running
+
+    def _drain_rejecting(self) -> None:
+        while True:
+            try:
+                self._queue.get_nowait().reply.set_exception(EngineStopped("the engine stopped"))
+            except queue.Empty:
+                return
+
+    def _apply(self, cmd: c.Command) -> tuple[object, BaseException | None]:
+        try:
+            return self._dispatch(cmd), None
+        except Exception as exc:  # noqa: BLE001 - the caller learns why through the reply
+            return None, exc
+
+    def _dispatch(self, cmd: c.Command):
+        lab = self._lab
+        match cmd:
+            case c.Start():
+                self._running, self._error = True, None
+            case c.Pause():
+                self._running = False
+            case c.Step():
+                self._running, self._error = False, None
+                self._stepping.append(cmd.reply)
+            case c.Reset(scope="tp"):
+                lab.reset_learning()
+                self._running, self._error, self._notice = False, None, None
+            case c.Reset(scope="all"):
+                lab.load_preset(lab.preset)
+                self._running, self._error, self._notice = False, None, None
+                self._pace, self._speed = self.settings.pace, self.settings.speed
+            case c.Reset():
+                raise ValueError(f"reset scope must be 'tp' or 'all', got {cmd.scope!r}")
+            case c.ApplyPreset():
+                lab.load_preset(cmd.name)
+                self._running, self._error, self._notice = False, None, None
+            case c.Configure():
+                if cmd.pace is not None and cmd.pace not in ("live", "fast"):
+                    raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
+                if cmd.speed is not None and not 0.05 <= cmd.speed <= 100:
+                    raise ValueError(f"speed must be in [0.05, 100], got {cmd.speed!r}")
+                notice = lab.configure(dict(cmd.gains), dict(cmd.robot), dict(cmd.wall))
+                self._notice = notice or self._notice
+                self._pace = cmd.pace or self._pace
+                self._speed = cmd.speed or self._speed
+            case c.BumpInertia():
+                lab.bump_inertia(cmd.factor)
+            case c.SetTargets():
+                lab.set_targets(cmd.targets, cmd.active_target)
+            case c.MoveTarget():
+                lab.move_target(cmd.index, cmd.position)
+            case c.LearnDemonstration():
+                return lab.learn_demonstration(cmd.dt, cmd.positions)
+            case c.ExportCMP():
+                j = lab.active if cmd.target is None else cmd.target
+                if not 0 <= j < len(lab.cmps):
+                    raise ValueError(f"target must be in [0, {len(lab.cmps) - 1}], got {j}")
+                return export_cmp(lab.cmps[j], j)
+            case c.PrepareWallExperiment():
+                return lab.wall_setup(cmd.target)
+            case c.LoadCMP():
+                lab.load_cmp(cmd.target, cmd.loaded)
+            case _:
+                raise TypeError(f"unknown command {type(cmd).__name__}")
+        return None
+
+    def _advance(self) -> None:
+        """One execution; in live pace, wait while it plays (serving commands meanwhile)."""
+        ex, done = self._lab.run_next()
+        live = self._pace == "live" and self.settings.realtime
+        started = time.monotonic() if live else None
+        if ex.diverged is not None:
+            self._running = False
+            it = self._lab.iteration + (0 if done else 1)
+            self._error = (
+                f"target {self._lab.latest.target} diverged in iteration {it}: {ex.diverged}; lower the gains or reset"
+            )
+        finished = self._stepping if done else []
+        if finished:
+            self._stepping = []
+        shown = self._lab.latest if live else self._lab.latest_active
+        self._publish(replace(shown, started_at=started, speed=self._speed) if shown else None)
+        for f in finished:
+            f.set_result(self._lab.iteration)
+        if live:
+            end = started + ex.t[-1] / self._speed
+            while (self._running or self._stepping) and (left := end - time.monotonic()) > 0:
+                if not self._drain(block=True, timeout=left):
+                    self._queue.put(c.Shutdown())  # let _run see it
+                    return
+
+    def _fail(self, message: str) -> None:
+        self._running, self._error = False, message
+        for f in self._stepping:
+            f.set_exception(RuntimeError(message))
+        self._stepping = []
+        self._publish(self._shown())
+
+    def _shown(self):
+        """The playback to keep showing after a command: the current one unless it is gone."""
+        shown = self._snapshot.playback
+        if (
+            shown is None
+            or shown.target >= len(self._lab.targets)
+            or (self._lab.latest is None and self._lab.latest_active is None)
+        ):
+            return None
+        return shown
+
+    def _status(self) -> str:
+        if self._error:
+            return "error"
+        if self._running or self._stepping:
+            return "learning"
+        return "paused" if self._lab.iteration or self._lab.cursor else "idle"
+
+    def _build(self, playback) -> Snapshot:
+        self._version += 1
+        return Snapshot(
+            version=self._version,
+            status=self._status(),
+            pace=self._pace,
+            speed=self._speed,
+            error=self._error,
+            notice=self._notice,
+            playback=playback,
+            **self._lab.snapshot_parts(),
+        )
+
+    def _publish(self, playback) -> None:
+        snap = self._build(playback)
+        with self._lock:
+            self._snapshot = snap

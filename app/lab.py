@@ -1,0 +1,313 @@
+"""The lab's mutable learning state: arm, one CMP per target, history. Owned by the engine thread.
+
+Nothing here is thread-safe and nothing needs to be: only :class:`app.engine.Engine`'s thread
+calls it. It turns commands into library calls and describes itself as a :class:`Snapshot`.
+One iteration executes every target once (and learns from each execution).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import replace
+from types import MappingProxyType
+
+import numpy as np
+
+from app import presets
+from app.demonstration import demonstration_trajectory
+from app.snapshot import GainsState, HistoryEntry, Playback, RobotState, TargetResult, TorqueCurves, WallState, frozen
+from app.wall_experiment import WallSetup
+from cmp.arm import PlanarArm
+from cmp.contact import Wall
+from cmp.errors import ParameterError
+from cmp.experiments import ReachingScenario
+from cmp.kernels import VonMisesBasis
+from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques
+from cmp.periodic_dmp import PeriodicDMP
+from cmp.simulation import Execution
+from cmp.torque_primitive import TorquePrimitive
+from cmp.trajectory import reach_and_return
+
+N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
+
+
+class Lab:
+    """Learning state of one lab; see the module docstring for who may call it."""
+
+    def __init__(self, preset: str = "paper", n_targets: int | None = None, max_stored: int = 200):
+        self.n_targets_override = n_targets
+        self.max_stored = max_stored
+        self.load_preset(preset)
+
+    # --- loading and resetting -----------------------------------------------------------------
+    def load_preset(self, name: str) -> None:
+        sc = presets.scenario(name, self.n_targets_override)
+        self.preset, self.scenario = name, sc
+        self.gains, self.tp_params = sc.cmp.gains, sc.cmp.tp
+        self.arm = PlanarArm(sc.arm)
+        self._q0: dict[tuple, np.ndarray] = {}
+        wall = presets.default_wall(sc)
+        self.wall, self.wall_enabled = wall, False
+        self.targets = [tuple(map(float, t)) for t in sc.targets()]
+        self.active = 0
+        self.cmps = [self._new_cmp(self._reach_dmp(t)) for t in self.targets]
+        self.demonstration: np.ndarray | None = None
+        self.reset_learning()
+
+    def reset_learning(self, zero_tp: bool = True) -> None:
+        """Zero every TP (fresh regression state) and forget the history."""
+        if zero_tp:
+            for c in self.cmps:
+                c.tp = TorquePrimitive(self.arm.n, self.tp_params)
+        self.iteration, self.cursor = 0, 0
+        self.history: list[HistoryEntry] = []
+        self.archive: dict[int, tuple[Execution, ...]] = {}
+        self.current: list[Execution] = []
+        self.latest: Playback | None = None  # the last execution of any target
+        self.latest_active: Playback | None = None  # the last execution of the active target
+        self.torques: TorqueCurves | None = None
+        self.previous = [deque(maxlen=N_PREVIOUS) for _ in self.targets]
+
+    # --- building primitives -----------------------------------------------------------------
+    def _reach_dmp(self, target) -> PeriodicDMP:
+        sc = self.scenario
+        demo = reach_and_return(sc.y0, target, sc.period, sc.cmp.sim.dt)
+        return PeriodicDMP.fit(demo, sc.dmp)
+
+    def _params(self) -> CMPParams:
+        return CMPParams(self.gains, self.tp_params, self.scenario.cmp.sim)
+
+    def _new_cmp(self, dmp: PeriodicDMP, tp: TorquePrimitive | None = None) -> CompliantMovementPrimitive:
+        return CompliantMovementPrimitive(dmp, self.arm.n, self._params(), tp=tp)
+
+    def q0(self, j: int) -> np.ndarray:
+        """Initial posture of target j: IK of its DMP's start (y0 unless a demonstration moved it)."""
+        key = tuple(self.cmps[j].dmp.y0)
+        if key not in self._q0:  # kinematics never change in the lab: cache by start point
+            self._q0[key] = self.arm.inverse_kinematics(self.cmps[j].dmp.y0, self.scenario.q0_seed)
+        return self._q0[key]
+
+    def _retune(self, new_tp) -> None:
+        """Give every TP the parameters new_tp (same basis), keeping weights and covariances."""
+        self.tp_params = new_tp
+        for c in self.cmps:
+            if c.tp.params != new_tp:
+                tp = TorquePrimitive(self.arm.n, new_tp)
+                tp.set_state(c.tp.w, c.tp.P)
+                c.tp = tp
+
+    def _check_target(self, p) -> tuple[float, float]:
+        p = np.asarray(p, float)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise ParameterError("a target must be a finite [x, y]")
+        if np.linalg.norm(p) >= 0.98 * self.arm.params.reach:
+            raise ParameterError(f"target {p.round(3).tolist()} is out of the arm's reach ({self.arm.params.reach} m)")
+        if np.linalg.norm(p - np.asarray(self.scenario.y0)) < 0.05:
+            raise ParameterError("a target must be at least 5 cm from the start y0")
+        return float(p[0]), float(p[1])
+
+    # --- configuration -------------------------------------------------------------------------
+    def set_targets(self, targets, active: int | None) -> None:
+        if targets is not None:
+            checked = [self._check_target(t) for t in targets]
+            if not 1 <= len(checked) <= 64:
+                raise ParameterError("between 1 and 64 targets")
+            old = self.cmps
+            self.targets = checked
+            # Keep the learned TPs of the targets that remain (by index); new ones start from the nearest.
+            self.cmps = [
+                self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp) for i, t in enumerate(checked)
+            ]
+            if len(checked) != len(old):
+                self.reset_learning(zero_tp=False)
+            self.active = min(self.active, len(checked) - 1)
+            self.demonstration = None
+        if active is not None:
+            if not 0 <= active < len(self.targets):
+                raise ParameterError(f"active_target must be in [0, {len(self.targets) - 1}], got {active}")
+            if active != self.active:
+                self.active, self.demonstration, self.torques, self.latest_active = active, None, None, None
+
+    def move_target(self, index: int, position) -> None:
+        if not 0 <= index < len(self.targets):
+            raise ParameterError(f"target index must be in [0, {len(self.targets) - 1}], got {index}")
+        self.targets[index] = self._check_target(position)
+        self.cmps[index] = self._new_cmp(self._reach_dmp(self.targets[index]), tp=self.cmps[index].tp)
+        if index == self.active:
+            self.demonstration = None
+
+    def configure(self, gains: dict, robot: dict, wall: dict) -> str | None:
+        """Apply partial updates all or nothing; returns a notice for the user or None.
+
+        Every new value is validated by the library's dataclasses before anything changes.
+        """
+        g = {k: float(v) for k, v in gains.items() if k in ("kp", "kd", "ki", "kn")}
+        new_gains = replace(self.gains, **g)
+        new_tp = replace(self.tp_params, **{k: float(v) for k, v in gains.items() if k in ("alpha_t", "beta_t")})
+        n_k = gains.get("n_kernels")
+        if n_k is not None and int(n_k) != self.tp_params.basis.n:
+            new_tp = replace(new_tp, basis=VonMisesBasis(int(n_k)))
+        r = {k: v for k, v in robot.items() if k in ("inertia_scale", "mass_scale", "gravity")}
+        new_arm = self.arm.with_params(**r) if r else self.arm
+        w = {
+            k: tuple(map(float, v)) if k in ("point", "normal") else float(v)
+            for k, v in wall.items()
+            if k in ("point", "normal", "stiffness", "damping")
+        }
+        new_wall = replace(self.wall, **w)
+        # --- commit
+        notice = None
+        self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
+        self.wall_enabled = bool(wall.get("enabled", self.wall_enabled))
+        if new_tp.basis != self.tp_params.basis:
+            self.tp_params = new_tp
+            self.cmps = [self._new_cmp(c.dmp) for c in self.cmps]
+            self.reset_learning(zero_tp=False)
+            notice = f"TP now has {new_tp.basis.n} kernels: torque primitives and history reset"
+        elif new_tp != self.tp_params:
+            self._retune(new_tp)
+        for c in self.cmps:
+            c.params = self._params()
+        return notice
+
+    def bump_inertia(self, factor: float) -> None:
+        self.arm = self.arm.with_params(inertia_scale=self.arm.params.inertia_scale * factor)
+
+    def learn_demonstration(self, dt: float, positions) -> float:
+        """The active target's DMP from a demonstration; its TP is kept. Returns the fit error [m]."""
+        demo = demonstration_trajectory(dt, positions, self.scenario.cmp.sim.dt, self.arm.params.reach)
+        dmp = PeriodicDMP.fit(demo, self.scenario.dmp)
+        self.arm.inverse_kinematics(dmp.y0, self.scenario.q0_seed)  # raises if the start is unreachable
+        j = self.active
+        self.cmps[j] = self._new_cmp(dmp, tp=self.cmps[j].tp)
+        far = demo.y[np.argmax(np.linalg.norm(demo.y - demo.y[0], axis=1))]
+        self.targets[j] = (float(far[0]), float(far[1]))
+        self.demonstration = frozen(demo.y)
+        self.torques = None
+        return dmp.fit_error(demo)
+
+    def load_cmp(self, target: int | None, loaded) -> None:
+        """Install a CMP loaded from JSON in one target; the TP basis must match the lab's."""
+        j = self.active if target is None else target
+        if not 0 <= j < len(self.targets):
+            raise ParameterError(f"target must be in [0, {len(self.targets) - 1}], got {j}")
+        if loaded.dmp.g.shape != (2,):
+            raise ParameterError(f"the DMP must have 2 DOFs (x, y), got {loaded.dmp.g.shape[0]}")
+        lb, mb = loaded.tp_params.basis, self.tp_params.basis
+        if (lb.n, lb.width) != (mb.n, mb.width):
+            raise ParameterError(
+                f"the TP has {loaded.tp_params.basis.n} kernels, the lab {self.tp_params.basis.n}; "
+                "PATCH /api/config gains.n_kernels first"
+            )
+        tp = TorquePrimitive(self.arm.n, loaded.tp_params)
+        tp.set_state(loaded.tp_w, loaded.tp_P)
+        self.arm.inverse_kinematics(loaded.dmp.y0, self.scenario.q0_seed)
+        self.gains = loaded.gains
+        self._retune(loaded.tp_params)
+        self.cmps[j] = self._new_cmp(loaded.dmp, tp=tp)
+        for c in self.cmps:
+            c.params = self._params()
+        y = self.cmps[j].reference.y
+        far = y[np.argmax(np.linalg.norm(y - y[0], axis=1))]
+        self.targets[j] = (float(far[0]), float(far[1]))
+        self.demonstration, self.torques = None, None
+
+    def wall_setup(self, target: int | None) -> WallSetup:
+        """Copies of one target's CMP and arm for a collision test in another thread."""
+        j = self.active if target is None else target
+        if not 0 <= j < len(self.targets):
+            raise ParameterError(f"target must be in [0, {len(self.targets) - 1}], got {j}")
+        c = self.cmps[j]
+        d = c.dmp
+        dmp = PeriodicDMP(d.omega, d.g, d.w, d.y0, d.z0, d.params)  # copies its arrays
+        return WallSetup(
+            j,
+            self.targets[j],
+            self.arm.params,
+            dmp,
+            c.tp.params,
+            c.tp.w.copy(),
+            c.tp.P.copy(),
+            self.gains,
+            self.scenario.cmp.sim,
+            self.q0(j).copy(),
+        )
+
+    # --- learning --------------------------------------------------------------------------------
+    def run_next(self) -> tuple[Execution, bool]:
+        """Execute (and learn from) the next target; returns it and whether the iteration is complete."""
+        j = self.cursor
+        c = self.cmps[j]
+        ex = c.execute(self.arm, self.q0(j), self.wall if self.wall_enabled else None, gains=self.gains)
+        if ex.diverged is None:
+            c.learn(ex)
+        points = frozen([self.arm.points(q) for q in ex.q])
+        self.latest = Playback(j, self.iteration + 1, ex, points, None, 1.0)
+        if j == self.active:
+            self.latest_active = self.latest
+            ideal = frozen(ideal_torques(self.arm, ex))
+            self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
+        self.current.append(ex)
+        self.cursor += 1
+        if self.cursor < len(self.cmps):
+            return ex, False
+        self._close_iteration()
+        return ex, True
+
+    def _close_iteration(self) -> None:
+        self.iteration += 1
+        per = tuple(TargetResult(e.rms_error, e.max_error, e.diverged) for e in self.current)
+        rms = np.array([p.rms_error_m for p in per])
+        self.history.append(
+            HistoryEntry(
+                self.iteration,
+                float(np.mean(rms)),
+                float(max(p.max_error_m for p in per)),
+                per,
+                any(p.diverged for p in per),
+            )
+        )
+        self.archive[self.iteration] = tuple(self.current)
+        self.archive.pop(self.iteration - self.max_stored, None)
+        for j, e in enumerate(self.current):
+            self.previous[j].append(e.y)
+        self.current, self.cursor = [], 0
+
+    # --- describing ------------------------------------------------------------------------------
+    def gains_state(self) -> GainsState:
+        g, t = self.gains, self.tp_params
+        return GainsState(g.kp, g.kd, g.ki, g.kn, t.alpha_t, t.beta_t, t.basis.n)
+
+    def robot_state(self) -> RobotState:
+        p = self.arm.params
+        return RobotState(p.inertia_scale, p.mass_scale, p.gravity)
+
+    def wall_state(self) -> WallState:
+        w: Wall = self.wall
+        return WallState(self.wall_enabled, w.point, w.normal, w.stiffness, w.damping)
+
+    def snapshot_parts(self) -> dict:
+        """The snapshot fields the lab knows (the engine adds status, pace and version)."""
+        j = self.active
+        return dict(
+            iteration=self.iteration,
+            targets=tuple(self.targets),
+            active_target=j,
+            gains=self.gains_state(),
+            robot=self.robot_state(),
+            wall=self.wall_state(),
+            last_rms_error_m=self.history[-1].mean_rms_error_m if self.history else None,
+            preset=self.preset,
+            y0=tuple(map(float, self.scenario.y0)),
+            reach=self.arm.params.reach,
+            history=tuple(self.history),
+            desired=tuple(c.reference.y for c in self.cmps),
+            previous_paths=tuple(self.previous[j]),
+            rest_points=frozen(self.arm.points(self.q0(j))),
+            torques=self.torques,
+            demonstration=self.demonstration,
+            archive=MappingProxyType(dict(self.archive)),
+        )
+
+
+__all__ = ["Lab", "ReachingScenario"]

@@ -1,0 +1,51 @@
+"""Starting the lab from the command line: uvicorn (REST + landing page) and viser together.
+
+The viser server is started by the FastAPI lifespan (see :mod:`app.api`), so one process, two
+ports. Ctrl-C makes uvicorn leave the lifespan: the viewer and engine threads are joined and
+both ports released.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+
+import uvicorn
+
+from app.api import create_app
+from app.settings import Settings
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="REST API port (default 8000)")
+    parser.add_argument("--viewer-port", type=int, default=8080, help="viser viewer port (default 8080)")
+    parser.add_argument("--no-viewer", action="store_true", help="REST only, for automation")
+    parser.add_argument("--pace", choices=("live", "fast"), default="live", help="initial pace (default live)")
+    parser.add_argument("--speed", type=float, default=4.0, help="live pace: real time x speed (default 4)")
+
+
+def port_free(host: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def run(args: argparse.Namespace) -> int:
+    if not port_free(args.host, args.port):
+        print(f"cmp-lab: port {args.port} on {args.host} is in use; pass --port")
+        return 1
+    settings = Settings(
+        host=args.host,
+        port=args.port,
+        viewer=not args.no_viewer,
+        viewer_port=args.viewer_port,
+        pace=args.pace,
+        speed=args.speed,
+        announce=True,
+    )
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning")
+    return 0

@@ -1,0 +1,40 @@
+"""Settings of one lab instance: where it listens and how the engine paces itself.
+
+A frozen dataclass so that tests can build an app with fast settings
+(``Settings(realtime=False, viewer=False, n_targets=2)``) and the command line with real ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything :func:`app.api.create_app` needs to know."""
+
+    host: str = "127.0.0.1"  # bind address of both servers (viser's own default is 0.0.0.0)
+    port: int = 8000  # REST API and landing page
+    viewer: bool = True  # start the viser viewer
+    viewer_port: int = 8080  # [-], 0 picks a free port
+    viewer_rate: float = 30.0  # [Hz], scene updates in the viewer's render loop
+    realtime: bool = True  # live pace waits for executions to play at real time x speed
+    n_targets: int = 8  # [-], targets of the preloaded reaching scenario
+    pace: str = "live"  # initial pace: "live" or "fast"
+    speed: float = 4.0  # [-], playback speed factor of the live pace
+    max_stored_iterations: int = 200  # [-], iterations whose time series stay available
+    announce: bool = False  # print the URLs once both servers listen (the command line does)
+    switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.api)
+    command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
+
+    def __post_init__(self) -> None:
+        if self.pace not in ("live", "fast"):
+            raise ValueError(f"pace must be 'live' or 'fast', got {self.pace!r}")
+        if not 1 <= self.n_targets <= 64:
+            raise ValueError(f"n_targets must be in [1, 64], got {self.n_targets!r}")
+        if not 0.05 <= self.speed <= 100:
+            raise ValueError(f"speed must be in [0.05, 100], got {self.speed!r}")
+
+    @property
+    def viewer_url(self) -> str:
+        return f"http://{self.host}:{self.viewer_port}"

@@ -1,0 +1,126 @@
+"""Immutable snapshots of the lab, published by the engine and read by routes and the viewer.
+
+The engine builds a new :class:`Snapshot` after every change and swaps one reference under a
+lock; readers never see a half-updated lab. Arrays are read-only (the library's executions
+already are; everything else goes through :func:`frozen`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+
+from cmp.simulation import Execution
+
+
+def frozen(a) -> np.ndarray:
+    """A read-only float copy of an array."""
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class GainsState:
+    kp: float  # [N/m], Eq. (8)
+    kd: float  # [N s/m], Eq. (8)
+    ki: float  # [N s^2/m], Eq. (8)
+    kn: float  # [N m s/rad], Eq. (8)
+    alpha_t: float  # Eq. (10)
+    beta_t: float  # Eq. (10)
+    n_kernels: int  # kernels of each TP, Eq. (9)
+
+
+@dataclass(frozen=True)
+class RobotState:
+    inertia_scale: float  # [-]
+    mass_scale: float  # [-]
+    gravity: bool
+
+
+@dataclass(frozen=True)
+class WallState:
+    enabled: bool
+    point: tuple[float, float]  # [m]
+    normal: tuple[float, float]  # [-], unit, towards the free side
+    stiffness: float  # [N/m]
+    damping: float  # [N s/m]
+
+
+@dataclass(frozen=True)
+class TargetResult:
+    rms_error_m: float
+    max_error_m: float
+    diverged: str | None
+
+
+@dataclass(frozen=True)
+class HistoryEntry:
+    """One iteration: every target executed once."""
+
+    iteration: int  # 1-based
+    mean_rms_error_m: float
+    max_error_m: float
+    targets: tuple[TargetResult, ...]
+    diverged: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Playback:
+    """The latest execution to draw: joint points at each step and when it started to play.
+
+    points: [m] (K, n + 1, 2). started_at: time.monotonic() at which step 0 was shown, or None
+    (fast pace: the viewer loops it). speed: real-time factor.
+    """
+
+    target: int
+    iteration: int
+    execution: Execution
+    points: np.ndarray
+    started_at: float | None
+    speed: float
+
+
+@dataclass(frozen=True, eq=False)
+class TorqueCurves:
+    """TP of the active target along its period [N m] (K, n): now, in the last execution, RNEA."""
+
+    t: np.ndarray
+    current: np.ndarray
+    previous: np.ndarray | None
+    ideal: np.ndarray | None
+
+
+@dataclass(frozen=True, eq=False)
+class Snapshot:
+    """Everything a reader may see of the lab at one instant."""
+
+    version: int
+    status: str  # "idle" | "learning" | "paused" | "error"
+    iteration: int  # completed iterations
+    pace: str  # "live" | "fast"
+    speed: float
+    targets: tuple[tuple[float, float], ...]
+    active_target: int
+    gains: GainsState
+    robot: RobotState
+    wall: WallState
+    last_rms_error_m: float | None
+    error: str | None
+    notice: str | None
+    preset: str
+    y0: tuple[float, float]
+    reach: float  # [m]
+    history: tuple[HistoryEntry, ...]
+    desired: tuple[np.ndarray, ...]  # per target, the DMP's path [m] (K, 2)
+    previous_paths: tuple[np.ndarray, ...]  # active target's earlier actual paths, oldest first
+    rest_points: np.ndarray  # arm points at the active target's q0 [m] (n + 1, 2)
+    playback: Playback | None
+    torques: TorqueCurves | None
+    demonstration: np.ndarray | None  # the taught path [m] (K, 2) of the active target
+    archive: MappingProxyType  # iteration -> tuple[Execution, ...] (one per target)
+
+    def executions(self, iteration: int) -> tuple[Execution, ...] | None:
+        return self.archive.get(iteration)

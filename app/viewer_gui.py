@@ -1,0 +1,154 @@
+"""The viewer's control panels: every widget sends an engine command, and follows the snapshot.
+
+Callbacks ignore programmatic updates (``event.client is None``), so that writing a snapshot's
+value into a widget never sends a command back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import viser
+
+from app import commands as c
+from app.engine import Engine, EngineStopped
+from app.presets import PRESETS
+from app.snapshot import Snapshot
+
+GAIN_SLIDERS = {  # name: (label, min, max, step)
+    "kp": ("Kp [N/m]", 0.0, 1000.0, 5.0),
+    "kd": ("Kd [N s/m]", 0.0, 200.0, 1.0),
+    "ki": ("Ki [N s²/m]", 0.0, 20.0, 0.5),
+    "kn": ("Kn [N m s/rad]", 0.0, 20.0, 0.1),
+    "alpha_t": ("α_t", 0.0, 100.0, 1.0),
+    "beta_t": ("β_t", 0.0, 50.0, 0.5),
+}
+
+
+class Panels:
+    """Folders: learning, gains, robot, wall, teach, presets (plots live in :mod:`app.viewer_plots`)."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        engine: Engine,
+        notify: Callable[[str, str], None],
+        after_learning: Callable[[], None] | None = None,
+    ):
+        gui = server.gui
+        self.engine, self.notify = engine, notify
+        s = engine.snapshot()
+        self.status = gui.add_markdown(self._status_text(s))
+        with gui.add_folder("Learning"):
+            start = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
+            start.on_click(lambda e: self._send(c.Start()))
+            gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE).on_click(lambda e: self._send(c.Pause()))
+            gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT).on_click(lambda e: self._send(c.Step()))
+            gui.add_button("Reset TP", color="gray").on_click(lambda e: self._send(c.Reset("tp")))
+            gui.add_button("Reset all", color="red").on_click(lambda e: self._send(c.Reset("all")))
+            self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
+            self.pace.on_update(self._user(lambda v: c.Configure(pace=v)))
+            self.speed = gui.add_slider("Speed ×", 0.25, 16.0, 0.25, float(s.speed))
+            self.speed.on_update(self._user(lambda v: c.Configure(speed=float(v))))
+        if after_learning is not None:
+            after_learning()
+        with gui.add_folder("Gains", expand_by_default=False):
+            self.gains = {}
+            for name, (label, lo, hi, step) in GAIN_SLIDERS.items():
+                h = gui.add_slider(label, lo, hi, step, float(getattr(s.gains, name)))
+                h.on_update(self._user(lambda v, name=name: c.Configure(gains=c.freeze({name: float(v)}))))
+                self.gains[name] = h
+            self.kernels = gui.add_slider("TP kernels", 5, 200, 1, int(s.gains.n_kernels))
+            self.kernels.on_update(self._user(lambda v: c.Configure(gains=c.freeze({"n_kernels": int(v)}))))
+        with gui.add_folder("Robot", expand_by_default=False):
+            self.inertia = gui.add_slider("Inertia ×", 0.1, 50.0, 0.1, float(s.robot.inertia_scale))
+            self.inertia.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"inertia_scale": float(v)}))))
+            self.mass = gui.add_slider("Mass ×", 0.1, 10.0, 0.1, float(s.robot.mass_scale))
+            self.mass.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"mass_scale": float(v)}))))
+            self.gravity = gui.add_checkbox("Gravity", s.robot.gravity)
+            self.gravity.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"gravity": bool(v)}))))
+            gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(lambda e: self._send(c.BumpInertia(5.0)))
+        with gui.add_folder("Wall", expand_by_default=False):
+            self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
+            self.wall.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"enabled": bool(v)}))))
+            self.wall_point = gui.add_vector2("Wall point [m]", s.wall.point, step=0.05)
+            self.wall_point.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"point": tuple(v)}))))
+            self.stiffness = gui.add_slider("Stiffness [kN/m]", 1.0, 500.0, 1.0, s.wall.stiffness / 1e3)
+            self.stiffness.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"stiffness": float(v) * 1e3}))))
+        with gui.add_folder("Teach", expand_by_default=False):
+            self.record = gui.add_checkbox(
+                "Record demonstration", False, hint="then drag the purple handle along a path; release to learn it"
+            )
+            self.teach_info = gui.add_markdown(
+                "Tick *Record*, drag the purple ball, release: the path becomes the active target's DMP."
+            )
+        with gui.add_folder("Presets", expand_by_default=False):
+            self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value=s.preset)
+            self.preset_info = gui.add_markdown(PRESETS[s.preset].description)
+            self.preset.on_update(lambda e: setattr(self.preset_info, "content", PRESETS[e.target.value].description))
+            gui.add_button("Load preset").on_click(lambda e: self._send(c.ApplyPreset(self.preset.value)))
+
+    # --- sending --------------------------------------------------------------------------------
+    def _send(self, command: c.Command) -> None:
+        try:
+            reply = self.engine.submit(command)
+        except EngineStopped as exc:
+            self.notify("Engine stopped", str(exc))
+            return
+        reply.add_done_callback(self._report)
+
+    def _report(self, reply) -> None:
+        exc = reply.exception()
+        if exc is not None:
+            self.notify("Not applied", str(exc))
+
+    def _user(self, make: Callable[[object], c.Command]):
+        """An on_update callback that sends make(value) for changes made in a browser only."""
+
+        def callback(event) -> None:
+            if event.client is not None:
+                self._send(make(event.target.value))
+
+        return callback
+
+    # --- following the snapshot -----------------------------------------------------------------
+    @staticmethod
+    def _status_text(s: Snapshot) -> str:
+        err = "—" if s.last_rms_error_m is None else f"{s.last_rms_error_m * 1e3:.2f} mm"
+        text = f"**Iteration {s.iteration}** · {s.status} · {s.pace} · RMS error {err}"
+        if s.error:
+            text += f"\n\n⚠️ {s.error}"
+        elif s.notice:
+            text += f"\n\n{s.notice}"
+        return text
+
+    def follow(self, s: Snapshot) -> None:
+        """Write the snapshot's values into the widgets that differ (no commands are sent back)."""
+        text = self._status_text(s)
+        if self.status.content != text:
+            self.status.content = text
+        pairs = [
+            (self.pace, s.pace),
+            (self.speed, float(s.speed)),
+            (self.kernels, int(s.gains.n_kernels)),
+            (self.inertia, round(float(s.robot.inertia_scale), 3)),
+            (self.mass, float(s.robot.mass_scale)),
+            (self.gravity, s.robot.gravity),
+            (self.wall, s.wall.enabled),
+            (self.wall_point, tuple(round(x, 3) for x in s.wall.point)),
+            (self.stiffness, s.wall.stiffness / 1e3),
+        ]
+        pairs += [(h, float(getattr(s.gains, name))) for name, h in self.gains.items()]
+        for handle, value in pairs:
+            if isinstance(handle, viser.GuiSliderHandle):
+                value = type(value)(min(max(value, handle.min), handle.max))
+            current = handle.value
+            if isinstance(value, float) and not isinstance(current, bool):
+                try:
+                    same = abs(float(current) - value) < 1e-9 * max(1.0, abs(value))
+                except TypeError:
+                    same = False
+            else:
+                same = current == value
+            if not same:
+                handle.value = value

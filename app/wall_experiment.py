@@ -1,0 +1,80 @@
+"""The collision test of Fig. 3 (right) on the lab's current CMP, run outside the engine thread.
+
+The engine hands over a :class:`WallSetup` of copies (parameters, weights, the DMP, which the
+lab never mutates); this module builds its own arm (its own ``pin.Data``) and runs the
+library's pieces: the CMP in free space, the softest high-gain controller that tracks at
+least as well (:func:`cmp.experiments.tune_high_gain`), then both against the same wall.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cmp.arm import ArmParams, PlanarArm
+from cmp.controller import Gains
+from cmp.experiments import tune_high_gain, wall_across_path
+from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.periodic_dmp import PeriodicDMP
+from cmp.simulation import Execution, SimParams
+from cmp.torque_primitive import TorquePrimitive, TPParams
+
+
+@dataclass(frozen=True, eq=False)
+class WallSetup:
+    """Copies of everything one target's collision test needs."""
+
+    target: int
+    goal: tuple[float, float]  # [m]
+    arm: ArmParams
+    dmp: PeriodicDMP
+    tp_params: TPParams
+    tp_w: np.ndarray
+    tp_P: np.ndarray
+    gains: Gains
+    sim: SimParams
+    q0: np.ndarray
+
+
+def _summary(ex: Execution) -> dict[str, Any]:
+    f = np.linalg.norm(ex.force, axis=1)
+    return {
+        "impulse_Ns": ex.impulse,
+        "max_force_N": float(f.max()) if len(f) else 0.0,
+        "rms_error_m": ex.rms_error,
+        "diverged": ex.diverged,
+        "t": ex.t.tolist(),
+        "force": ex.force.tolist(),
+    }
+
+
+def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, damping: float) -> dict[str, Any]:
+    """CMP against high gain on a wall across the reach; the result as JSON-able data."""
+    arm = PlanarArm(setup.arm)
+    tp = TorquePrimitive(arm.n, setup.tp_params)
+    tp.set_state(setup.tp_w, setup.tp_P)
+    cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
+    free = cmp_.execute(arm, setup.q0)
+    gains_hg, baseline = tune_high_gain(cmp_.dmp, arm, setup.q0, free.rms_error, setup.gains)
+    hg_free = baseline.execute(arm, setup.q0, gains=gains_hg, use_tp=False)
+    wall = wall_across_path(setup.dmp.y0, setup.goal, fraction, stiffness=stiffness, damping=damping)
+    cmp_wall = cmp_.execute(arm, setup.q0, wall=wall)
+    hg_wall = baseline.execute(arm, setup.q0, wall=wall, gains=gains_hg, use_tp=False)
+    return {
+        "target": setup.target,
+        "wall": {
+            "point": list(wall.point),
+            "normal": list(wall.normal),
+            "stiffness": wall.stiffness,
+            "damping": wall.damping,
+        },
+        "cmp": {**_summary(cmp_wall), "free_rms_error_m": free.rms_error},
+        "high_gain": {
+            **_summary(hg_wall),
+            "free_rms_error_m": hg_free.rms_error,
+            "gains": {"kp": gains_hg.kp, "kd": gains_hg.kd, "ki": gains_hg.ki, "kn": gains_hg.kn},
+        },
+        "impulse_ratio": hg_wall.impulse / max(cmp_wall.impulse, 1e-12),
+    }

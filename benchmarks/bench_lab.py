@@ -1,0 +1,182 @@
+"""Lab benchmarks, run by hand: ``python benchmarks/bench_lab.py``.
+
+1. Viewer update rate in live pace with one headless Chromium connected: websocket frames the
+   browser receives per second, the server render loop's rate, and how often the end effector's
+   three.js node actually moves in the page (bounded by the page's own frame rate under software
+   WebGL). Target: >= 20 Hz.
+2. REST latency while learning runs in fast pace: p50/p99 of GET /api/state, GET /api/history
+   and PATCH /api/config over real HTTP (uvicorn in-process, viewer on). Target: p99 <= 20 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+import httpx
+import uvicorn
+
+from app.api import create_app
+from app.settings import Settings
+
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Lab:
+    """The whole lab on free ports, in a background thread."""
+
+    def __init__(self, **settings):
+        self.port = free_port()
+        self.app = create_app(Settings(port=self.port, viewer_port=0, **settings))
+        self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        while not self.server.started:
+            time.sleep(0.05)
+        self.api = f"http://127.0.0.1:{self.port}"
+        return self
+
+    def __exit__(self, *exc):
+        self.server.should_exit = True
+        self.thread.join(15)
+
+
+def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
+    from playwright.sync_api import sync_playwright
+
+    with Lab(pace="live", speed=1.0) as lab, sync_playwright() as p:
+        viewer = lab.app.state.viewer
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+        page = browser.new_page(viewport={"width": 800, "height": 450})
+        ws_frames = []
+        page.on("websocket", lambda ws: ws.on("framereceived", lambda _: ws_frames.append(time.monotonic())))
+        page.goto(f"http://127.0.0.1:{viewer.port}/")
+        page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=30000)
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/arm/ee']", timeout=30000
+        )
+        httpx.post(lab.api + "/api/learning/start")
+        time.sleep(2.0)  # past the first playback's start
+        frames0, t0 = viewer.frames, time.monotonic()
+        moves = page.evaluate(
+            """(ms) => new Promise(resolve => {
+            let n = 0, last = null;
+            const tick = () => {
+                const p = window.__viserMutable.nodeRefFromName['/arm/ee'].position;
+                const key = p.x + ',' + p.y;
+                if (key !== last) { n++; last = key; }
+            };
+            const id = setInterval(tick, 4);
+            setTimeout(() => { clearInterval(id); resolve(n); }, ms);
+        })""",
+            int(seconds * 1000),
+        )
+        t1 = time.monotonic()
+        frames = viewer.frames - frames0
+        received = sum(1 for t in ws_frames if t0 <= t <= t1)
+        browser.close()
+    dt = t1 - t0
+    return {
+        "server render loop [Hz]": frames / dt,
+        "websocket frames received by the page [Hz]": received / dt,
+        "end-effector moves seen in the page [Hz]": moves / dt,
+    }
+
+
+def rest_latency(n: int) -> dict[str, tuple[float, float]]:
+    """The lab in its own process (as users run it), measured from this one."""
+    port = free_port()
+    cmd = [sys.executable, "-m", "app.cli", "--port", str(port), "--viewer-port", "0", "--pace", "fast"]
+    if os.environ.get("BENCH_NO_VIEWER"):
+        cmd.append("--no-viewer")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out = {}
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as client:
+            deadline = time.monotonic() + 60
+            while True:
+                try:
+                    if client.get("/api/health").status_code == 200:
+                        break
+                except httpx.TransportError:
+                    pass
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    raise RuntimeError("the lab did not start")
+                time.sleep(0.1)
+            client.post("/api/learning/start")
+            time.sleep(1.0)
+            requests = {
+                "GET /api/state": lambda: client.get("/api/state"),
+                "GET /api/history": lambda: client.get("/api/history"),
+                "PATCH /api/config": lambda: client.patch("/api/config", json={"speed": 4.0}),
+            }
+            for name, call in requests.items():
+                ms = []
+                for _ in range(n):
+                    t = time.perf_counter()
+                    r = call()
+                    ms.append((time.perf_counter() - t) * 1e3)
+                    assert r.status_code == 200, r.text
+                ms.sort()
+                out[name] = (statistics.median(ms), ms[int(0.99 * (len(ms) - 1))])
+            it = client.get("/api/state").json()["iteration"]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    out["(iterations learned meanwhile)"] = (float(it), float(it))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=6.0, help="viewer measurement window [s]")
+    parser.add_argument("--requests", type=int, default=400, help="requests per REST route")
+    parser.add_argument("--chromium", default="/usr/bin/chromium")
+    args = parser.parse_args()
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"{platform.system()} {platform.release()}"
+    )
+    if os.path.exists(args.chromium) and args.seconds > 0:
+        rates = viewer_rate(args.seconds, args.chromium)
+        print("\nviewer, live pace, one headless Chromium (software WebGL)   target >= 20 Hz")
+        for k, v in rates.items():
+            print(f"  {k:<48} {v:7.1f}")
+    else:
+        print(f"\n(viewer benchmark skipped: --seconds 0 or no {args.chromium})")
+    lat = rest_latency(args.requests)
+    print("\nREST over HTTP while learning in fast pace                 p50 [ms]  p99 [ms]  (target p99 <= 20)")
+    for k, (p50, p99) in lat.items():
+        if k.startswith("("):
+            print(f"  {k:<48} {int(p50)}")
+        else:
+            print(f"  {k:<48} {p50:8.2f}  {p99:8.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,238 @@
+"""REST API through TestClient: every route, the 422 paths, and a learning run that converges."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.api import create_app
+from app.settings import Settings
+
+FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
+
+
+@pytest.fixture
+def client():
+    with TestClient(create_app(FAST)) as c:
+        yield c
+
+
+def poll(client, predicate, timeout: float = 60.0) -> dict:
+    """GET /api/state until predicate(state) holds; fail at the deadline."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        state = client.get("/api/state").json()
+        if predicate(state):
+            return state
+        time.sleep(0.05)
+    raise AssertionError(f"condition not met within {timeout} s: {client.get('/api/state').json()}")
+
+
+def test_health_is_ok(client):
+    """GET /api/health answers {"status": "ok"}."""
+    r = client.get("/api/health")
+    assert r.status_code == 200 and r.json() == {"status": "ok"}
+
+
+def test_state_has_the_documented_fields(client):
+    """GET /api/state carries status, iteration, pace, targets, gains, robot, wall, errors."""
+    r = client.get("/api/state")
+    assert r.status_code == 200
+    s = r.json()
+    assert s["status"] == "idle" and s["iteration"] == 0 and s["pace"] == "fast"
+    assert len(s["targets"]) == 2 and s["active_target"] == 0
+    assert set(s["gains"]) >= {"kp", "kd", "ki", "kn", "alpha_t", "beta_t"}
+    assert set(s["robot"]) == {"inertia_scale", "mass_scale", "gravity"}
+    assert set(s["wall"]) >= {"enabled", "point", "normal", "stiffness"}
+    assert s["last_rms_error_m"] is None and s["error"] is None
+
+
+def test_learning_converges_through_rest(client):
+    """Start, poll until 12 iterations, pause: the mean RMS error falls below 1 cm and 1/10 of the first."""
+    assert client.post("/api/learning/start").status_code == 200
+    poll(client, lambda s: s["iteration"] >= 12)
+    r = client.post("/api/learning/pause")
+    assert r.status_code == 200
+    poll(client, lambda s: s["status"] == "paused")
+    h = client.get("/api/history").json()["iterations"]
+    errs = [e["mean_rms_error_m"] for e in h]
+    assert errs[-1] < 0.01 and errs[-1] < errs[0] / 10
+    assert set(h[0]) == {"iteration", "mean_rms_error_m", "max_error_m", "targets", "diverged"}
+    assert len(h[0]["targets"]) == 2 and not any(e["diverged"] for e in h)
+    assert client.get("/api/state").json()["last_rms_error_m"] == pytest.approx(errs[-1])
+
+
+def test_step_runs_one_iteration_and_history_since(client):
+    """POST /api/learning/step waits for one iteration; /api/history?since=1 skips the first."""
+    r = client.post("/api/learning/step")
+    assert r.status_code == 200 and r.json() == {"status": "paused", "iteration": 1}
+    client.post("/api/learning/step")
+    assert [e["iteration"] for e in client.get("/api/history", params={"since": 1}).json()["iterations"]] == [2]
+
+
+def test_iteration_time_series(client):
+    """GET /api/iterations/1 returns t, y_d, y, q, tau, tau_f, force per target; unknown n is 404."""
+    client.post("/api/learning/step")
+    r = client.get("/api/iterations/1")
+    assert r.status_code == 200
+    tgt = r.json()["targets"]
+    assert len(tgt) == 2
+    K = len(tgt[0]["t"])
+    assert np.shape(tgt[0]["y_d"]) == (K, 2) and np.shape(tgt[0]["q"]) == (K, 3)
+    for key in ("y", "tau", "tau_f", "force"):
+        assert len(tgt[0][key]) == K
+    r = client.get("/api/iterations/7")
+    assert r.status_code == 404 and "not stored" in r.json()["detail"]
+
+
+def test_patch_config_changes_every_group(client):
+    """PATCH /api/config with gains, robot, wall, pace and speed updates the state."""
+    r = client.patch(
+        "/api/config",
+        json={
+            "gains": {"kp": 120.0, "alpha_t": 15.0},
+            "robot": {"inertia_scale": 2.0, "gravity": True},
+            "wall": {"enabled": True, "point": [1.5, 1.5], "normal": [-2.0, 0.0], "stiffness": 5e4},
+            "pace": "live",
+            "speed": 2.0,
+        },
+    )
+    assert r.status_code == 200
+    s = r.json()
+    assert s["gains"]["kp"] == 120.0 and s["gains"]["alpha_t"] == 15.0
+    assert s["robot"] == {"inertia_scale": 2.0, "mass_scale": 1.0, "gravity": True}
+    assert s["wall"]["enabled"] and s["wall"]["normal"] == [-1.0, 0.0] and s["wall"]["stiffness"] == 5e4
+    assert s["pace"] == "live" and s["speed"] == 2.0
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ({"gains": {"kp": -1}}, "gains.kp"),
+        ({"gains": {"n_kernels": 1}}, "gains.n_kernels"),
+        ({"robot": {"inertia_scale": 0}}, "robot.inertia_scale"),
+        ({"wall": {"stiffness": 0}}, "wall.stiffness"),
+        ({"wall": {"normal": [0, 0]}}, "normal must not be zero"),
+        ({"pace": "slow"}, "pace"),
+        ({"speed": 1000}, "speed"),
+        ({"gain": {"kp": 1}}, "gain: Extra inputs are not permitted"),
+    ],
+)
+def test_patch_config_rejects_invalid_input_with_a_clear_message(client, body, words):
+    """Invalid config is a 422 whose message names the field, and nothing changes."""
+    before = client.get("/api/state").json()
+    r = client.patch("/api/config", json=body)
+    assert r.status_code == 422 and words in r.json()["message"]
+    after = client.get("/api/state").json()
+    assert {k: after[k] for k in ("gains", "robot", "wall", "pace", "speed")} == {
+        k: before[k] for k in ("gains", "robot", "wall", "pace", "speed")
+    }
+
+
+def test_put_targets_replaces_targets_and_active(client):
+    """PUT /api/targets sets the targets and the active one; DMPs follow."""
+    r = client.put("/api/targets", json={"targets": [[1.8, 1.2], [0.5, 2.0], [1.0, 0.7]], "active_target": 2})
+    assert r.status_code == 200
+    s = r.json()
+    assert s["targets"] == [[1.8, 1.2], [0.5, 2.0], [1.0, 0.7]] and s["active_target"] == 2
+
+
+@pytest.mark.parametrize(
+    "body, words",
+    [
+        ({"targets": [[5.0, 5.0]]}, "out of the arm's reach"),
+        ({"targets": [[1.8, 1.2]], "active_target": 3}, "active_target"),
+        ({"targets": []}, "targets"),
+        ({"targets": [[1.0, "x"]]}, "targets"),
+    ],
+)
+def test_put_targets_rejects_invalid_targets(client, body, words):
+    """Unreachable, empty or malformed targets are a 422 with a message."""
+    r = client.put("/api/targets", json=body)
+    assert r.status_code == 422 and words in r.json()["message"]
+
+
+def test_reset_tp_and_reset_all(client):
+    """Reset 'tp' clears history but keeps config; reset 'all' restores the preset."""
+    client.patch("/api/config", json={"gains": {"kp": 150.0}})
+    client.post("/api/learning/step")
+    r = client.post("/api/learning/reset", json={"scope": "tp"})
+    assert r.status_code == 200 and r.json() == {"status": "idle", "iteration": 0}
+    assert client.get("/api/state").json()["gains"]["kp"] == 150.0
+    assert client.post("/api/learning/reset").status_code == 200
+    assert client.get("/api/state").json()["gains"]["kp"] != 150.0
+    assert client.post("/api/learning/reset", json={"scope": "some"}).status_code == 422
+
+
+def test_bump_inertia_and_presets(client):
+    """POST bump-inertia multiplies the inertia by 5; POST /api/presets loads one by name."""
+    r = client.post("/api/robot/bump-inertia")
+    assert r.status_code == 200 and r.json()["robot"]["inertia_scale"] == pytest.approx(5.0)
+    r = client.post("/api/presets", json={"name": "vertical-gravity"})
+    assert r.status_code == 200 and r.json()["robot"]["gravity"] is True
+    r = client.post("/api/presets", json={"name": "nope"})
+    assert r.status_code == 422 and "unknown preset" in r.json()["message"]
+
+
+def test_demonstration_is_learned_and_invalid_ones_rejected(client):
+    """POST /api/demonstrations returns a small fit error; bad paths are 422."""
+    s = np.linspace(0, 1, 120)
+    path = np.stack([1.0 + 0.7 * s, 1.5 + 0.4 * np.sin(np.pi * s)], axis=1).tolist()
+    r = client.post("/api/demonstrations", json={"dt": 0.01, "positions": path})
+    assert r.status_code == 200 and r.json()["fit_error_m"] < 0.02
+    assert client.post("/api/demonstrations", json={"dt": 0.01, "positions": [[1, 1]] * 3}).status_code == 422
+    r = client.post("/api/demonstrations", json={"dt": 0.01, "positions": [[1.0, 1.5], [2.9, 1.0], [1, 1], [1, 2]]})
+    assert r.status_code == 422 and "reach" in r.json()["message"]
+    r = client.post("/api/demonstrations", json={"dt": 0.0001, "positions": path})
+    assert r.status_code == 422 and "lasts" in r.json()["message"]
+
+
+def test_cmp_round_trip_and_validation(client):
+    """GET /api/cmp then PUT it back is accepted; a wrong TP shape or NaN is a 422."""
+    client.post("/api/learning/step")
+    cmp_json = client.get("/api/cmp").json()
+    assert set(cmp_json) == {"target", "dmp", "tp", "gains", "sim"}
+    assert np.abs(cmp_json["tp"]["w"]).max() > 0
+    assert client.put("/api/cmp", json=cmp_json).status_code == 200
+    assert client.get("/api/cmp").json()["tp"]["w"] == cmp_json["tp"]["w"]
+    bad = {**cmp_json, "tp": {**cmp_json["tp"], "w": cmp_json["tp"]["w"][:-1]}}
+    r = client.put("/api/cmp", json=bad)
+    assert r.status_code == 422 and "shape" in r.json()["message"]
+    bad = {**cmp_json, "dmp": {**cmp_json["dmp"], "omega": -1.0}}
+    assert client.put("/api/cmp", json=bad).status_code == 422
+    assert client.get("/api/cmp", params={"target": 9}).status_code == 422
+
+
+def test_wall_experiment_gives_impulses_and_forces(client):
+    """POST /api/experiments/wall after some learning: the high-gain impulse exceeds the CMP's."""
+    for _ in range(8):
+        client.post("/api/learning/step")
+    r = client.post("/api/experiments/wall", json={"target": 0})
+    assert r.status_code == 200
+    out = r.json()
+    assert out["cmp"]["impulse_Ns"] > 0 and out["high_gain"]["impulse_Ns"] > out["cmp"]["impulse_Ns"]
+    assert len(out["cmp"]["force"]) == len(out["cmp"]["t"])
+    assert client.post("/api/experiments/wall", json={"fraction": 2}).status_code == 422
+
+
+def test_landing_page_and_openapi(client):
+    """GET / serves the lab page; /docs and /openapi.json describe the API; /api/info says viewer off."""
+    assert client.get("/").status_code == 200 and "<html" in client.get("/").text.lower()
+    assert client.get("/docs").status_code == 200
+    paths = client.get("/openapi.json").json()["paths"]
+    for p in ("/api/state", "/api/config", "/api/targets", "/api/history", "/api/cmp", "/api/demonstrations"):
+        assert p in paths
+    assert client.get("/api/info").json()["viewer_port"] is None
+
+
+def test_divergence_is_reported_in_state(client):
+    """Gains that make the arm explode give status 'error' with a message, and start recovers."""
+    client.patch("/api/config", json={"gains": {"kp": 1e7, "kd": 0}})
+    client.post("/api/learning/start")
+    s = poll(client, lambda s: s["status"] == "error")
+    assert "diverged" in s["error"]
+    client.post("/api/learning/reset")
+    assert client.get("/api/state").json()["error"] is None

@@ -1,0 +1,158 @@
+"""Engine: commands applied in order, snapshots immutable, errors and divergence surface as state."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from app import commands as c
+from app.engine import Engine, EngineStopped
+from app.settings import Settings
+
+FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
+
+
+@pytest.fixture
+def engine():
+    e = Engine(FAST)
+    e.start()
+    yield e
+    e.stop()
+
+
+def wait_for(engine: Engine, predicate, timeout: float = 30.0):
+    """Poll snapshots until predicate(snapshot) holds; fail at the deadline."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        snap = engine.snapshot()
+        if predicate(snap):
+            return snap
+        time.sleep(0.02)
+    raise AssertionError(f"condition not met within {timeout} s; last status {engine.snapshot().status}")
+
+
+def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):
+    """A fresh engine is idle at iteration 0 with targets on the 1 m circle around y0."""
+    s = engine.snapshot()
+    assert s.status == "idle" and s.iteration == 0 and s.error is None
+    d = np.linalg.norm(np.asarray(s.targets) - np.asarray(s.y0), axis=1)
+    assert np.allclose(d, 1.0)
+
+
+def test_commands_are_applied_in_the_order_they_were_queued(engine):
+    """Two configure commands queued back to back leave the second one's value."""
+    f1 = engine.submit(c.Configure(gains=c.freeze({"kp": 150.0})))
+    f2 = engine.submit(c.Configure(gains=c.freeze({"kp": 170.0})))
+    f1.result(10), f2.result(10)
+    assert engine.snapshot().gains.kp == 170.0
+
+
+def test_step_runs_exactly_one_iteration_then_pauses(engine):
+    """Step replies with iteration 1 and leaves the lab paused with one history entry."""
+    assert engine.call(c.Step()) == 1
+    s = engine.snapshot()
+    assert s.status == "paused" and s.iteration == 1 and len(s.history) == 1
+    assert len(s.history[0].targets) == 2 and len(s.executions(1)) == 2
+
+
+def test_learning_reduces_the_tracking_error(engine):
+    """Ten iterations cut the mean RMS error by more than a factor of ten."""
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.iteration >= 10)
+    engine.call(c.Pause())
+    errs = [h.mean_rms_error_m for h in s.history]
+    assert errs[-1] < errs[0] / 10
+
+
+def test_snapshots_are_immutable(engine):
+    """Snapshot fields cannot be reassigned and its arrays are read-only."""
+    engine.call(c.Step())
+    s = engine.snapshot()
+    with pytest.raises(AttributeError):
+        s.iteration = 5
+    with pytest.raises(ValueError):
+        s.desired[0][0, 0] = 1.0
+    with pytest.raises(ValueError):
+        s.playback.points[0, 0, 0] = 1.0
+    with pytest.raises(TypeError):
+        s.archive[99] = ()
+
+
+def test_old_snapshot_is_unchanged_by_later_commands(engine):
+    """A snapshot held by a reader keeps its values after the lab changes."""
+    before = engine.snapshot()
+    kd = before.gains.kd
+    engine.call(c.Configure(gains=c.freeze({"kd": kd + 13.0}), wall=c.freeze({"enabled": True})))
+    after = engine.snapshot()
+    assert before.gains.kd == kd and not before.wall.enabled
+    assert after.gains.kd == kd + 13.0 and after.wall.enabled and after.version > before.version
+
+
+def test_invalid_command_is_rejected_without_changing_state(engine):
+    """An out-of-range gain raises through the reply and leaves every setting as it was."""
+    before = engine.snapshot()
+    with pytest.raises(ValueError):
+        engine.call(c.Configure(gains=c.freeze({"kp": -1.0}), robot=c.freeze({"inertia_scale": 2.0})))
+    s = engine.snapshot()
+    assert s.gains == before.gains and s.robot == before.robot and s.status == "idle"
+
+
+def test_divergence_becomes_error_state_and_start_recovers(engine):
+    """Absurd gains make an execution diverge: status 'error' with a message; the thread lives on."""
+    engine.call(c.Configure(gains=c.freeze({"kp": 1e7, "kd": 0.0})))
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.status == "error")
+    assert "diverged" in s.error and engine.alive
+    engine.call(c.Reset(scope="all"))
+    assert engine.snapshot().status == "idle" and engine.snapshot().error is None
+
+
+def test_exception_in_the_engine_becomes_error_state(engine, monkeypatch):
+    """A bug raised inside an execution shows as status 'error' with its message."""
+
+    def boom():
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(engine._lab, "run_next", boom)
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.status == "error")
+    assert "simulated failure" in s.error and engine.alive
+
+
+def test_bump_inertia_multiplies_the_inertia_scale(engine):
+    """BumpInertia(5) makes the robot's inertia scale five times larger."""
+    before = engine.snapshot().robot.inertia_scale
+    engine.call(c.BumpInertia(5.0))
+    assert engine.snapshot().robot.inertia_scale == pytest.approx(5.0 * before)
+
+
+def test_moving_a_target_relearns_its_dmp_and_keeps_its_tp(engine):
+    """After learning, moving target 0 changes its desired path but not its TP weights."""
+    engine.call(c.Step())
+    w_before = np.array(engine.call(c.ExportCMP(0))["tp"]["w"])
+    engine.call(c.MoveTarget(0, (1.8, 1.2)))
+    s = engine.snapshot()
+    assert s.targets[0] == (1.8, 1.2)
+    assert np.linalg.norm(s.desired[0] - np.array([1.8, 1.2]), axis=1).min() < 0.02
+    assert np.allclose(engine.call(c.ExportCMP(0))["tp"]["w"], w_before)
+
+
+def test_demonstration_becomes_the_active_dmp(engine):
+    """A demonstrated open path is closed and learned; the fit error is small."""
+    s = np.linspace(0, 1, 100)
+    path = np.stack([1.0 + 0.6 * s, 1.5 + 0.3 * np.sin(np.pi * s)], axis=1)
+    err = engine.call(c.LearnDemonstration(0.01, tuple(map(tuple, path))))
+    assert 0 <= err < 0.02
+    assert engine.snapshot().demonstration is not None
+
+
+def test_stopped_engine_refuses_commands():
+    """After stop, submit raises EngineStopped instead of hanging."""
+    e = Engine(FAST)
+    e.start()
+    e.stop()
+    assert not e.alive
+    with pytest.raises(EngineStopped):
+        e.submit(c.Start())

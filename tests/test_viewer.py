@@ -1,0 +1,102 @@
+"""Viewer without a browser: it binds to 127.0.0.1 on a free port, draws frames from snapshots,
+and turns widget changes and drags into engine commands."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from app import commands as c
+from app.engine import Engine
+from app.settings import Settings
+from app.viewer import Viewer, playback_step
+
+SETTINGS = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast")
+
+
+@pytest.fixture
+def lab():
+    engine = Engine(SETTINGS)
+    engine.start()
+    viewer = Viewer(engine, SETTINGS)
+    viewer.draw_without_clients = True
+    viewer.start()
+    yield engine, viewer
+    viewer.stop()
+    engine.stop()
+
+
+def poll(fn, timeout: float = 20.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if fn():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
+def test_viewer_binds_to_localhost_on_a_free_port(lab):
+    """Port 0 picks a free port; the server listens on 127.0.0.1."""
+    _, viewer = lab
+    assert viewer.port > 0 and viewer.server.get_host() == "127.0.0.1"
+
+
+def test_render_loop_runs_and_follows_learning(lab):
+    """Frames are drawn; after a step the scene's arm is at the playback's posture."""
+    engine, viewer = lab
+    poll(lambda: viewer.frames > 3)
+    engine.call(c.Step())
+    poll(lambda: viewer.frames > 10)
+    assert viewer.last_error is None
+    snap = engine.snapshot()
+    assert snap.playback is not None
+    ee = viewer.scene.ee.position
+    assert np.min(np.linalg.norm(snap.playback.points[:, -1] - np.asarray(ee[:2]), axis=1)) < 1e-6
+
+
+def test_status_text_shows_iteration_and_error(lab):
+    """The panel's status markdown shows the iteration counter and the RMS error."""
+    engine, viewer = lab
+    engine.call(c.Step())
+    poll(lambda: "Iteration 1" in viewer.panels.status.content and "mm" in viewer.panels.status.content)
+
+
+def test_engine_changes_are_written_into_the_widgets(lab):
+    """A gain set through the engine appears in its slider, without a command sent back."""
+    engine, viewer = lab
+    engine.call(c.Configure(gains=c.freeze({"kp": 222.0})))
+    poll(lambda: viewer.panels.gains["kp"].value == 222.0)
+    assert engine.snapshot().gains.kp == 222.0
+
+
+def test_wall_appears_in_the_scene(lab):
+    """Enabling the wall in the engine makes the wall box visible."""
+    engine, viewer = lab
+    engine.call(c.Configure(wall=c.freeze({"enabled": True})))
+    poll(lambda: viewer.scene.wall.visible)
+
+
+def test_a_taught_path_becomes_the_dmp(lab):
+    """A timed path given to the teach handler is learned: the snapshot shows a demonstration."""
+    engine, viewer = lab
+    t = np.linspace(0, 1.5, 80)
+    s = t / t[-1]
+    path = np.column_stack([t, 1.0 + 0.6 * s, 1.5 + 0.3 * np.sin(np.pi * s)])
+    viewer.learn_path(path)
+    poll(lambda: engine.snapshot().demonstration is not None)
+    poll(lambda: "fit error" in viewer.panels.teach_info.content)
+
+
+def test_playback_step_follows_real_time_and_loops_in_fast_pace():
+    """Live: the step grows with time x speed and stops at the end; fast: it wraps around."""
+    from app.snapshot import Playback
+
+    class Ex:
+        t = np.arange(100) * 0.01
+
+    live = Playback(0, 1, Ex(), np.zeros((100, 4, 2)), started_at=10.0, speed=2.0)
+    assert playback_step(live, 10.25) == 50 and playback_step(live, 99.0) == 99
+    fast = Playback(0, 1, Ex(), np.zeros((100, 4, 2)), started_at=None, speed=1.0)
+    assert 0 <= playback_step(fast, 12.345) < 100
