@@ -54,8 +54,13 @@ class VonMisesBasis:
             psi, shape S + (N,), every entry in [0, 1] (far from its centre a narrow kernel
             underflows to exactly 0).
         """
-        phi = np.asarray(phi, dtype=float)
-        return np.exp(self.width * (np.cos(phi[..., None] - self.centers) - 1.0))  # Eq. (3)
+        half = 0.5 * np.asarray(phi, dtype=float)[..., None]
+        c = 0.5 * self.centers
+        # cos(phi - c_i) - 1 = -2 sin^2((phi - c_i) / 2), and the sine of the half difference by the
+        # angle-difference identity: trig calls per phase and per kernel, not per pair, and the
+        # peak stays exactly 1 (no cancellation near the centre)
+        s = np.sin(half) * np.cos(c) - np.cos(half) * np.sin(c)
+        return np.exp(-2.0 * self.width * s * s)  # Eq. (3)
 
     def normalized_activations(self, phi: np.ndarray | float) -> np.ndarray:
         """psi_i / sum_j psi_j, shape S + (N,); rows sum to one."""

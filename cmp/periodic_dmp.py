@@ -13,6 +13,7 @@ which is exact up to that interpolation and costs one 2x2 product per sample.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,8 +33,14 @@ class DMPParams:
     basis: VonMisesBasis = field(default_factory=lambda: VonMisesBasis(50))  # Eq. (3)
     regression: RegressionParams = field(default_factory=RegressionParams)  # Eqs. (5)-(7)
     passes: int = 5  # [-], periods of the demonstration fed to the recursive regression
+    method: str = "recursive"  # "recursive" (Eqs. 5-7, the paper) or "least_squares" (global fit)
+    ridge: float = 1e-8  # [-], regularisation of the least-squares fit
 
     def __post_init__(self) -> None:
+        if self.method not in ("recursive", "least_squares"):
+            raise ParameterError(f"method must be 'recursive' or 'least_squares', got {self.method!r}")
+        if not (np.isfinite(self.ridge) and 0.0 <= self.ridge <= 1.0):
+            raise ParameterError(f"ridge must be in [0, 1], got {self.ridge!r}")
         if not (self.alpha_z > 0 and self.beta_z > 0 and np.isfinite(self.alpha_z * self.beta_z)):
             raise ParameterError("alpha_z and beta_z must be positive and finite")
         if not 1 <= self.passes <= 1000:
@@ -65,6 +72,7 @@ def _expm(M: np.ndarray) -> np.ndarray:
     return E
 
 
+@functools.lru_cache(maxsize=64)
 def discretize(omega: float, dt: float, params: DMPParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact first-order-hold discretisation of Eq. (2) for state x = (y, z) and input
     u = alpha_z beta_z g + f: x_{k+1} = Phi x_k + G0 u_k + G1 (u_{k+1} - u_k).
@@ -75,7 +83,39 @@ def discretize(omega: float, dt: float, params: DMPParams) -> tuple[np.ndarray, 
     M[:2, 2] = omega * dt * np.array([0.0, 1.0])
     M[2, 3] = 1.0
     E = _expm(M)
+    E.setflags(write=False)  # cached: shared by every caller
     return E[:2, :2], E[:2, 2], E[:2, 3]
+
+
+def matrix_powers(Phi: np.ndarray, K: int) -> np.ndarray:
+    """Phi^0 .. Phi^(K-1), shape (K, m, m), by repeated doubling (log2 K batched products)."""
+    out = np.empty((K,) + Phi.shape)
+    out[0] = np.eye(len(Phi))
+    n, M = 1, Phi
+    while n < K:
+        m = min(n, K - n)
+        out[n : n + m] = out[:m] @ M  # Phi^(n + i) = Phi^i Phi^n
+        M, n = M @ M, n + m
+    return out
+
+
+def linear_recurrence(Phi: np.ndarray, x0: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x_0 = x0, x_(k+1) = Phi x_k + b_k for k < K - 1, all at once: shape (K, m, D).
+
+    x_k = Phi^k x0 + sum_(j<k) Phi^(k-1-j) b_j is a convolution with the powers of Phi,
+    computed by FFT; for a stable Phi the powers decay and the result matches the loop to
+    rounding.
+    """
+    K = len(b)
+    h = matrix_powers(Phi, K)  # (K, m, m)
+    n_fft = 1 << (2 * K - 1).bit_length()
+    # FFT along a contiguous last axis: (m, m, K) and (m, D, K)
+    hf = np.fft.rfft(np.ascontiguousarray(h.transpose(1, 2, 0)), n_fft)
+    bf = np.fft.rfft(np.ascontiguousarray(b.transpose(1, 2, 0)), n_fft)
+    conv = np.fft.irfft(np.einsum("ijf,jdf->idf", hf, bf), n_fft)[..., : K - 1]  # (m, D, K - 1)
+    x = h @ x0  # (K, m, D): Phi^k x0
+    x[1:] += conv.transpose(2, 0, 1)
+    return x
 
 
 class PeriodicDMP:
@@ -122,11 +162,15 @@ class PeriodicDMP:
         g = demo.y.mean(axis=0)
         f_t = forcing_target(demo, g, omega, params)
         psi = params.basis.activations(omega * demo.t)
-        reg = RecursiveRegression(params.basis.n, demo.y.shape[1], params.regression)
-        for _ in range(params.passes):
-            for k in range(demo.n_samples):
-                reg.fit_target(psi[k], f_t[k])
-        return cls(omega, g, reg.w, demo.y[0], demo.yd[0] / omega, params)
+        if params.method == "least_squares":
+            phi_n = psi / psi.sum(axis=1, keepdims=True)
+            A = phi_n.T @ phi_n + params.ridge * np.eye(params.basis.n)
+            w = np.linalg.solve(A, phi_n.T @ f_t)
+        else:
+            reg = RecursiveRegression(params.basis.n, demo.y.shape[1], params.regression)
+            reg.fit_targets(psi, f_t, params.passes)  # Eqs. (5)-(7), passes x K samples
+            w = reg.w
+        return cls(omega, g, w, demo.y[0], demo.yd[0] / omega, params)
 
     def forcing(self, phi: np.ndarray | float) -> np.ndarray:
         """Eq. (3): f(phi), shape S + (D,)."""
@@ -140,10 +184,8 @@ class PeriodicDMP:
         Phi, G0, G1 = discretize(omega, dt, self.params)
         u = a * b * self.g + self.forcing(omega * dt * np.arange(n_samples + 1))  # (K+1, D)
         du = np.diff(u, axis=0)
-        x = np.empty((n_samples, 2, self.g.shape[0]))
-        x[0] = self.y0, self.z0
-        for k in range(n_samples - 1):
-            x[k + 1] = Phi @ x[k] + np.outer(G0, u[k]) + np.outer(G1, du[k])
+        inputs = G0[None, :, None] * u[:-1, None, :] + G1[None, :, None] * du[:, None, :]  # (K, 2, D)
+        x = linear_recurrence(Phi, np.stack([self.y0, self.z0]), inputs)  # Eq. (2), exactly discretised
         y, z = x[:, 0], x[:, 1]
         zd, yd = dmp_derivatives(y, z, u[:-1] - a * b * self.g, self.g, omega, self.params)
         return Trajectory(dt, y, yd, omega * zd)

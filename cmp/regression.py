@@ -52,18 +52,31 @@ def regression_error(f_t: np.ndarray, w: np.ndarray) -> np.ndarray:
     return f_t[None, :] - w  # Eq. (7)
 
 
-def covariance_sequence(P0: np.ndarray, psi_seq: np.ndarray, lam: float) -> np.ndarray:
-    """Covariances after each of K samples, shape (K, N).
+def discounted_cumsum(x0: np.ndarray, x_seq: np.ndarray, lam: float) -> np.ndarray:
+    """s_k = lam s_{k-1} + x_k from s_{-1} = x0, for every k at once: shape (K, ...).
 
-    The sequence depends on the activations only, never on the data, so a whole execution's
-    updates can be applied as one matrix product (see :func:`accumulate_errors`).
+    Computed as lam^k (x0 lam + sum_{j<=k} lam^-j x_j) with a cumulative sum, in chunks short
+    enough that lam^-j stays far from overflow.
     """
-    out = np.empty_like(psi_seq)
-    P = P0
-    for k, psi in enumerate(psi_seq):
-        P = covariance_update(P, psi, lam)
-        out[k] = P
+    out = np.empty_like(x_seq, dtype=float)
+    chunk = len(x_seq) if lam == 1.0 else max(1, int(300.0 / -np.log(lam)))
+    s = np.asarray(x0, float)
+    for start in range(0, len(x_seq), chunk):
+        x = x_seq[start : start + chunk]
+        scale = lam ** np.arange(1, len(x) + 1, dtype=float).reshape((-1,) + (1,) * (x.ndim - 1))
+        out[start : start + len(x)] = scale * (s + np.cumsum(x / scale, axis=0))
+        s = out[start + len(x) - 1]
     return out
+
+
+def covariance_sequence(P0: np.ndarray, psi_seq: np.ndarray, lam: float) -> np.ndarray:
+    """Covariances after each of K samples, shape (K, N): K applications of Eq. (6) at once.
+
+    Eq. (6) is linear in the information R = 1/P: R <- lam R + psi. The sequence depends on
+    the activations only, never on the data, so a whole execution's updates can be applied
+    as one matrix product (see :func:`accumulate_errors`).
+    """
+    return 1.0 / discounted_cumsum(1.0 / np.asarray(P0, float), psi_seq, lam)  # Eq. (6)
 
 
 def accumulate_errors(psi_seq: np.ndarray, P_seq: np.ndarray, e_seq: np.ndarray) -> np.ndarray:
@@ -111,6 +124,25 @@ class RecursiveRegression:
         P_seq = covariance_sequence(self.P, psi_seq, self.params.lam)
         self.w = self.w + gain * accumulate_errors(psi_seq, P_seq, e_seq)
         self.P = P_seq[-1].copy()
+
+    def fit_targets(self, psi_seq: np.ndarray, f_seq: np.ndarray, passes: int = 1) -> None:
+        """``passes`` sweeps of :meth:`fit_target` over K samples, in closed form.
+
+        With R = 1/P, Eqs. (5)-(7) give R <- lam R + psi and R w <- lam R w + psi f_t: both are
+        discounted sums, so after the sweeps w = (lam^M R0 w0 + sum_k c_k psi_k f_k) /
+        (lam^M R0 + sum_k c_k psi_k), M = passes K, where c_k sums lam^(age) of sample k over
+        the sweeps. The same numbers as the loop, in one matrix product.
+
+        Shapes: psi_seq (K, N), f_seq (K, D).
+        """
+        lam, K = self.params.lam, len(psi_seq)
+        decay = lam ** (passes * K)
+        c = lam ** np.arange(K - 1, -1, -1, dtype=float)  # lam^(K-1-k): age within the last sweep
+        c *= passes if lam == 1.0 else (1.0 - decay) / (1.0 - lam**K)
+        R0 = 1.0 / self.P
+        R = decay * R0 + c @ psi_seq  # Eq. (6), summed
+        S = decay * (R0[:, None] * self.w) + psi_seq.T @ (c[:, None] * f_seq)  # Eqs. (5), (7), summed
+        self.w, self.P = S / R[:, None], 1.0 / R
 
     def fit_target(self, psi: np.ndarray, f_t: np.ndarray) -> None:
         """One sample regressing the target f_t (D,), Eqs. (5)-(7)."""

@@ -190,3 +190,28 @@ def test_invalid_dmp_state_raises_parameter_error():
             PeriodicDMP(params=PARAMS, **args)
     with pytest.raises(ParameterError):
         PeriodicDMP(1.0, g, w, y0, z0, PARAMS).rollout(0.01, 1)
+
+
+def test_fft_linear_recurrence_equals_the_loop():
+    """linear_recurrence (powers of Phi convolved by FFT) equals stepping x <- Phi x + b."""
+    from cmp.periodic_dmp import DMPParams, discretize, linear_recurrence
+
+    Phi, _, _ = discretize(np.pi, 0.01, DMPParams())
+    rng = np.random.default_rng(4)
+    x0, b = rng.normal(size=(2, 3)), rng.normal(size=(257, 2, 3))
+    x = [x0]
+    for k in range(256):
+        x.append(Phi @ x[-1] + b[k])
+    np.testing.assert_allclose(linear_recurrence(Phi, x0, b), np.array(x), rtol=0, atol=1e-12)
+
+
+def test_least_squares_fit_beats_the_recursive_local_fit():
+    """The global least-squares fit reproduces a reach-and-return demo far better than the local recursion."""
+    from cmp.periodic_dmp import DMPParams, PeriodicDMP
+    from cmp.trajectory import reach_and_return
+
+    demo = reach_and_return([1.0, 1.5], [2.0, 1.5], 2.0, 0.01)
+    recursive = PeriodicDMP.fit(demo, DMPParams()).fit_error(demo)
+    least_squares = PeriodicDMP.fit(demo, DMPParams(method="least_squares")).fit_error(demo)
+    assert least_squares < recursive / 10
+    assert least_squares < 1e-4

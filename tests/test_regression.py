@@ -218,3 +218,32 @@ def test_kernels_whose_activation_underflows_to_zero_update_cleanly():
         P_new = covariance_update(P, psi, 0.99)
     assert np.all(np.isfinite(P_new))
     np.testing.assert_allclose(P_new[psi == 0.0], 1.0 / 0.99, rtol=1e-15)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.995, 0.9, 0.5])
+def test_closed_form_sweeps_equal_the_sample_by_sample_recursion(lam):
+    """fit_targets over several passes gives the same w and P as looping fit_target (Eqs. 5-7)."""
+    rng = np.random.default_rng(11)
+    psi, f = rng.uniform(0, 1, (400, 12)), rng.normal(size=(400, 2))
+    loop = RecursiveRegression(12, 2, RegressionParams(lam=lam))
+    closed = RecursiveRegression(12, 2, RegressionParams(lam=lam))
+    for _ in range(3):
+        for k in range(400):
+            loop.fit_target(psi[k], f[k])
+    closed.fit_targets(psi, f, passes=3)
+    np.testing.assert_allclose(closed.w, loop.w, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(closed.P, loop.P, rtol=1e-10)
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.99, 0.5])
+def test_covariance_sequence_equals_repeated_eq6(lam):
+    """The cumulative-sum form of the covariance sequence equals K applications of Eq. (6), even for long K."""
+    from cmp.regression import covariance_sequence
+
+    rng = np.random.default_rng(12)
+    psi = rng.uniform(0, 1, (3000, 5))
+    P, expected = np.full(5, 0.7), []
+    for row in psi:
+        P = covariance_update(P, row, lam)
+        expected.append(P)
+    np.testing.assert_allclose(covariance_sequence(np.full(5, 0.7), psi, lam), expected, rtol=1e-10)
