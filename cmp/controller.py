@@ -10,6 +10,7 @@ Gains are scalars (isotropic gain matrices), as the paper gives no direction pre
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -58,18 +59,26 @@ def pseudo_inverse(J: np.ndarray) -> np.ndarray:
     Args:
         J: shape (..., 2, n). Returns shape (..., n, 2).
     """
-    J0, J1 = J[..., 0, :], J[..., 1, :]
-    a, b, d = (J0 * J0).sum(-1), (J0 * J1).sum(-1), (J1 * J1).sum(-1)
-    det = np.maximum(a * d - b * b, 1e-12)[..., None]  # near a singularity: regularise, never divide by 0
-    out = np.empty(J.shape[:-2] + (J.shape[-1], 2))
-    out[..., 0] = (d[..., None] * J0 - b[..., None] * J1) / det  # J^T (J J^T)^-1, column by column
-    out[..., 1] = (a[..., None] * J1 - b[..., None] * J0) / det
-    return out
+    Jt = np.swapaxes(J, -1, -2)
+    A = J @ Jt  # J J^T, (..., 2, 2), symmetric
+    a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+    det = np.maximum(a * d - b * b, 1e-12)  # near a singularity: regularise, never divide by 0
+    adj = np.empty_like(A)  # the 2x2 inverse in closed form: adjugate / determinant
+    adj[..., 0, 0], adj[..., 1, 1] = d, a
+    adj[..., 0, 1] = adj[..., 1, 0] = -b
+    return Jt @ (adj / det[..., None, None])
 
 
 def null_space_projector(J: np.ndarray, J_pinv: np.ndarray) -> np.ndarray:
     """N = I - J# J, shape (..., n, n)."""
-    return np.eye(J.shape[-1]) - J_pinv @ J
+    return _eye(J.shape[-1]) - J_pinv @ J
+
+
+@functools.lru_cache(maxsize=16)
+def _eye(n: int) -> np.ndarray:
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
 
 
 def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:

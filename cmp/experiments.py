@@ -236,8 +236,8 @@ def tune_high_gain(
     base: Gains,
     sim: SimParams = HIGH_GAIN_SIM,
     max_factor: float = 300.0,
-    points: int = 16,
-    rounds: int = 2,
+    points: int = 8,
+    rounds: int = 3,
 ) -> tuple[Gains, CompliantMovementPrimitive]:
     """The softest pure-feedback gains base.scaled(s) (bandwidth x s) whose free-space RMS error is <= rms_goal.
 

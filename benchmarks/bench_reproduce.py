@@ -1,0 +1,76 @@
+"""The paper's whole reproduction: batched vs one target at a time vs the naive baseline.
+
+Measures the compute of `cmp-lab reproduce` without figures (8 targets x 40 iterations, the
+inertia bump at 26, the RNEA comparison and the wall test with its high-gain tuning), checks
+that the batched and the one-at-a-time runs print the same metrics, and times the naive
+per-step implementation (benchmarks/naive.py, fixed learning gain, 8 targets x 40 iterations,
+no wall test) on the same machine in the same invocation.
+
+    python benchmarks/bench_reproduce.py [--naive-iterations 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from benchmarks.common import machine, table
+from cmp.experiments import ReachingScenario, run_reaching, run_wall
+from cmp.learning import CMPParams
+from cmp.torque_primitive import TPParams
+
+
+def reproduce(batched: bool) -> tuple[float, dict]:
+    t0 = time.perf_counter()
+    r = run_reaching(ReachingScenario(), 40, 26, batched=batched)
+    w = run_wall(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0])
+    seconds = time.perf_counter() - t0
+    printed = {
+        "mean_rms_mm": [f"{x * 1e3:.2f}" for x in r.mean_rms],
+        "tp_vs_rnea_pct": f"{np.median(r.tp_vs_rnea) * 100:.1f}",
+        "wall_ratio": f"{w.ratio:.1f}",
+        "readapt": r.readapt_iterations(),
+    }
+    return seconds, printed
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--naive-iterations", type=int, default=40)
+    args = p.parse_args()
+    t_batch, m_batch = reproduce(batched=True)
+    t_single, m_single = reproduce(batched=False)
+    same = m_batch == m_single
+    from benchmarks.naive import naive_reaching
+
+    t0 = time.perf_counter()
+    naive = naive_reaching(args.naive_iterations)
+    t_naive = (time.perf_counter() - t0) * 40 / args.naive_iterations
+
+    # the naive loop runs the paper's fixed learning gain: compare against the library with the same
+    sc_fixed = ReachingScenario(cmp=CMPParams(tp=TPParams(adaptive_gain=False)))
+    fixed = run_reaching(sc_fixed, args.naive_iterations, 26)
+    agree = float(np.abs(fixed.rms_error - naive).max())
+    rows = [
+        (
+            "full reproduction, batched (goal <= 2 s)",
+            f"{t_batch:.2f} s",
+            f"{t_naive:.2f} s (naive, reaching only)",
+            f"{t_naive / t_batch:.1f}x",
+        ),
+        (
+            "full reproduction, one target at a time",
+            f"{t_single:.2f} s",
+            f"{t_batch:.2f} s (batched)",
+            f"{t_single / t_batch:.2f}x",
+        ),
+        ("batched and one-at-a-time metrics identical to the printed digits", str(same), "-", "-"),
+        ("library vs naive RMS errors (fixed gain), max difference", f"{agree * 1e3:.2e} mm", "-", "-"),
+    ]
+    print(table(rows, f"Reproduction compute on {machine()}"))
+
+
+if __name__ == "__main__":
+    main()
