@@ -86,6 +86,48 @@ def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     return (M @ x[..., None])[..., 0]
 
 
+def control_and_learning_errors(
+    J: np.ndarray,
+    e: np.ndarray,
+    e_d: np.ndarray,
+    e_dd: np.ndarray,
+    v: np.ndarray,
+    yd: np.ndarray,
+    tau_f: np.ndarray,
+    gains: Gains | BatchGains,
+    alpha_t: float,
+    beta_t: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (8) and Eq. (10) of a batch at once, with one product through the pseudo-inverse.
+
+    Algebraically equal to :func:`control_law` and :func:`cmp.torque_primitive.learning_error`:
+    with N = I - J# J and y' = J q', the null-space term is -N Kn q' = -Kn q' + J# (Kn y'), so
+
+        tau = J# (Kp e + Kd e' + Ki e'' + Kn y') - Kn q' + tau_f            Eq. (8)
+        e_learn = J# (alpha_t e + beta_t e')                                 Eq. (10)
+
+    and both J# products are one 2x2 solve with J J^T (closed form) and one product with J^T.
+    The hot loop of :func:`cmp.simulation.execute_batch` uses this form; a test checks it
+    against the two separate functions.
+
+    Shapes: J (B, 2, n); e, e_d, e_dd, yd (B, 2); v, tau_f (B, n); gains scalars or (B, 1).
+    Returns tau (B, n) [N m] and e_learn (B, n).
+    """
+    task = gains.kp * e + gains.kd * e_d + gains.kn * yd
+    if np.any(gains.ki):
+        task = task + gains.ki * e_dd
+    rhs = np.stack([task, alpha_t * e + beta_t * e_d], axis=-1)  # (B, 2, 2): two right-hand sides
+    Jt = np.swapaxes(J, -1, -2)
+    A = J @ Jt
+    a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+    det = np.maximum(a * d - b * b, 1e-12)  # as in pseudo_inverse
+    adj = np.empty_like(A)
+    adj[..., 0, 0], adj[..., 1, 1] = d, a
+    adj[..., 0, 1] = adj[..., 1, 0] = -b
+    out = Jt @ ((adj @ rhs) / det[..., None, None])  # J# [task, learning], (B, n, 2)
+    return out[..., 0] - gains.kn * v + tau_f, out[..., 1]  # Eq. (8), Eq. (10)
+
+
 def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains | BatchGains) -> np.ndarray:
     """Eq. (8) for task errors e = y_d - y, e_d = y_d' - y', e_dd = y_d'' - y''.
 

@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from cmp.arm import PlanarArm
 from cmp.contact import Wall
-from cmp.controller import BatchGains, Gains, control_law, null_space_projector, pseudo_inverse
+from cmp.controller import BatchGains, Gains, control_and_learning_errors
 from cmp.errors import ParameterError
 from cmp.torque_primitive import learning_error
 from cmp.trajectory import Trajectory
@@ -186,20 +186,22 @@ def execute_batch(
     reasons: list[str | None] = [None] * B
     impulse = np.zeros(B)
     with_ki, with_walls = bool(np.any(g.ki)), any(w is not None for w in walls)
+    all_alive = True
     for k in range(K):
         for b in range(B):
             J[b] = pin.computeFrameJacobian(model, data, q[:, b], arm.ee, _LWA)[:2]
             y[b] = pin.updateFramePlacement(model, data, arm.ee).translation[:2]
         vb = v.T
         yd = (J @ vb[..., None])[..., 0]
-        Jp = pseudo_inverse(J)
         e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
             y_dd = np.array([arm.task_acceleration(q[:, b], v[:, b], a[:, b]) for b in range(B)])
-        tau = control_law(Jp, null_space_projector(J, Jp), e, e_d, ydd_ref[:, k] - y_dd, vb, tau_f[:, k], g)
-        tau[~alive] = 0.0
+        tau, e_rec[:, k] = control_and_learning_errors(  # Eqs. (8) and (10)
+            J, e, e_d, ydd_ref[:, k] - y_dd, vb, yd, tau_f[:, k], g, alpha_t, beta_t
+        )
+        if not all_alive:
+            tau[~alive] = 0.0
         y_rec[:, k], yd_rec[:, k], q_rec[:, k], v_rec[:, k], tau_rec[:, k] = y, yd, q.T, vb, tau
-        e_rec[:, k] = (Jp @ (alpha_t * e + beta_t * e_d)[..., None])[..., 0]  # Eq. (10)
         tau_cols = np.asfortranarray(tau.T)
         for sub in range(sim.substeps):
             total = tau_cols
@@ -219,7 +221,10 @@ def execute_batch(
             np.multiply(v, h, out=dv)
             q += dv
         # NaN fails every comparison, so non-finite states are caught here too
+        if np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max:
+            continue
         ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
+        all_alive = False
         for b in map(int, np.flatnonzero(alive & ~ok)):
             reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
             reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False

@@ -122,3 +122,22 @@ def test_boundary_gains_are_accepted():
     Gains(kp=0.0, kd=0.0, ki=0.0, kn=0.0)
     Gains(kp=1e7, kd=1e7, ki=1e7, kn=1e7)
     Gains(kp=100, kd=20, ki=0, kn=2)  # integers too
+
+
+def test_fused_batch_form_equals_eq8_and_eq10_computed_separately():
+    """control_and_learning_errors equals control_law (with N) and learning_error (with J#) for a batch."""
+    from cmp.controller import BatchGains, control_and_learning_errors, control_law, null_space_projector
+    from cmp.torque_primitive import learning_error
+
+    rng = np.random.default_rng(21)
+    B, n = 5, 3
+    J = rng.normal(size=(B, 2, n))
+    e, e_d, e_dd = rng.normal(size=(3, B, 2))
+    v, tau_f = rng.normal(size=(2, B, n))
+    yd = (J @ v[..., None])[..., 0]
+    gains = BatchGains.stack([Gains(kp=100 + i, kd=20 - i, ki=0.5 * i, kn=0.3 * i) for i in range(B)])
+    tau, e_learn = control_and_learning_errors(J, e, e_d, e_dd, v, yd, tau_f, gains, 20.0, 10.0)
+    Jp = pseudo_inverse(J)
+    expected = control_law(Jp, null_space_projector(J, Jp), e, e_d, e_dd, v, tau_f, gains)
+    np.testing.assert_allclose(tau, expected, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(e_learn, learning_error(Jp, e, e_d, 20.0, 10.0), rtol=1e-10, atol=1e-12)
