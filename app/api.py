@@ -7,6 +7,7 @@ pydantic or the library found it.
 
 from __future__ import annotations
 
+import gc
 import sys
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import asynccontextmanager
@@ -56,6 +57,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 app.state.viewer = viewer
             if settings.announce:
                 announce(settings, viewer.port if viewer else None)
+            # What startup created (modules, the scene) lives until shutdown: keep it out of the
+            # cyclic collector's full passes, which otherwise pause every thread for ~50 ms.
+            gc.freeze()
             yield
         finally:
             if viewer is not None:

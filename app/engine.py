@@ -18,10 +18,11 @@ from concurrent.futures import Future
 from dataclasses import replace
 
 from app import commands as c
+from app import serialize
 from app.cmp_io import export_cmp
 from app.lab import Lab
 from app.settings import Settings
-from app.snapshot import Snapshot
+from app.snapshot import Playback, Snapshot
 
 
 class EngineStopped(RuntimeError):
@@ -43,6 +44,7 @@ class Engine:
         self._notice: str | None = None
         self._version = 0
         self._snapshot = self._build(None)
+        self._bodies = serialize.bodies(self._snapshot)
         self._thread = threading.Thread(target=self._run, name="cmp-engine", daemon=True)
 
     # --- the public, thread-safe side --------------------------------------------------------
@@ -63,6 +65,11 @@ class Engine:
         """The latest published snapshot (immutable)."""
         with self._lock:
             return self._snapshot
+
+    def bodies(self) -> serialize.Bodies:
+        """The latest snapshot's REST bodies (JSON bytes made once per publication)."""
+        with self._lock:
+            return self._bodies
 
     def submit(self, command: c.Command) -> Future:
         """Queue a command; its ``reply`` future resolves once the engine has applied it."""
@@ -189,9 +196,8 @@ class Engine:
         if ex.diverged is not None:
             self._running = False
             it = self._lab.iteration + (0 if done else 1)
-            self._error = (
-                f"target {self._lab.latest.target} diverged in iteration {it}: {ex.diverged}; lower the gains or reset"
-            )
+            target = self._lab.cursor - 1 if not done else len(self._lab.targets) - 1  # the one just run
+            self._error = f"target {target} diverged in iteration {it}: {ex.diverged}; lower the gains or reset"
         finished = self._stepping if done else []
         if finished:
             self._stepping = []
@@ -199,12 +205,17 @@ class Engine:
         self._publish(replace(shown, started_at=started, speed=self._speed) if shown else None)
         for f in finished:
             f.set_result(self._lab.iteration)
-        if live:
-            end = started + ex.t[-1] / self._speed
-            while (self._running or self._stepping) and (left := end - time.monotonic()) > 0:
-                if not self._drain(block=True, timeout=left):
-                    self._queue.put(c.Shutdown())  # let _run see it
-                    return
+        while live and (self._running or self._stepping) and self._pace == "live":
+            # The published playback's timing, which a speed change re-times (see _shown).
+            pb = self._snapshot.playback
+            if pb is None or pb.started_at is None or pb.execution is not ex:
+                return
+            left = pb.started_at + float(ex.t[-1]) / pb.speed - time.monotonic()
+            if left <= 0:
+                return
+            if not self._drain(block=True, timeout=left):
+                self._queue.put(c.Shutdown())  # let _run see it
+                return
 
     def _fail(self, message: str) -> None:
         self._running, self._error = False, message
@@ -213,8 +224,11 @@ class Engine:
         self._stepping = []
         self._publish(self._shown())
 
-    def _shown(self):
-        """The playback to keep showing after a command: the current one unless it is gone."""
+    def _shown(self) -> Playback | None:
+        """The playback to keep showing after a command: the current one unless it is gone.
+
+        A live playback under way is re-timed to a new speed from the step it has reached.
+        """
         shown = self._snapshot.playback
         if (
             shown is None
@@ -222,6 +236,10 @@ class Engine:
             or (self._lab.latest is None and self._lab.latest_active is None)
         ):
             return None
+        if shown.started_at is not None and shown.speed != self._speed:
+            now = time.monotonic()
+            played = (now - shown.started_at) * shown.speed  # [s] of the execution shown so far
+            shown = replace(shown, started_at=now - played / self._speed, speed=self._speed)
         return shown
 
     def _status(self) -> str:
@@ -231,7 +249,7 @@ class Engine:
             return "learning"
         return "paused" if self._lab.iteration or self._lab.cursor else "idle"
 
-    def _build(self, playback) -> Snapshot:
+    def _build(self, playback: Playback | None) -> Snapshot:
         self._version += 1
         return Snapshot(
             version=self._version,
@@ -244,7 +262,8 @@ class Engine:
             **self._lab.snapshot_parts(),
         )
 
-    def _publish(self, playback) -> None:
+    def _publish(self, playback: Playback | None) -> None:
         snap = self._build(playback)
+        bodies = serialize.bodies(snap, self._bodies)
         with self._lock:
-            self._snapshot = snap
+            self._snapshot, self._bodies = snap, bodies

@@ -63,9 +63,10 @@ def fig2(r: ReachingResult, path: Path) -> None:
     n_pre = len(r.tp_history) if r.bump_at is None else r.bump_at - 1
     hist, ideal, t = r.tp_history[:n_pre], r.ideal[j], r.pre_bump[j].t
     n = hist.shape[2]
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, layout="constrained")
+    fig, grid = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, squeeze=False, layout="constrained")
+    axes = list(grid[:, 0])
     cmap = plt.get_cmap("Blues")
-    for k, ax in enumerate(np.atleast_1d(axes)):
+    for k, ax in enumerate(axes):
         for i in range(1, n_pre):
             ax.plot(t, hist[i, :, k], color=cmap(0.25 + 0.6 * i / n_pre), lw=0.7)
         ax.plot(t, hist[0, :, k], color=RED, lw=1.5, label="initial TP")
@@ -74,12 +75,12 @@ def fig2(r: ReachingResult, path: Path) -> None:
         ax.plot(t, ideal[:, k], ":", color="k", lw=1.8, label="ideal (RNEA)")
         ax.set_ylabel(f"joint {k + 1} [N m]")
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].legend(fontsize=8, ncol=3, loc="upper right")
-    np.atleast_1d(axes)[0].set_title(
+    axes[0].legend(fontsize=8, ncol=3, loc="upper right")
+    axes[0].set_title(
         f"Torque primitives of target {j + 1} over {n_pre} iterations; relative RMS to RNEA "
         f"{r.tp_vs_rnea[j] * 100:.1f} %"
     )
-    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    axes[-1].set_xlabel("t [s]")
     fig.savefig(path, dpi=130)
     plt.close(fig)
 

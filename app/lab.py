@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import replace
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ class Lab:
         self._q0: dict[tuple, np.ndarray] = {}
         wall = presets.default_wall(sc)
         self.wall, self.wall_enabled = wall, False
-        self.targets = [tuple(map(float, t)) for t in sc.targets()]
+        self.targets: list[tuple[float, float]] = [(float(t[0]), float(t[1])) for t in sc.targets()]
         self.active = 0
         self.cmps = [self._new_cmp(self._reach_dmp(t)) for t in self.targets]
         self.demonstration: np.ndarray | None = None
@@ -66,7 +67,7 @@ class Lab:
         self.latest: Playback | None = None  # the last execution of any target
         self.latest_active: Playback | None = None  # the last execution of the active target
         self.torques: TorqueCurves | None = None
-        self.previous = [deque(maxlen=N_PREVIOUS) for _ in self.targets]
+        self.previous: list[deque[np.ndarray]] = [deque(maxlen=N_PREVIOUS) for _ in self.targets]
 
     # --- building primitives -----------------------------------------------------------------
     def _reach_dmp(self, target) -> PeriodicDMP:
@@ -143,14 +144,15 @@ class Lab:
         """
         g = {k: float(v) for k, v in gains.items() if k in ("kp", "kd", "ki", "kn")}
         new_gains = replace(self.gains, **g)
-        new_tp = replace(self.tp_params, **{k: float(v) for k, v in gains.items() if k in ("alpha_t", "beta_t")})
+        tp_changes: dict[str, Any] = {k: float(v) for k, v in gains.items() if k in ("alpha_t", "beta_t")}
+        new_tp = replace(self.tp_params, **tp_changes)
         n_k = gains.get("n_kernels")
         if n_k is not None and int(n_k) != self.tp_params.basis.n:
             new_tp = replace(new_tp, basis=VonMisesBasis(int(n_k)))
         r = {k: v for k, v in robot.items() if k in ("inertia_scale", "mass_scale", "gravity")}
         new_arm = self.arm.with_params(**r) if r else self.arm
-        w = {
-            k: tuple(map(float, v)) if k in ("point", "normal") else float(v)
+        w: dict[str, Any] = {
+            k: (float(v[0]), float(v[1])) if k in ("point", "normal") else float(v)
             for k, v in wall.items()
             if k in ("point", "normal", "stiffness", "damping")
         }

@@ -1,12 +1,14 @@
 """The REST routes: read snapshots, or turn a validated body into an engine command and wait for it.
 
-Reads are ``async`` (a snapshot is one locked reference read); writes are plain ``def`` routes,
-run on FastAPI's thread pool, which block until the engine has applied the command.
+Reads are ``async`` and never wait for the engine: the state and history bodies are JSON bytes
+the engine made once when it published the snapshot (one locked reference read per request).
+Writes are plain ``def`` routes, run on FastAPI's thread pool, which block until the engine has
+applied the command, then answer with the state that includes it.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request, Response
 
 from app import commands as c
 from app import serialize
@@ -32,6 +34,11 @@ def engine(request: Request) -> Engine:
     return request.app.state.engine
 
 
+def state_response(request: Request) -> Response:
+    """The latest state, as serialized by the engine at publication."""
+    return Response(engine(request).bodies().state, media_type="application/json")
+
+
 def accepted(request: Request) -> Accepted:
     s = engine(request).snapshot()
     return Accepted(status=s.status, iteration=s.iteration)
@@ -44,13 +51,13 @@ async def health(request: Request) -> dict:
 
 
 @router.get("/state")
-async def get_state(request: Request) -> dict:
+async def get_state(request: Request) -> Response:
     """Status, iteration, pace, targets, gains, robot, wall, last error [m] and error message."""
-    return serialize.state(engine(request).snapshot())
+    return state_response(request)
 
 
 @router.patch("/config")
-def patch_config(body: ConfigPatch, request: Request) -> dict:
+def patch_config(body: ConfigPatch, request: Request) -> Response:
     """Change any subset of gains, robot, wall, pace and speed; returns the new state."""
     dump = body.model_dump(exclude_none=True)
     engine(request).call(
@@ -62,27 +69,27 @@ def patch_config(body: ConfigPatch, request: Request) -> dict:
             speed=body.speed,
         )
     )
-    return serialize.state(engine(request).snapshot())
+    return state_response(request)
 
 
 @router.post("/robot/bump-inertia")
-def bump_inertia(request: Request, factor: float = 5.0) -> dict:
+def bump_inertia(request: Request, factor: float = 5.0) -> Response:
     """Multiply the arm's rotational inertia by ``factor`` (the paper's change of dynamics)."""
     if not 1e-3 <= factor <= 1e3:
         raise HTTPException(422, "factor must be in [0.001, 1000]")
     engine(request).call(c.BumpInertia(factor))
-    return serialize.state(engine(request).snapshot())
+    return state_response(request)
 
 
 @router.put("/targets")
-def put_targets(body: TargetsPut, request: Request) -> dict:
+def put_targets(body: TargetsPut, request: Request) -> Response:
     """Replace the targets (each DMP is relearned, the TPs are kept) and choose the active one."""
     if body.active_target >= len(body.targets):
         raise HTTPException(
             422, f"active_target {body.active_target} must be < the number of targets ({len(body.targets)})"
         )
-    engine(request).call(c.SetTargets(tuple(map(tuple, body.targets)), body.active_target))
-    return serialize.state(engine(request).snapshot())
+    engine(request).call(c.SetTargets(tuple(body.targets), body.active_target))
+    return state_response(request)
 
 
 @router.post("/learning/start")
@@ -115,16 +122,16 @@ def reset(request: Request, body: ResetBody | None = None) -> Accepted:
 
 
 @router.post("/presets")
-def preset(body: PresetBody, request: Request) -> dict:
+def preset(body: PresetBody, request: Request) -> Response:
     """Load a named preset (``paper``, ``four-targets``, ``vertical-gravity``, ``slow``)."""
     engine(request).call(c.ApplyPreset(body.name))
-    return serialize.state(engine(request).snapshot())
+    return state_response(request)
 
 
 @router.get("/history")
-async def get_history(request: Request, since: int = 0) -> dict:
+async def get_history(request: Request, since: int = 0) -> Response:
     """Mean and per-target RMS and max errors [m] of every iteration (after ``since``)."""
-    return serialize.history(engine(request).snapshot(), max(since, 0))
+    return Response(engine(request).bodies().history(max(since, 0)), media_type="application/json")
 
 
 @router.get("/iterations/{n}")
@@ -144,7 +151,7 @@ async def get_iteration(n: int, request: Request) -> dict:
 @router.post("/demonstrations")
 def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
     """Learn the active target's DMP from a demonstrated path (closed into one period)."""
-    err = engine(request).call(c.LearnDemonstration(body.dt, tuple(map(tuple, body.positions))))
+    err = engine(request).call(c.LearnDemonstration(body.dt, tuple(body.positions)))
     s = engine(request).snapshot()
     return DemonstrationOut(fit_error_m=err, target=s.targets[s.active_target])
 
@@ -156,11 +163,11 @@ def get_cmp(request: Request, target: int | None = None) -> dict:
 
 
 @router.put("/cmp")
-def put_cmp(body: CMPModel, request: Request) -> dict:
+def put_cmp(body: CMPModel, request: Request) -> Response:
     """Load a CMP (as returned by GET) into its target, validated by the library."""
     loaded = build_cmp(body.model_dump())
     engine(request).call(c.LoadCMP(body.target, loaded))
-    return serialize.state(engine(request).snapshot())
+    return state_response(request)
 
 
 @router.post("/experiments/wall")

@@ -10,6 +10,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app import wall_experiment
+
 Point = tuple[float, float]
 
 
@@ -74,9 +76,9 @@ class DemonstrationOut(BaseModel):
 
 class WallExperimentIn(Strict):
     target: int | None = Field(None, ge=0, description="target index; default the active one")
-    fraction: float = Field(0.6, ge=0.05, le=0.95, description="wall position along the reach [-]")
-    stiffness: float = Field(1e5, gt=0, le=1e7, description="[N/m]")
-    damping: float = Field(200.0, ge=0, le=1e5, description="[N s/m]")
+    fraction: float = Field(wall_experiment.FRACTION, ge=0.05, le=0.95, description="wall position along the reach [-]")
+    stiffness: float = Field(wall_experiment.STIFFNESS, gt=0, le=1e7, description="[N/m]")
+    damping: float = Field(wall_experiment.DAMPING, ge=0, le=1e5, description="[N s/m]")
 
 
 class Accepted(BaseModel):

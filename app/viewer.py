@@ -11,6 +11,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable, Coroutine
+from concurrent.futures import Future
+from typing import Any
 
 import numpy as np
 import viser
@@ -56,17 +59,14 @@ class Viewer:
         self._last_plot = self._last_static = 0.0
         snap = engine.snapshot()
         self.server.gui.configure_theme(
-            control_layout="collapsible",
-            control_width="medium",
-            show_logo=False,
-            show_share_button=False,
-            brand_color=(52, 101, 164),
+            control_width="medium", show_logo=False, show_share_button=False, brand_color=(52, 101, 164)
         )
+        self.server.gui.main_panel.dock_right()  # viser 1.1's replacement of control_layout="collapsible"
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = (1.0, -0.9, 3.3), (1.0, 1.25, 0.0), (0.0, 0.0, 1.0)
         self.scene = Scene(self.server, len(snap.rest_points) - 1)
         n = len(snap.rest_points) - 1
-        self.plots: Plots | None = None
+        self.plots: Plots  # created by Panels between its Learning and Gains folders
 
         def make_plots() -> None:
             self.plots = Plots(self.server, n)
@@ -116,8 +116,7 @@ class Viewer:
             self._idle = False
             self._version = -1
             self.scene.forget()
-            if self.plots is not None:
-                self.plots.forget()
+            self.plots.forget()
         snap = self.engine.snapshot()
         now = time.monotonic()
         pb = snap.playback
@@ -135,8 +134,11 @@ class Viewer:
         self.frames += 1
 
     # --- dragging targets ---------------------------------------------------------------------------
-    def _on_drag(self, j: int):
-        def callback(event: viser.TransformControlsEvent) -> None:
+    # Drag and widget callbacks are ``async``: viser runs them on its event loop in the order the
+    # browser sent the events (plain ``def`` callbacks run on a thread pool, possibly reordered, so
+    # the end of a quick drag could reach the engine before its start). They only queue commands.
+    def _on_drag(self, j: int) -> Callable[[viser.TransformControlsEvent], Coroutine[Any, Any, None]]:
+        async def callback(event: viser.TransformControlsEvent) -> None:
             if event.phase == "start":
                 self._dragging.add(j)
                 self._send(c.SetTargets(None, j))
@@ -154,8 +156,13 @@ class Viewer:
         except EngineStopped as exc:
             self.notify("Engine stopped", str(exc))
             return None
-        reply.add_done_callback(lambda f: f.exception() and self.notify("Not applied", str(f.exception())))
+        reply.add_done_callback(self._report)
         return reply
+
+    def _report(self, reply: Future) -> None:
+        exc = reply.exception()
+        if exc is not None:
+            self.notify("Not applied", str(exc))
 
     # --- teaching by dragging -------------------------------------------------------------------------
     def _on_record(self, event) -> None:
@@ -164,7 +171,7 @@ class Viewer:
         self.scene.teach.position = (float(start[0]), float(start[1]), 0.0)
         self.scene.teach.visible = bool(self.panels.record.value)
 
-    def _on_teach(self, event: viser.TransformControlsEvent) -> None:
+    async def _on_teach(self, event: viser.TransformControlsEvent) -> None:
         x, y, _ = event.target.position
         with self._teach_lock:
             if event.phase == "start":

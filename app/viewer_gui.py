@@ -6,7 +6,8 @@ value into a widget never sends a command back.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
+from typing import Any
 
 import viser
 
@@ -14,6 +15,7 @@ from app import commands as c
 from app.engine import Engine, EngineStopped
 from app.presets import PRESETS
 from app.snapshot import Snapshot
+from app.viewer_collision import CollisionTest
 
 GAIN_SLIDERS = {  # name: (label, min, max, step)
     "kp": ("Kp [N/m]", 0.0, 1000.0, 5.0),
@@ -23,6 +25,11 @@ GAIN_SLIDERS = {  # name: (label, min, max, step)
     "alpha_t": ("α_t", 0.0, 100.0, 1.0),
     "beta_t": ("β_t", 0.0, 50.0, 0.5),
 }
+
+
+def _set_gain(name: str) -> Callable[[Any], c.Command]:
+    """The command that sets one gain (or TP learning rate) from a slider value."""
+    return lambda v: c.Configure(gains=c.freeze({name: float(v)}))
 
 
 class Panels:
@@ -47,16 +54,16 @@ class Panels:
             gui.add_button("Reset TP", color="gray").on_click(lambda e: self._send(c.Reset("tp")))
             gui.add_button("Reset all", color="red").on_click(lambda e: self._send(c.Reset("all")))
             self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
-            self.pace.on_update(self._user(lambda v: c.Configure(pace=v)))
+            self.pace.on_update(self._user(lambda v: c.Configure(pace=str(v))))
             self.speed = gui.add_slider("Speed ×", 0.25, 16.0, 0.25, float(s.speed))
             self.speed.on_update(self._user(lambda v: c.Configure(speed=float(v))))
         if after_learning is not None:
             after_learning()
         with gui.add_folder("Gains", expand_by_default=False):
-            self.gains = {}
+            self.gains: dict[str, viser.GuiSliderHandle[float]] = {}
             for name, (label, lo, hi, step) in GAIN_SLIDERS.items():
                 h = gui.add_slider(label, lo, hi, step, float(getattr(s.gains, name)))
-                h.on_update(self._user(lambda v, name=name: c.Configure(gains=c.freeze({name: float(v)}))))
+                h.on_update(self._user(_set_gain(name)))
                 self.gains[name] = h
             self.kernels = gui.add_slider("TP kernels", 5, 200, 1, int(s.gains.n_kernels))
             self.kernels.on_update(self._user(lambda v: c.Configure(gains=c.freeze({"n_kernels": int(v)}))))
@@ -75,6 +82,7 @@ class Panels:
             self.wall_point.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"point": tuple(v)}))))
             self.stiffness = gui.add_slider("Stiffness [kN/m]", 1.0, 500.0, 1.0, s.wall.stiffness / 1e3)
             self.stiffness.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"stiffness": float(v) * 1e3}))))
+            self.collision = CollisionTest(server, engine)
         with gui.add_folder("Teach", expand_by_default=False):
             self.record = gui.add_checkbox(
                 "Record demonstration", False, hint="then drag the purple handle along a path; release to learn it"
@@ -102,10 +110,14 @@ class Panels:
         if exc is not None:
             self.notify("Not applied", str(exc))
 
-    def _user(self, make: Callable[[object], c.Command]):
-        """An on_update callback that sends make(value) for changes made in a browser only."""
+    def _user(self, make: Callable[[Any], c.Command]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
+        """An on_update callback that sends make(value) for changes made in a browser only.
 
-        def callback(event) -> None:
+        ``async`` so that viser runs it on its event loop, in the order of the browser's events:
+        a quick slider drag reaches the engine in order, its last value last.
+        """
+
+        async def callback(event: viser.GuiEvent) -> None:
             if event.client is not None:
                 self._send(make(event.target.value))
 
@@ -127,7 +139,7 @@ class Panels:
         text = self._status_text(s)
         if self.status.content != text:
             self.status.content = text
-        pairs = [
+        pairs: list[tuple[viser.GuiInputHandle[Any], Any]] = [
             (self.pace, s.pace),
             (self.speed, float(s.speed)),
             (self.kernels, int(s.gains.n_kernels)),
@@ -141,7 +153,7 @@ class Panels:
         pairs += [(h, float(getattr(s.gains, name))) for name, h in self.gains.items()]
         for handle, value in pairs:
             if isinstance(handle, viser.GuiSliderHandle):
-                value = type(value)(min(max(value, handle.min), handle.max))
+                value = type(value)(min(max(value, handle.min), handle.max))  # shown clipped to the slider
             current = handle.value
             if isinstance(value, float) and not isinstance(current, bool):
                 try:
@@ -151,4 +163,5 @@ class Panels:
             else:
                 same = current == value
             if not same:
-                handle.value = value
+                # viser 1.1.1 defines value's setter apart from its getter, so mypy sees it read-only.
+                handle.value = value  # type: ignore[misc]

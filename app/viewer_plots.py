@@ -10,7 +10,8 @@ import numpy as np
 import viser
 import viser.uplot as up
 
-from app.snapshot import Playback, Snapshot
+from app.snapshot import Playback, Snapshot, TorqueCurves
+from cmp.simulation import Execution
 
 JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085")
 
@@ -70,8 +71,8 @@ class Plots:
     def forget(self) -> None:
         """Send every chart's data again at the next update."""
         self._hist_len = -1
-        self._torques = None
-        self._force_ex = None
+        self._torques: TorqueCurves | None = None
+        self._force_ex: Execution | None = None
 
     def update(self, s: Snapshot, playback: Playback | None) -> None:
         """Reassign the data of the charts whose inputs changed."""

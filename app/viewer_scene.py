@@ -25,6 +25,20 @@ WALL_COLOR = (120, 144, 156)
 FORCE_COLOR = (214, 39, 40)
 BACKGROUND = np.array([255, 255, 255])
 FORCE_SCALE = 1.0 / 300.0  # [m/N] drawn arrow length per newton
+# Points drawn per path. Every thick line segment costs vertex work on each render, and headless
+# software WebGL re-renders the whole scene for every arm update: 2800 segments (every control
+# step of 8 targets) held the page at ~5 fps, ~300 segments let it draw at ~25 fps.
+OTHER_PATH_POINTS = 20  # the inactive targets' desired paths
+PATH_POINTS = 40  # the active desired path, the earlier actual paths, the demonstration
+ACTUAL_STRIDE = 5  # the actual path so far: every 5th control step, plus the current one
+
+
+def thin(path: np.ndarray, n: int) -> np.ndarray:
+    """At most n points of a path, evenly spaced by index, first and last kept."""
+    p = np.asarray(path)
+    if len(p) <= n:
+        return p
+    return p[np.round(np.linspace(0, len(p) - 1, n)).astype(int)]
 
 
 def quat_z(angle: float) -> tuple[float, float, float, float]:
@@ -45,8 +59,8 @@ def polyline(path: np.ndarray, z: float = 0.0, closed: bool = False) -> np.ndarr
 
 def fade(color, amount: float) -> tuple[int, int, int]:
     """A color blended towards the background by amount in [0, 1]."""
-    c = (1 - amount) * np.asarray(color) + amount * BACKGROUND
-    return tuple(int(x) for x in c)
+    r, g, b = ((1 - amount) * np.asarray(color) + amount * BACKGROUND).tolist()
+    return int(r), int(g), int(b)
 
 
 def _same(a, b) -> bool:
@@ -143,14 +157,16 @@ class Scene:
         desired = (snap.desired, snap.active_target)
         if not _same(seen.get("desired"), desired):
             seen["desired"] = desired
-            self.desired_all.points = np.concatenate([polyline(d, -0.01, closed=True) for d in snap.desired])
-            self.desired.points = polyline(snap.desired[snap.active_target], -0.005, closed=True)
+            self.desired_all.points = np.concatenate(
+                [polyline(thin(d, OTHER_PATH_POINTS), -0.01, closed=True) for d in snap.desired]
+            )
+            self.desired.points = polyline(thin(snap.desired[snap.active_target], PATH_POINTS), -0.005, closed=True)
         if not _same(seen.get("previous"), snap.previous_paths):
             seen["previous"] = snap.previous_paths
             for i, h in enumerate(self.previous):
                 k = len(snap.previous_paths) - len(self.previous) + i
                 if 0 <= k < len(snap.previous_paths):
-                    h.points = polyline(snap.previous_paths[k], -0.008)
+                    h.points = polyline(thin(snap.previous_paths[k], PATH_POINTS), -0.008)
                     h.visible = True
                 else:
                     h.visible = False
@@ -164,7 +180,7 @@ class Scene:
         if seen.get("demo") is not snap.demonstration:
             seen["demo"] = snap.demonstration
             if snap.demonstration is not None:
-                self.demo.points = polyline(snap.demonstration, 0.01, closed=True)
+                self.demo.points = polyline(thin(snap.demonstration, PATH_POINTS), 0.01, closed=True)
             self.demo.visible = snap.demonstration is not None
         w = snap.wall
         if seen.get("wall") != w:
@@ -197,7 +213,7 @@ class Scene:
             return
         ex = pb.execution
         self.update_arm(pb.points[k])
-        self.actual.points = polyline(ex.y[: k + 1], 0.005)
+        self.actual.points = polyline(np.vstack([ex.y[:k:ACTUAL_STRIDE], ex.y[k : k + 1]]), 0.005)
         self.actual.visible = True
         f = ex.force[k]
         mag = float(np.hypot(*f))

@@ -21,6 +21,10 @@ from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 
+FRACTION = 0.6  # [-], default wall position along the reach
+STIFFNESS = 1e5  # [N/m], default wall stiffness
+DAMPING = 200.0  # [N s/m], default wall damping
+
 
 @dataclass(frozen=True, eq=False)
 class WallSetup:

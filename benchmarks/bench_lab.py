@@ -1,11 +1,16 @@
 """Lab benchmarks, run by hand: ``python benchmarks/bench_lab.py``.
 
 1. Viewer update rate in live pace with one headless Chromium connected: websocket frames the
-   browser receives per second, the server render loop's rate, and how often the end effector's
-   three.js node actually moves in the page (bounded by the page's own frame rate under software
-   WebGL). Target: >= 20 Hz.
+   browser receives per second, the server render loop's rate, the page's animation frames per
+   second (viser renders on demand, so while the arm moves this is its render rate) and how often
+   the end effector's three.js node actually moves in the page. Target: >= 20 Hz.
 2. REST latency while learning runs in fast pace: p50/p99 of GET /api/state, GET /api/history
-   and PATCH /api/config over real HTTP (uvicorn in-process, viewer on). Target: p99 <= 20 ms.
+   and PATCH /api/config over real HTTP, the lab in its own process as users run it (viewer on;
+   with ``--browser`` also with one headless Chromium drawing the viewer). Target: p99 <= 20 ms.
+   PATCH waits for the engine to apply it between two executions (~50 ms each), so its latency
+   is bounded below by that, not by the server.
+
+Run from the repository root; ``PYTHONPATH=<other checkout>`` measures another version of app/.
 """
 
 from __future__ import annotations
@@ -83,16 +88,18 @@ def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
         httpx.post(lab.api + "/api/learning/start")
         time.sleep(2.0)  # past the first playback's start
         frames0, t0 = viewer.frames, time.monotonic()
-        moves = page.evaluate(
+        moves, animation_frames = page.evaluate(
             """(ms) => new Promise(resolve => {
-            let n = 0, last = null;
+            let n = 0, raf = 0, last = null, done = false;
+            const frame = () => { raf++; if (!done) requestAnimationFrame(frame); };
+            requestAnimationFrame(frame);
             const tick = () => {
                 const p = window.__viserMutable.nodeRefFromName['/arm/ee'].position;
                 const key = p.x + ',' + p.y;
                 if (key !== last) { n++; last = key; }
             };
             const id = setInterval(tick, 4);
-            setTimeout(() => { clearInterval(id); resolve(n); }, ms);
+            setTimeout(() => { done = true; clearInterval(id); resolve([n, raf]); }, ms);
         })""",
             int(seconds * 1000),
         )
@@ -104,12 +111,29 @@ def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
     return {
         "server render loop [Hz]": frames / dt,
         "websocket frames received by the page [Hz]": received / dt,
+        "page animation frames (renders while moving) [Hz]": animation_frames / dt,
         "end-effector moves seen in the page [Hz]": moves / dt,
     }
 
 
-def rest_latency(n: int) -> dict[str, tuple[float, float]]:
-    """The lab in its own process (as users run it), measured from this one."""
+def watch_viewer(port: int, chromium: str):
+    """A headless Chromium drawing the viewer page until the generator is closed."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+        page = browser.new_page(viewport={"width": 800, "height": 450})
+        page.goto(f"http://127.0.0.1:{port}/")
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/arm/ee']", timeout=30000
+        )
+        yield
+        browser.close()
+
+
+def rest_latency(n: int, chromium: str | None = None) -> dict[str, tuple[float, float]]:
+    """The lab in its own process (as users run it), measured from this one; with chromium, a
+    headless browser draws the viewer meanwhile."""
     port = free_port()
     cmd = [sys.executable, "-m", "app.cli", "--port", str(port), "--viewer-port", "0", "--pace", "fast"]
     if os.environ.get("BENCH_NO_VIEWER"):
@@ -128,6 +152,10 @@ def rest_latency(n: int) -> dict[str, tuple[float, float]]:
                 if time.monotonic() > deadline or proc.poll() is not None:
                     raise RuntimeError("the lab did not start")
                 time.sleep(0.1)
+            watcher = None
+            if chromium is not None:
+                watcher = watch_viewer(client.get("/api/info").json()["viewer_port"], chromium)
+                next(watcher)
             client.post("/api/learning/start")
             time.sleep(1.0)
             requests = {
@@ -145,6 +173,8 @@ def rest_latency(n: int) -> dict[str, tuple[float, float]]:
                 ms.sort()
                 out[name] = (statistics.median(ms), ms[int(0.99 * (len(ms) - 1))])
             it = client.get("/api/state").json()["iteration"]
+            if watcher is not None:
+                watcher.close()
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(20)
@@ -157,6 +187,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=6.0, help="viewer measurement window [s]")
     parser.add_argument("--requests", type=int, default=400, help="requests per REST route")
     parser.add_argument("--chromium", default="/usr/bin/chromium")
+    parser.add_argument("--browser", action="store_true", help="also measure REST with a browser on the viewer")
     args = parser.parse_args()
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
@@ -167,15 +198,26 @@ def main() -> None:
         print("\nviewer, live pace, one headless Chromium (software WebGL)   target >= 20 Hz")
         for k, v in rates.items():
             print(f"  {k:<48} {v:7.1f}")
+        print(
+            "  (the server sends at the loop's rate; headless Chromium renders with SwiftShader on the CPU,\n"
+            "   and the page applies queued updates once per render, so the arm moves at most at the page's\n"
+            "   render rate. A browser with a GPU renders at its display rate.)"
+        )
     else:
         print(f"\n(viewer benchmark skipped: --seconds 0 or no {args.chromium})")
-    lat = rest_latency(args.requests)
-    print("\nREST over HTTP while learning in fast pace                 p50 [ms]  p99 [ms]  (target p99 <= 20)")
-    for k, (p50, p99) in lat.items():
-        if k.startswith("("):
-            print(f"  {k:<48} {int(p50)}")
-        else:
-            print(f"  {k:<48} {p50:8.2f}  {p99:8.2f}")
+    runs = [("viewer on, no browser", None)]
+    if args.browser and os.path.exists(args.chromium):
+        runs.append(("viewer on, one headless Chromium drawing it", args.chromium))
+    for title, chromium in runs:
+        lat = rest_latency(args.requests, chromium)
+        print(f"\nREST over HTTP while learning in fast pace, {title}")
+        print(f"  {'':<48} p50 [ms]  p99 [ms]  (target p99 <= 20)")
+        for k, (p50, p99) in lat.items():
+            if k.startswith("("):
+                print(f"  {k:<48} {int(p50)}")
+            else:
+                print(f"  {k:<48} {p50:8.2f}  {p99:8.2f}")
+    print("  (PATCH waits for the engine to apply it between two executions of ~50 ms: a write's floor.)")
 
 
 if __name__ == "__main__":

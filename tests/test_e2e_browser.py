@@ -66,7 +66,7 @@ def lab():
         assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
         time.sleep(0.05)
     base = f"http://127.0.0.1:{port}"
-    yield {"api": base, "viewer": f"http://127.0.0.1:{app.state.viewer.port}/"}
+    yield {"api": base, "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
     server.should_exit = True
     thread.join(15)
 
@@ -218,3 +218,82 @@ def test_dropping_a_wall_shows_the_wall_and_a_contact_force(page, lab):
     it = state(lab)["iteration"]
     forces = httpx.get(f"{lab['api']}/api/iterations/{it}", timeout=10).json()["targets"][0]["force"]
     assert max(abs(f[0]) + abs(f[1]) for f in forces) > 0
+
+
+def test_collision_test_button_shows_impulses_in_the_page(page, lab):
+    """'Run collision test' in the Wall panel shows the CMP and high-gain impulses."""
+    button = page.get_by_role("button", name="Run collision test")
+    if not button.is_visible():  # the Wall folder is still open after the wall test
+        open_folder(page, "Wall")
+    button.click(timeout=TIMEOUT_MS)
+    poll(lambda: re.search(r"impulse CMP [0-9.]+ N s vs high gain [0-9.]+ N s", page.inner_text("body")), timeout=60)
+
+
+# --- two tabs and a REST client at once -------------------------------------------------------------
+def open_tab(browser, lab):
+    """A connected viewer tab with its Gains folder open."""
+    pg = browser.new_page(viewport={"width": 800, "height": 600})
+    pg.goto(lab["viewer"])
+    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+    open_folder(pg, "Gains")
+    return pg
+
+
+def slider(page, label: str):
+    label_for = page.get_by_text(label, exact=True).first.get_attribute("for", timeout=TIMEOUT_MS)
+    return page.locator(f'[id="{label_for}"] [role="slider"]')
+
+
+def slider_value(page, label: str) -> float:
+    return float(slider(page, label).get_attribute("aria-valuenow", timeout=TIMEOUT_MS))
+
+
+def test_two_tabs_and_a_rest_client_see_the_same_state(browser, lab):
+    """Two tabs and a REST client at once: a gain moved in one tab reaches the engine and the other
+    tab, a REST change reaches both tabs, both show the engine's iteration, nothing fails."""
+    client = httpx.Client(base_url=lab["api"], timeout=10)
+    failures: list[str] = []
+    stop = threading.Event()
+
+    def hammer() -> None:  # a REST script reading and writing while the tabs are used
+        while not stop.is_set():
+            for r in (client.get("/api/state"), client.get("/api/history?since=0")):
+                if r.status_code != 200:
+                    failures.append(f"{r.request.url}: {r.status_code}")
+            r = client.patch("/api/config", json={"speed": 4.0})
+            if r.status_code != 200:
+                failures.append(f"PATCH: {r.status_code} {r.text}")
+
+    assert client.post("/api/learning/start").status_code == 200
+    a, b = open_tab(browser, lab), open_tab(browser, lab)
+    worker = threading.Thread(target=hammer, daemon=True)
+    worker.start()
+    try:
+        # A gain moved in tab A: in the engine, then in tab B's slider.
+        kd = client.get("/api/state").json()["gains"]["kd"]
+        knob = slider(a, "Kd [N s/m]")
+        knob.focus(timeout=TIMEOUT_MS)
+        knob.press("ArrowRight")
+        new_kd = poll(lambda: (v := client.get("/api/state").json()["gains"]["kd"]) > kd and v)
+        poll(lambda: slider_value(b, "Kd [N s/m]") == pytest.approx(new_kd))
+        assert slider_value(a, "Kd [N s/m]") == pytest.approx(new_kd)
+        # A REST change: in both tabs.
+        assert client.patch("/api/config", json={"gains": {"kp": 345.0}}).status_code == 200
+        poll(lambda: slider_value(a, "Kp [N/m]") == 345.0 and slider_value(b, "Kp [N/m]") == 345.0)
+        # The iteration counter: learning, both tabs follow; paused, both show the engine's number.
+        it = client.get("/api/state").json()["iteration"]
+        poll(lambda: page_status(a)[0] > it and page_status(b)[0] > it, timeout=60)
+        assert client.post("/api/learning/pause").status_code == 200
+        final = poll(lambda: (s := client.get("/api/state").json())["status"] == "paused" and s)
+        poll(lambda: page_status(a)[0] == page_status(b)[0] == final["iteration"])
+    finally:
+        stop.set()
+        worker.join(30)
+        a.close()
+        b.close()
+    assert not failures, failures[:5]
+    state = client.get("/api/state").json()
+    assert state["status"] == "paused" and state["error"] is None
+    assert client.get("/api/health").json() == {"status": "ok"}
+    assert lab["app"].state.viewer.last_error is None
+    client.close()

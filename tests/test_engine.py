@@ -156,3 +156,41 @@ def test_stopped_engine_refuses_commands():
     assert not e.alive
     with pytest.raises(EngineStopped):
         e.submit(c.Start())
+
+
+def test_published_bodies_are_the_snapshot_as_json(engine):
+    """The engine's pre-serialized state and history bodies equal the snapshot serialized now."""
+    import json
+
+    from app import serialize
+
+    engine.call(c.Step())
+    engine.call(c.Step())
+    snap, bodies = engine.snapshot(), engine.bodies()
+    assert json.loads(bodies.state) == json.loads(json.dumps(serialize.state(snap)))
+    assert json.loads(bodies.history()) == json.loads(json.dumps(serialize.history(snap)))
+    assert json.loads(bodies.history(1))["iterations"][0]["iteration"] == 2
+    engine.call(c.Reset("tp"))
+    engine.call(c.Step())
+    h = json.loads(engine.bodies().history())["iterations"]
+    assert [e["iteration"] for e in h] == [1]  # rebuilt after the reset, not appended
+
+
+def test_speed_change_retimes_the_live_playback_from_its_current_step():
+    """In live pace a new speed applies to the execution playing: same step now, new speed."""
+    from app.viewer import playback_step
+
+    e = Engine(Settings(viewer=False, n_targets=1, pace="live", speed=0.25))
+    e.start()
+    try:
+        e.call(c.Start())
+        old = wait_for(e, lambda s: s.playback is not None and s.playback.started_at is not None).playback
+        e.call(c.Configure(speed=2.0))
+        new = e.snapshot().playback
+        assert new is not None and new.execution is old.execution and new.speed == 2.0
+        now = time.monotonic()
+        assert abs(playback_step(new, now) - playback_step(old, now)) <= 1
+        # At 2x the 2 s execution ends within about a second, not the 8 s of 0.25x.
+        wait_for(e, lambda s: s.playback is not None and s.playback.execution is not old.execution, timeout=6.0)
+    finally:
+        e.stop()

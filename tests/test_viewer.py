@@ -100,3 +100,17 @@ def test_playback_step_follows_real_time_and_loops_in_fast_pace():
     assert playback_step(live, 10.25) == 50 and playback_step(live, 99.0) == 99
     fast = Playback(0, 1, Ex(), np.zeros((100, 4, 2)), started_at=None, speed=1.0)
     assert 0 <= playback_step(fast, 12.345) < 100
+
+
+def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
+    """The Wall panel's collision test runs through the engine: CMP vs high-gain impulses, force plot."""
+    engine, viewer = lab
+    engine.call(c.Step())
+    test = viewer.panels.collision
+    result = test.run()
+    assert result is not None
+    assert result["high_gain"]["impulse_Ns"] > result["cmp"]["impulse_Ns"] > 0
+    assert "CMP" in test.info.content and "high gain" in test.info.content
+    t, f_cmp, f_hg = test.plot.data
+    assert test.plot.visible and len(t) == len(f_cmp) == len(f_hg) and max(f_hg) > 0
+    assert not test.button.disabled
