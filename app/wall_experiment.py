@@ -2,8 +2,8 @@
 
 The engine hands over a :class:`WallSetup` of copies (parameters, weights, the DMP, which the
 lab never mutates); this module builds its own arm (its own ``pin.Data``) and runs the
-library's pieces: the CMP in free space, the softest high-gain controller that tracks at
-least as well (:func:`cmp.experiments.tune_high_gain`), then both against the same wall.
+library's :func:`cmp.experiments.collision_test`: the CMP in free space, the softest
+high-gain controller that tracks at least as well, then both against the same wall.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.controller import Gains
-from cmp.experiments import tune_high_gain, wall_across_path
+from cmp.experiments import collision_test
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams
@@ -60,12 +60,8 @@ def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, dam
     tp = TorquePrimitive(arm.n, setup.tp_params)
     tp.set_state(setup.tp_w, setup.tp_P)
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
-    free = cmp_.execute(arm, setup.q0)
-    gains_hg, baseline = tune_high_gain(cmp_.dmp, arm, setup.q0, free.rms_error, setup.gains)
-    hg_free = baseline.execute(arm, setup.q0, gains=gains_hg, use_tp=False)
-    wall = wall_across_path(setup.dmp.y0, setup.goal, fraction, stiffness=stiffness, damping=damping)
-    cmp_wall = cmp_.execute(arm, setup.q0, wall=wall)
-    hg_wall = baseline.execute(arm, setup.q0, wall=wall, gains=gains_hg, use_tp=False)
+    r = collision_test(cmp_, arm, setup.q0, setup.goal, fraction, stiffness, damping)
+    wall, cmp_wall, hg_wall, gains_hg = r.wall, r.cmp, r.high_gain, r.high_gain_gains
     return {
         "target": setup.target,
         "wall": {
@@ -74,11 +70,11 @@ def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, dam
             "stiffness": wall.stiffness,
             "damping": wall.damping,
         },
-        "cmp": {**_summary(cmp_wall), "free_rms_error_m": free.rms_error},
+        "cmp": {**_summary(cmp_wall), "free_rms_error_m": r.cmp_free.rms_error},
         "high_gain": {
             **_summary(hg_wall),
-            "free_rms_error_m": hg_free.rms_error,
+            "free_rms_error_m": r.high_gain_free.rms_error,
             "gains": {"kp": gains_hg.kp, "kd": gains_hg.kd, "ki": gains_hg.ki, "kn": gains_hg.kn},
         },
-        "impulse_ratio": hg_wall.impulse / max(cmp_wall.impulse, 1e-12),
+        "impulse_ratio": r.ratio,
     }

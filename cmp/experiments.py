@@ -303,10 +303,25 @@ def run_wall(
     else:
         for _ in range(iterations):
             cmp_.iterate(arm, q0)
+    return collision_test(cmp_, arm, q0, goal, fraction, stiffness, damping)
+
+
+def collision_test(
+    cmp_: CompliantMovementPrimitive,
+    arm: PlanarArm,
+    q0: np.ndarray,
+    goal: ArrayLike,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+) -> WallResult:
+    """Fig. 3 (right) for a given CMP: a wall across its reach (from the DMP's start to goal),
+    hit by the CMP and by the softest high-gain feedback that tracks at least as well in free
+    space (:func:`tune_high_gain`, based on the CMP's own gains)."""
     cmp_free = cmp_.execute(arm, q0)
-    gains_hg, baseline = tune_high_gain(cmp_.dmp, arm, q0, cmp_free.rms_error, sc.cmp.gains)
+    gains_hg, baseline = tune_high_gain(cmp_.dmp, arm, q0, cmp_free.rms_error, cmp_.params.gains)
     hg_free = baseline.execute(arm, q0, gains=gains_hg, use_tp=False)
-    wall = wall_across_path(sc.y0, goal, fraction, stiffness=stiffness, damping=damping)
+    wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
     cmp_wall = cmp_.execute(arm, q0, wall=wall)
     hg_wall = baseline.execute(arm, q0, wall=wall, gains=gains_hg, use_tp=False)
     return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg)
@@ -316,6 +331,7 @@ __all__ = [
     "ReachingScenario",
     "ReachingResult",
     "WallResult",
+    "collision_test",
     "run_reaching",
     "run_wall",
     "tune_high_gain",

@@ -13,7 +13,7 @@ along a whole execution is one matrix product.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -40,9 +40,10 @@ class CompliantMovementPrimitive:
     def __init__(
         self, dmp: PeriodicDMP, n_joints: int, params: CMPParams | None = None, tp: TorquePrimitive | None = None
     ):
-        self.params = params or CMPParams()
+        params = params or CMPParams()
+        self.tp = tp or TorquePrimitive(n_joints, params.tp)
+        self.params = replace(params, tp=self.tp.params)  # one source of truth: a given TP's own params
         self.dmp = dmp
-        self.tp = tp or TorquePrimitive(n_joints, self.params.tp)
         dt = self.params.sim.dt
         n_samples = int(round(dmp.period / dt))
         self.reference = dmp.rollout(dt, n_samples)
