@@ -47,10 +47,12 @@ class BatchGains(NamedTuple):
     kd: np.ndarray
     ki: np.ndarray
     kn: np.ndarray
+    has_ki: bool = False  # any Ki > 0 (spares the hot loop a reduction per step)
 
     @classmethod
     def stack(cls, gains: Sequence[Gains]) -> BatchGains:
-        return cls(*(np.array([getattr(g, f) for g in gains], float)[:, None] for f in ("kp", "kd", "ki", "kn")))
+        kp, kd, ki, kn = (np.array([getattr(g, f) for g in gains], float)[:, None] for f in ("kp", "kd", "ki", "kn"))
+        return cls(kp, kd, ki, kn, bool(np.any(ki)))
 
 
 def pseudo_inverse(J: np.ndarray) -> np.ndarray:
@@ -113,19 +115,25 @@ def control_and_learning_errors(
     Shapes: J (B, 2, n); e, e_d, e_dd, yd (B, 2); v, tau_f (B, n); gains scalars or (B, 1).
     Returns tau (B, n) [N m] and e_learn (B, n).
     """
-    task = gains.kp * e + gains.kd * e_d + gains.kn * yd
-    if np.any(gains.ki):
-        task = task + gains.ki * e_dd
-    rhs = np.stack([task, alpha_t * e + beta_t * e_d], axis=-1)  # (B, 2, 2): two right-hand sides
+    rhs = np.empty(e.shape + (2,))  # (B, 2, 2): the two right-hand sides side by side
+    rhs[..., 0] = gains.kp * e + gains.kd * e_d + gains.kn * yd
+    if _has_ki(gains):
+        rhs[..., 0] += gains.ki * e_dd
+    rhs[..., 1] = alpha_t * e + beta_t * e_d
     Jt = np.swapaxes(J, -1, -2)
     A = J @ Jt
-    a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
-    det = np.maximum(a * d - b * b, 1e-12)  # as in pseudo_inverse
-    adj = np.empty_like(A)
-    adj[..., 0, 0], adj[..., 1, 1] = d, a
-    adj[..., 0, 1] = adj[..., 1, 0] = -b
-    out = Jt @ ((adj @ rhs) / det[..., None, None])  # J# [task, learning], (B, n, 2)
+    # (J J^T)^-1 = adj(A) / det(A), with the adjugate of the symmetric 2x2 as [[d, -b], [-b, a]]
+    adj = A[..., ::-1, ::-1] * _ADJ_SIGN
+    det = np.maximum(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2, 1e-12)  # as in pseudo_inverse
+    out = Jt @ (adj @ rhs / det[..., None, None])  # J# [task, learning], (B, n, 2)
     return out[..., 0] - gains.kn * v + tau_f, out[..., 1]  # Eq. (8), Eq. (10)
+
+
+_ADJ_SIGN = np.array([[1.0, -1.0], [-1.0, 1.0]])
+
+
+def _has_ki(gains: Gains | BatchGains) -> bool:
+    return bool(gains.ki) if isinstance(gains, Gains) else gains.has_ki
 
 
 def control_law(J_pinv, N, e, e_d, e_dd, v, tau_f, gains: Gains | BatchGains) -> np.ndarray:

@@ -216,10 +216,8 @@ def execute_batch(
             pin.abaInParallel(1, pool, q, v, total, a)
             if sub == 0:
                 a_rec[:, k] = a.T
-            np.multiply(a, h, out=dv)  # semi-implicit Euler, in place
-            v += dv
-            np.multiply(v, h, out=dv)
-            q += dv
+            v += h * a  # semi-implicit Euler, in place
+            q += h * v
         # NaN fails every comparison, so non-finite states are caught here too
         if np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max:
             continue
