@@ -35,23 +35,38 @@ def run() -> list[tuple[str, str, str, str]]:
     g = sc.cmp.gains
     t_naive = median_time(
         lambda: naive_execution(arm, q0, p0.reference, p0.phi, w0, g.kp, g.kd, g.kn, tp.alpha_t, tp.beta_t, tp.basis),
-        repeats=3, warmup=1,
+        repeats=3,
+        warmup=1,
     )
     q, v, tau = np.tile(q0[:, None], (1, B)), np.zeros((arm.n, B)), np.ones((arm.n, B))
     q, v, tau, a = (np.asfortranarray(x) for x in (q, v, tau, np.zeros((arm.n, B))))
     pool = arm.model_pool(B)
     t_par = median_time(lambda: [pin.abaInParallel(1, pool, q, v, tau, a) for _ in range(1000)], repeats=7) / 1000
-    t_one = median_time(lambda: [pin.aba(arm.model, arm.data, q0, v[:, 0], tau[:, 0]) for _ in range(1000)],
-                        repeats=7) / 1000
+    t_one = (
+        median_time(lambda: [pin.aba(arm.model, arm.data, q0, v[:, 0], tau[:, 0]) for _ in range(1000)], repeats=7)
+        / 1000
+    )
     per_batch = t_batch / (B * K * S)
     per_naive = t_naive / (K * S)
     return [
-        ("simulation, amortised per physics step, batch of 8 (goal <= 3 µs)", us(per_batch), us(per_naive) + " (naive)",
-         f"{per_naive / per_batch:.1f}x"),
-        ("Pinocchio abaInParallel, per configuration (floor)", us(t_par / B), us(t_one) + " (one pinocchio.aba)",
-         f"{t_one / (t_par / B):.1f}x"),
-        ("one execution of 8 targets (1 iteration, 2 s each)", f"{t_batch * 1e3:.1f} ms",
-         f"{t_naive * B * 1e3:.0f} ms (naive x 8)", f"{t_naive * B / t_batch:.1f}x"),
+        (
+            "simulation, amortised per physics step, batch of 8 (goal <= 3 µs)",
+            us(per_batch),
+            us(per_naive) + " (naive)",
+            f"{per_naive / per_batch:.1f}x",
+        ),
+        (
+            "Pinocchio abaInParallel, per configuration (floor)",
+            us(t_par / B),
+            us(t_one) + " (one pinocchio.aba)",
+            f"{t_one / (t_par / B):.1f}x",
+        ),
+        (
+            "one execution of 8 targets (1 iteration, 2 s each)",
+            f"{t_batch * 1e3:.1f} ms",
+            f"{t_naive * B * 1e3:.0f} ms (naive x 8)",
+            f"{t_naive * B / t_batch:.1f}x",
+        ),
     ]
 
 
