@@ -15,11 +15,16 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.engine import Engine, EngineStopped
+from app import lab_state
+from app.access import BodyLimit, TokenGuard, cors_origins, resolve_token
+from app.engine import Engine, EngineFault, EngineStopped
+from app.library import Library
 from app.routes import router
+from app.routes_library import router as library_router
 from app.settings import Settings
 from cmp.errors import CMPError
 
@@ -46,9 +51,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         sys.setswitchinterval(min(previous_interval, settings.switch_interval))
         engine = Engine(settings)
         engine.start()
-        viewer = None
+        viewer = keeper = None
         app.state.engine, app.state.viewer = engine, None
         try:
+            if settings.state_file is not None:
+                keeper = start_keeper(engine, settings)
             if settings.viewer:
                 from app.viewer import Viewer
 
@@ -56,7 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 viewer.start()
                 app.state.viewer = viewer
             if settings.announce:
-                announce(settings, viewer.port if viewer else None)
+                announce(settings, viewer.port if viewer else None, app.state.token)
             # What startup created (modules, the scene) lives until shutdown: keep it out of the
             # cyclic collector's full passes, which otherwise pause every thread for ~50 ms.
             gc.freeze()
@@ -64,6 +71,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             if viewer is not None:
                 viewer.stop()
+            if keeper is not None:
+                keeper.stop()  # saves the state one last time, while the engine still runs
             engine.stop()
             sys.setswitchinterval(previous_interval)
 
@@ -74,7 +83,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Compliant Movement Primitives: a learning arm you can steer. SI units throughout.",
     )
     app.state.settings = settings
+    app.state.library = Library(settings.library)
+    app.state.token = resolve_token(settings.host, settings.token)
     app.include_router(router)
+    app.include_router(library_router)
+    # Outermost last: CORS answers preflights, then the token guard, then the body limit.
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    if app.state.token is not None:
+        app.add_middleware(TokenGuard, token=app.state.token)
+    app.add_middleware(
+        CORSMiddleware,
+        allow_origins=cors_origins(settings.host, settings.port, settings.viewer_port if settings.viewer else None),
+        allow_methods=["GET", "PUT", "POST", "PATCH", "DELETE"],
+        allow_headers=["content-type", "authorization", "x-cmp-lab-token"],
+    )
 
     @app.exception_handler(RequestValidationError)
     async def invalid_body(request: Request, exc: RequestValidationError):
@@ -94,6 +116,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(ValueError)
     async def invalid_value(request: Request, exc: Exception):
         return JSONResponse(status_code=422, content={"message": str(exc), "detail": str(exc)})
+
+    @app.exception_handler(EngineFault)
+    async def fault(request: Request, exc: Exception):
+        msg = f"the engine failed: {exc}; POST /api/learning/reset recovers"
+        return JSONResponse(status_code=503, content={"message": msg, "detail": msg})
 
     @app.exception_handler(EngineStopped)
     async def stopped(request: Request, exc: Exception):
@@ -117,12 +144,31 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-def announce(settings: Settings, viewer_port: int | None) -> None:
+def start_keeper(engine: Engine, settings: Settings) -> lab_state.StateKeeper:
+    """Restore the state file (an unreadable one is moved aside and reported) and keep saving it."""
+    assert settings.state_file is not None
+    keeper = lab_state.StateKeeper(engine, settings.state_file, settings.state_interval)
+    try:
+        keeper.load()
+    except lab_state.StateFileError as exc:
+        aside = settings.state_file.with_name(settings.state_file.name + ".unreadable")
+        settings.state_file.replace(aside)
+        print(f"cmp-lab: {exc}; moved it to {aside} and started afresh", file=sys.stderr, flush=True)
+    keeper.start()
+    return keeper
+
+
+def announce(settings: Settings, viewer_port: int | None, token: str | None = None) -> None:
     host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
     lines = [f"  CMP Lab        http://{host}:{settings.port}/"]
     if viewer_port is not None:
         lines.append(f"  viewer only    http://{host}:{viewer_port}/")
-    lines += [f"  REST API docs  http://{host}:{settings.port}/docs", "  Ctrl-C to stop."]
+    lines += [f"  REST API docs  http://{host}:{settings.port}/docs"]
+    if token is not None:
+        lines.append(f"  write token    {token}   (send 'Authorization: Bearer <token>' with changes)")
+        if viewer_port is not None:
+            lines.append("  note: the viewer's controls need no token; use --no-viewer on untrusted networks")
+    lines.append("  Ctrl-C to stop.")
     print("\n" + "\n".join(lines) + "\n", flush=True)
 
 

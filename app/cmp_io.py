@@ -12,11 +12,14 @@ from typing import Any
 import numpy as np
 
 from cmp.controller import Gains
+from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis
 from cmp.learning import CompliantMovementPrimitive
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
 from cmp.regression import RegressionParams
 from cmp.torque_primitive import TPParams
+
+FORMAT_VERSION = 1  # [-], "format_version" of an exported CMP; bumped when the layout changes
 
 
 def _basis(b: VonMisesBasis) -> dict:
@@ -36,6 +39,7 @@ def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
     """Everything that defines one target's CMP; arrays as nested lists."""
     d, tp = c.dmp, c.tp
     return {
+        "format_version": FORMAT_VERSION,
         "target": target,
         "dmp": {
             "omega": d.omega,
@@ -79,8 +83,22 @@ class LoadedCMP:
 
 
 def build_cmp(data: dict[str, Any]) -> LoadedCMP:
-    """Library objects from :func:`export_cmp`'s format; raises ParameterError on bad input."""
+    """Library objects from :func:`export_cmp`'s format; raises ParameterError on bad input.
+
+    A CMP of another ``format_version`` is refused (none means the current one)."""
+    version = data.get("format_version")
+    if version is not None and version != FORMAT_VERSION:
+        raise ParameterError(
+            f"this CMP has format version {version!r}; this lab reads format version {FORMAT_VERSION} "
+            "(export it again with GET /api/cmp from a matching lab)"
+        )
     dm, tp = data["dmp"], data["tp"]
+    for key in ("g", "y0", "z0"):
+        if np.shape(dm[key]) != (2,):
+            raise ParameterError(f"dmp.{key} must have 2 values (x, y) [m], got shape {np.shape(dm[key])}")
+    n_dmp = dm["params"]["n_kernels"]
+    if np.shape(dm["w"]) != (n_dmp, 2):
+        raise ParameterError(f"dmp.w must have shape ({n_dmp}, 2) (n_kernels, x/y), got {np.shape(dm['w'])}")
     dp = dm["params"]
     dmp_params = DMPParams(
         alpha_z=dp["alpha_z"],

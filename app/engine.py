@@ -5,8 +5,9 @@
 
 Learning advances one execution (one target) at a time; commands are applied between two
 executions, and in the live pace also while an execution plays back at real time x speed.
-An exception in the engine, or a diverged execution, becomes ``status == "error"`` with the
-message; the thread keeps serving commands (Start or Reset recovers).
+An exception in the engine becomes ``status == "error"`` with the message; a diverged iteration
+(rolled back by the lab to its last good TP weights) becomes ``status == "diverged"`` with the
+reason. Either way learning pauses and the thread keeps serving commands (Start or Reset recovers).
 """
 
 from __future__ import annotations
@@ -23,10 +24,19 @@ from app.cmp_io import export_cmp
 from app.lab import Lab
 from app.settings import Settings
 from app.snapshot import Playback, Snapshot
+from cmp.errors import CMPError
 
 
 class EngineStopped(RuntimeError):
     """The engine thread is not running: commands cannot be applied."""
+
+
+class EngineFault(RuntimeError):
+    """The engine failed while applying a command or learning (a bug, not invalid input); the
+    state says ``status: "error"`` with the same message until Start or Reset."""
+
+
+VALIDATION_ERRORS = (ValueError, CMPError)  # a command's invalid input: the caller's 422
 
 
 class Engine:
@@ -41,6 +51,7 @@ class Engine:
         self._stepping: list[Future] = []
         self._pace, self._speed = self.settings.pace, self.settings.speed
         self._error: str | None = None
+        self._error_kind = "error"  # the status while _error is set: "error" or "diverged"
         self._notice: str | None = None
         self._version = 0
         self._snapshot = self._build(None)
@@ -92,7 +103,10 @@ class Engine:
                 if self._running or self._stepping:
                     self._advance()
             except Exception as exc:  # noqa: BLE001 - every failure becomes visible state
-                self._fail(f"{type(exc).__name__}: {exc}")
+                try:
+                    self._fail(f"{type(exc).__name__}: {exc}")
+                except Exception:  # noqa: BLE001 - even a failing report must not end the thread
+                    self._running, self._stepping = False, []
         for f in self._stepping:
             f.set_exception(EngineStopped("the engine stopped"))
         self._drain_rejecting()
@@ -115,7 +129,16 @@ class Engine:
                 cmd = self._queue.get_nowait()
             except queue.Empty:
                 break
-        self._publish(self._shown())
+        try:
+            self._publish(self._shown())
+        except Exception as failure:
+            fault = EngineFault(f"{type(failure).__name__}: {failure}")
+            for cmd, _, _ in done:
+                if not isinstance(cmd, c.Step):  # steps are failed by _fail
+                    cmd.reply.set_exception(fault)
+            if not running:
+                return False  # shutting down anyway: do not lose the Shutdown to the error path
+            raise
         for cmd, result, exc in done:  # replies after publishing: a caller then sees its own change
             if exc is not None:
                 cmd.reply.set_exception(exc)
@@ -133,8 +156,14 @@ class Engine:
     def _apply(self, cmd: c.Command) -> tuple[object, BaseException | None]:
         try:
             return self._dispatch(cmd), None
-        except Exception as exc:  # noqa: BLE001 - the caller learns why through the reply
+        except VALIDATION_ERRORS as exc:
             return None, exc
+        except Exception as exc:  # noqa: BLE001 - a bug: the caller and the state both show it
+            message = f"{type(exc).__name__}: {exc}"
+            self._running, self._error, self._error_kind = False, message, "error"
+            fault = EngineFault(message)
+            fault.__cause__ = exc
+            return None, fault
 
     def _dispatch(self, cmd: c.Command):
         lab = self._lab
@@ -193,11 +222,8 @@ class Engine:
         ex, done = self._lab.run_next()
         live = self._pace == "live" and self.settings.realtime
         started = time.monotonic() if live else None
-        if ex.diverged is not None:
-            self._running = False
-            it = self._lab.iteration + (0 if done else 1)
-            target = self._lab.cursor - 1 if not done else len(self._lab.targets) - 1  # the one just run
-            self._error = f"target {target} diverged in iteration {it}: {ex.diverged}; lower the gains or reset"
+        if self._lab.last_divergence is not None:
+            self._running, self._error, self._error_kind = False, self._lab.last_divergence, "diverged"
         finished = self._stepping if done else []
         if finished:
             self._stepping = []
@@ -218,11 +244,25 @@ class Engine:
                 return
 
     def _fail(self, message: str) -> None:
-        self._running, self._error = False, message
+        self._running, self._error, self._error_kind = False, message, "error"
         for f in self._stepping:
-            f.set_exception(RuntimeError(message))
+            f.set_exception(EngineFault(message))
         self._stepping = []
-        self._publish(self._shown())
+        self._publish_safely()
+
+    def _publish_safely(self) -> None:
+        """Publish the error state even when building or serializing a snapshot is what fails."""
+        for playback in (self._shown, lambda: None):
+            try:
+                self._publish(playback())
+                return
+            except Exception:  # noqa: BLE001 - fall back to something simpler
+                pass
+        state = {"status": "error", "error": self._error, "version": self._version + 1}
+        with self._lock:  # the old snapshot's data with the error; the state body says only that
+            self._version += 1
+            self._snapshot = replace(self._snapshot, status="error", error=self._error, version=self._version)
+            self._bodies = replace(self._bodies, state=serialize.dumps(state))
 
     def _shown(self) -> Playback | None:
         """The playback to keep showing after a command: the current one unless it is gone.
@@ -244,7 +284,7 @@ class Engine:
 
     def _status(self) -> str:
         if self._error:
-            return "error"
+            return self._error_kind
         if self._running or self._stepping:
             return "learning"
         return "paused" if self._lab.iteration or self._lab.cursor else "idle"

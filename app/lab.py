@@ -15,9 +15,11 @@ from typing import Any
 import numpy as np
 
 from app import presets
+from app.checkpoint import Checkpoint, learning_diverged
 from app.demonstration import demonstration_trajectory
 from app.snapshot import GainsState, HistoryEntry, Playback, RobotState, TargetResult, TorqueCurves, WallState, frozen
 from app.wall_experiment import WallSetup
+from app.workspace import check_wall_clear_of_base
 from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.errors import ParameterError
@@ -61,6 +63,9 @@ class Lab:
             for c in self.cmps:
                 c.tp = TorquePrimitive(self.arm.n, self.tp_params)
         self.iteration, self.cursor = 0, 0
+        self.checkpoint: Checkpoint | None = None  # TP state at the start of the running iteration
+        self.last_divergence: str | None = None  # why the last execution's iteration was stopped
+        self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
@@ -157,6 +162,7 @@ class Lab:
             if k in ("point", "normal", "stiffness", "damping")
         }
         new_wall = replace(self.wall, **w)
+        check_wall_clear_of_base(new_wall)
         # --- commit
         notice = None
         self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
@@ -240,25 +246,50 @@ class Lab:
         """Execute (and learn from) the next target; returns it and whether the iteration is complete."""
         j = self.cursor
         c = self.cmps[j]
+        if j == 0:
+            self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
+        self.last_divergence = None
         ex = c.execute(self.arm, self.q0(j), self.wall if self.wall_enabled else None, gains=self.gains)
-        if ex.diverged is None:
+        reason = ex.diverged
+        if reason is None:
             c.learn(ex)
+            reason = learning_diverged(c)
         points = frozen([self.arm.points(q) for q in ex.q])
         self.latest = Playback(j, self.iteration + 1, ex, points, None, 1.0)
-        if j == self.active:
+        self.current.append(ex)
+        self.reasons.append(reason)
+        self.cursor += 1
+        if reason is not None:
+            self._diverge(j, reason)
+        elif j == self.active:
             self.latest_active = self.latest
             ideal = frozen(ideal_torques(self.arm, ex))
             self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
-        self.current.append(ex)
-        self.cursor += 1
-        if self.cursor < len(self.cmps):
+        if reason is None and self.cursor < len(self.cmps):
             return ex, False
-        self._close_iteration()
+        if reason is None:
+            self._close_iteration()
         return ex, True
+
+    def _diverge(self, j: int, reason: str) -> None:
+        """Stop the iteration at target j: mark it diverged and put back the last good TP weights."""
+        cp = self.checkpoint
+        restored = cp is not None and cp.matches(self.cmps)
+        if cp is not None and restored:
+            cp.restore(self.cmps)
+            back = f"TP weights rolled back to iteration {cp.iteration}"
+        else:
+            back = "TP weights kept (the targets changed since the iteration began)"
+        it = self.iteration + 1
+        self._close_iteration()
+        self.last_divergence = (
+            f"iteration {it} diverged at target {j}: {reason}; {back}; learning paused: "
+            "change the gains (lower Kp or alpha_t, raise Kd) and Start to continue"
+        )
 
     def _close_iteration(self) -> None:
         self.iteration += 1
-        per = tuple(TargetResult(e.rms_error, e.max_error, e.diverged) for e in self.current)
+        per = tuple(TargetResult(e.rms_error, e.max_error, r) for e, r in zip(self.current, self.reasons))
         rms = np.array([p.rms_error_m for p in per])
         self.history.append(
             HistoryEntry(
@@ -271,9 +302,10 @@ class Lab:
         )
         self.archive[self.iteration] = tuple(self.current)
         self.archive.pop(self.iteration - self.max_stored, None)
-        for j, e in enumerate(self.current):
-            self.previous[j].append(e.y)
-        self.current, self.cursor = [], 0
+        for j, (e, r) in enumerate(zip(self.current, self.reasons)):
+            if r is None:  # a diverged path would only blow up the viewer's scale
+                self.previous[j].append(e.y)
+        self.current, self.reasons, self.cursor = [], [], 0
 
     # --- describing ------------------------------------------------------------------------------
     def gains_state(self) -> GainsState:

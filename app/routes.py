@@ -8,12 +8,13 @@ applied the command, then answer with the state that includes it.
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request, Response
+from fastapi import APIRouter, HTTPException, Query, Request, Response
 
 from app import commands as c
 from app import serialize
 from app.cmp_io import build_cmp
 from app.engine import Engine
+from app.schema_types import ERROR_RESPONSES
 from app.schemas import (
     Accepted,
     CMPModel,
@@ -27,7 +28,7 @@ from app.schemas import (
 )
 from app.wall_experiment import run_wall_experiment
 
-router = APIRouter(prefix="/api")
+router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
 
 
 def engine(request: Request) -> Engine:
@@ -73,10 +74,11 @@ def patch_config(body: ConfigPatch, request: Request) -> Response:
 
 
 @router.post("/robot/bump-inertia")
-def bump_inertia(request: Request, factor: float = 5.0) -> Response:
+def bump_inertia(
+    request: Request,
+    factor: float = Query(5.0, ge=1e-3, le=1e3, allow_inf_nan=False, description="in [0.001, 1000] [-]"),
+) -> Response:
     """Multiply the arm's rotational inertia by ``factor`` (the paper's change of dynamics)."""
-    if not 1e-3 <= factor <= 1e3:
-        raise HTTPException(422, "factor must be in [0.001, 1000]")
     engine(request).call(c.BumpInertia(factor))
     return state_response(request)
 
@@ -129,9 +131,11 @@ def preset(body: PresetBody, request: Request) -> Response:
 
 
 @router.get("/history")
-async def get_history(request: Request, since: int = 0) -> Response:
+async def get_history(
+    request: Request, since: int = Query(0, ge=0, le=10**9, description="skip the first ``since`` iterations")
+) -> Response:
     """Mean and per-target RMS and max errors [m] of every iteration (after ``since``)."""
-    return Response(engine(request).bodies().history(max(since, 0)), media_type="application/json")
+    return Response(engine(request).bodies().history(since), media_type="application/json")
 
 
 @router.get("/iterations/{n}")
@@ -157,14 +161,15 @@ def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
 
 
 @router.get("/cmp")
-def get_cmp(request: Request, target: int | None = None) -> dict:
+def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=63)) -> dict:
     """The CMP of one target (default the active one): DMP and TP weights and all parameters."""
     return engine(request).call(c.ExportCMP(target))
 
 
 @router.put("/cmp")
 def put_cmp(body: CMPModel, request: Request) -> Response:
-    """Load a CMP (as returned by GET) into its target, validated by the library."""
+    """Load a CMP (as returned by GET) into its target, validated by the library; another
+    ``format_version``, missing keys or wrong shapes are a 422 that says which."""
     loaded = build_cmp(body.model_dump())
     engine(request).call(c.LoadCMP(body.target, loaded))
     return state_response(request)

@@ -6,32 +6,33 @@ engine; whatever the library still rejects becomes a 422 too (see :mod:`app.api`
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
+from pydantic import Strict as StrictType
 
 from app import wall_experiment
+from app.checkpoint import MAX_WEIGHT
+from app.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
 
-Point = tuple[float, float]
-
-
-class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
+TPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
+DMPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
 
 
 class GainsPatch(Strict):
-    kp: float | None = Field(None, ge=0, le=1e7, description="task stiffness [N/m], Eq. (8)")
-    kd: float | None = Field(None, ge=0, le=1e7, description="task damping [N s/m], Eq. (8)")
-    ki: float | None = Field(None, ge=0, le=1e7, description="acceleration gain [N s^2/m], Eq. (8)")
-    kn: float | None = Field(None, ge=0, le=1e7, description="null-space damping [N m s/rad], Eq. (8)")
-    alpha_t: float | None = Field(None, ge=0, le=1e4, description="TP learning gain on position, Eq. (10)")
-    beta_t: float | None = Field(None, ge=0, le=1e4, description="TP learning gain on velocity, Eq. (10)")
-    n_kernels: int | None = Field(None, ge=2, le=500, description="kernels per TP, Eq. (9); resets the TPs")
+    kp: Finite | None = Field(None, ge=0, le=1e7, description="task stiffness [N/m], Eq. (8)")
+    kd: Finite | None = Field(None, ge=0, le=1e7, description="task damping [N s/m], Eq. (8)")
+    ki: Finite | None = Field(None, ge=0, le=1e7, description="acceleration gain [N s^2/m], Eq. (8)")
+    kn: Finite | None = Field(None, ge=0, le=1e7, description="null-space damping [N m s/rad], Eq. (8)")
+    alpha_t: Finite | None = Field(None, ge=0, le=1e4, description="TP learning gain on position, Eq. (10)")
+    beta_t: Finite | None = Field(None, ge=0, le=1e4, description="TP learning gain on velocity, Eq. (10)")
+    n_kernels: Count | None = Field(None, ge=2, le=500, description="kernels per TP, Eq. (9); resets the TPs")
 
 
 class RobotPatch(Strict):
-    inertia_scale: float | None = Field(None, ge=1e-3, le=1e3, description="rotational inertia factor [-]")
-    mass_scale: float | None = Field(None, ge=1e-3, le=1e3, description="mass factor [-]")
+    inertia_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="rotational inertia factor [-]")
+    mass_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="mass factor [-]")
     gravity: bool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
 
 
@@ -39,8 +40,8 @@ class WallPatch(Strict):
     enabled: bool | None = None
     point: Point | None = Field(None, description="a point of the wall [m]")
     normal: Point | None = Field(None, description="normal towards the free side [-], normalised")
-    stiffness: float | None = Field(None, gt=0, le=1e7, description="[N/m]")
-    damping: float | None = Field(None, ge=0, le=1e5, description="[N s/m]")
+    stiffness: Finite | None = Field(None, gt=0, le=1e7, description="[N/m]")
+    damping: Finite | None = Field(None, ge=0, le=1e5, description="[N s/m]")
 
 
 class ConfigPatch(Strict):
@@ -48,12 +49,12 @@ class ConfigPatch(Strict):
     robot: RobotPatch | None = None
     wall: WallPatch | None = None
     pace: Literal["live", "fast"] | None = None
-    speed: float | None = Field(None, ge=0.05, le=100, description="live pace: real time x speed")
+    speed: Finite | None = Field(None, ge=0.05, le=100, description="live pace: real time x speed")
 
 
 class TargetsPut(Strict):
-    targets: list[Point] = Field(..., min_length=1, max_length=64, description="target positions [m]")
-    active_target: int = Field(0, ge=0, description="the target shown in detail (TP plots, demonstrations)")
+    targets: list[Point] = Field(..., min_length=1, max_length=64, description="1 to 64 target positions [m], in reach")
+    active_target: Count = Field(0, ge=0, le=63, description="the target shown in detail (TP plots, demonstrations)")
 
 
 class ResetBody(Strict):
@@ -61,24 +62,29 @@ class ResetBody(Strict):
 
 
 class PresetBody(Strict):
-    name: str
+    name: str = Field(..., max_length=64, description="a preset name (see the state's preset)")
 
 
 class DemonstrationIn(Strict):
-    dt: float = Field(..., gt=0, le=1.0, description="sample step of the positions [s]")
-    positions: list[Point] = Field(..., min_length=4, max_length=20000, description="end-effector path [m]")
+    dt: Finite = Field(..., gt=0, le=1.0, description="sample step of the positions [s]")
+    positions: list[Point] = Field(
+        ...,
+        min_length=4,
+        max_length=MAX_DEMO,
+        description=f"end-effector path [m]: 4 to {MAX_DEMO} points (the cap), each within ±10 m",
+    )
 
 
 class DemonstrationOut(BaseModel):
-    fit_error_m: float
-    target: Point
+    fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the closed path [m]")
+    target: list[float] = Field(..., min_length=2, max_length=2, description="the active target now [m]")
 
 
 class WallExperimentIn(Strict):
-    target: int | None = Field(None, ge=0, description="target index; default the active one")
-    fraction: float = Field(wall_experiment.FRACTION, ge=0.05, le=0.95, description="wall position along the reach [-]")
-    stiffness: float = Field(wall_experiment.STIFFNESS, gt=0, le=1e7, description="[N/m]")
-    damping: float = Field(wall_experiment.DAMPING, ge=0, le=1e5, description="[N s/m]")
+    target: Count | None = Field(None, ge=0, le=63, description="target index; default the active one")
+    fraction: Finite = Field(wall_experiment.FRACTION, ge=0.05, le=0.95, description="wall along the reach [-]")
+    stiffness: Finite = Field(wall_experiment.STIFFNESS, gt=0, le=1e7, description="[N/m]")
+    damping: Finite = Field(wall_experiment.DAMPING, ge=0, le=1e5, description="[N s/m]")
 
 
 class Accepted(BaseModel):
@@ -88,57 +94,62 @@ class Accepted(BaseModel):
 
 # --- the CMP as JSON (GET/PUT /api/cmp) ----------------------------------------------------------
 class DMPParamsModel(Strict):
-    alpha_z: float
-    beta_z: float
-    passes: int
-    n_kernels: int
-    h: float
-    lam: float
-    P0: float
-    w0: float
+    alpha_z: Finite
+    beta_z: Finite
+    passes: Count = Field(..., ge=1, le=100)
+    n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
+    h: Finite
+    lam: Finite
+    P0: Finite
+    w0: Finite
 
 
 class DMPModel(Strict):
-    omega: float = Field(..., description="phase velocity [rad/s]")
-    g: list[float]
-    w: list[list[float]]
-    y0: list[float]
-    z0: list[float]
+    omega: Finite = Field(..., gt=0, le=1e3, description="phase velocity [rad/s]")
+    g: list[Finite] = Field(..., min_length=1, max_length=8, description="goal [m], (2,)")
+    w: list[list[DMPWeight]] = Field(..., min_length=1, max_length=MAX_KERNELS, description="weights, (n_kernels, 2)")
+    y0: list[Finite] = Field(..., min_length=1, max_length=8, description="start [m], (2,)")
+    z0: list[Finite] = Field(..., min_length=1, max_length=8, description="start velocity state, (2,)")
     params: DMPParamsModel
 
 
 class TPParamsModel(Strict):
-    alpha_t: float
-    beta_t: float
-    lead: float
-    n_kernels: int
-    h: float
-    lam: float
-    P0: float
-    w0: float
+    alpha_t: Finite
+    beta_t: Finite
+    lead: Finite
+    n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
+    h: Finite
+    lam: Finite
+    P0: Finite
+    w0: Finite
 
 
 class TPModel(Strict):
-    w: list[list[float]] = Field(..., description="weights [N m], (n_kernels, n_joints)")
-    P: list[float] = Field(..., description="covariances, (n_kernels,)")
+    w: list[list[TPWeight]] = Field(
+        ..., min_length=1, max_length=MAX_KERNELS, description="weights [N m], (n_kernels, n_joints), |w| <= 1e5"
+    )
+    P: list[Finite] = Field(..., min_length=1, max_length=MAX_KERNELS, description="covariances, (n_kernels,)")
     params: TPParamsModel
 
 
 class GainsModel(Strict):
-    kp: float
-    kd: float
-    ki: float
-    kn: float
+    kp: Finite = Field(..., ge=0, le=1e7, description="[N/m], Eq. (8)")
+    kd: Finite = Field(..., ge=0, le=1e7, description="[N s/m], Eq. (8)")
+    ki: Finite = Field(..., ge=0, le=1e7, description="[N s^2/m], Eq. (8)")
+    kn: Finite = Field(..., ge=0, le=1e7, description="[N m s/rad], Eq. (8)")
 
 
 class SimModel(Strict):
-    dt: float
-    substeps: int
+    dt: Finite = Field(..., gt=0, le=0.1, description="control step [s]")
+    substeps: Count = Field(..., ge=1, le=100, description="physics substeps per control step")
 
 
 class CMPModel(Strict):
-    target: int | None = Field(None, ge=0, description="target the CMP belongs to; default the active one")
+    format_version: Count | None = Field(
+        None, description="format of this CMP (GET /api/cmp says it); another one is refused, none means the current"
+    )
+    target: Count | None = Field(None, ge=0, description="target the CMP belongs to; default the active one")
     dmp: DMPModel
     tp: TPModel
     gains: GainsModel
-    sim: SimModel | None = None
+    sim: SimModel | None = Field(None, description="checked, then ignored: the lab's own simulation step applies")

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import argparse
 import socket
+from pathlib import Path
 
 import uvicorn
 
+from app.access import TOKEN_ENV
 from app.api import create_app
 from app.settings import Settings
 
@@ -23,6 +25,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-viewer", action="store_true", help="REST only, for automation")
     parser.add_argument("--pace", choices=("live", "fast"), default="live", help="initial pace (default live)")
     parser.add_argument("--speed", type=float, default=4.0, help="live pace: real time x speed (default 4)")
+    parser.add_argument(
+        "--library", type=Path, default=None, help="folder of saved CMPs (default $XDG_DATA_HOME/cmp-lab/library)"
+    )
+    parser.add_argument(
+        "--state-file", type=Path, default=None, help="keep the lab's state (config, targets, CMPs) across restarts"
+    )
+    parser.add_argument(
+        "--state-interval", type=float, default=5.0, help="[s] between saves of a changed state (default 5)"
+    )
+    parser.add_argument(
+        "--token", default=None, help=f"write token when --host is not loopback (default ${TOKEN_ENV} or generated)"
+    )
 
 
 def port_free(host: str, port: int) -> bool:
@@ -45,7 +59,13 @@ def run(args: argparse.Namespace) -> int:
         viewer_port=args.viewer_port,
         pace=args.pace,
         speed=args.speed,
+        library=args.library,
+        state_file=args.state_file,
+        state_interval=args.state_interval,
+        token=args.token,
         announce=True,
     )
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning")
+    # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header
+    # sizes and the app's BodyLimit caps bodies, so no request can hold more than its own thread.
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_keep_alive=5)
     return 0

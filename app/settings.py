@@ -7,6 +7,7 @@ A frozen dataclass so that tests can build an app with fast settings
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,11 @@ class Settings:
     announce: bool = False  # print the URLs once both servers listen (the command line does)
     switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.api)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
+    library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library
+    state_file: Path | None = None  # where the lab's state survives restarts; None: not kept
+    state_interval: float = 5.0  # [s], how often a changed state is saved (and at shutdown)
+    token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
+    max_body_bytes: int = 2 * 1024 * 1024  # [B], larger request bodies are a 413
 
     def __post_init__(self) -> None:
         if self.pace not in ("live", "fast"):
@@ -34,6 +40,10 @@ class Settings:
             raise ValueError(f"n_targets must be in [1, 64], got {self.n_targets!r}")
         if not 0.05 <= self.speed <= 100:
             raise ValueError(f"speed must be in [0.05, 100], got {self.speed!r}")
+        if not 1024 <= self.max_body_bytes <= 1 << 30:
+            raise ValueError(f"max_body_bytes must be in [1 KiB, 1 GiB], got {self.max_body_bytes!r}")
+        if not self.state_interval > 0:
+            raise ValueError(f"state_interval must be positive, got {self.state_interval!r}")
 
     @property
     def viewer_url(self) -> str:

@@ -20,9 +20,11 @@ import viser
 
 from app import commands as c
 from app.engine import Engine, EngineStopped
+from app.library import Library
 from app.settings import Settings
 from app.snapshot import Playback
 from app.viewer_gui import Panels
+from app.viewer_library import LibraryPanel
 from app.viewer_plots import Plots
 from app.viewer_scene import Scene
 
@@ -73,6 +75,7 @@ class Viewer:
 
         self.panels = Panels(self.server, engine, self.notify, after_learning=make_plots)
         self.panels.record.on_update(self._on_record)
+        self.library = LibraryPanel(self.server, engine, Library(settings.library), self.notify)
         self.scene.teach.on_update(self._on_teach)
 
     # --- lifecycle ------------------------------------------------------------------------------

@@ -194,7 +194,7 @@ def test_cmp_round_trip_and_validation(client):
     """GET /api/cmp then PUT it back is accepted; a wrong TP shape or NaN is a 422."""
     client.post("/api/learning/step")
     cmp_json = client.get("/api/cmp").json()
-    assert set(cmp_json) == {"target", "dmp", "tp", "gains", "sim"}
+    assert set(cmp_json) == {"format_version", "target", "dmp", "tp", "gains", "sim"}
     assert np.abs(cmp_json["tp"]["w"]).max() > 0
     assert client.put("/api/cmp", json=cmp_json).status_code == 200
     assert client.get("/api/cmp").json()["tp"]["w"] == cmp_json["tp"]["w"]
@@ -229,10 +229,10 @@ def test_landing_page_and_openapi(client):
 
 
 def test_divergence_is_reported_in_state(client):
-    """Gains that make the arm explode give status 'error' with a message, and start recovers."""
+    """Gains that make the arm explode give status 'diverged' with a message, and reset recovers."""
     client.patch("/api/config", json={"gains": {"kp": 1e7, "kd": 0}})
     client.post("/api/learning/start")
-    s = poll(client, lambda s: s["status"] == "error")
+    s = poll(client, lambda s: s["status"] == "diverged")
     assert "diverged" in s["error"]
     client.post("/api/learning/reset")
     assert client.get("/api/state").json()["error"] is None

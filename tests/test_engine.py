@@ -100,10 +100,10 @@ def test_invalid_command_is_rejected_without_changing_state(engine):
 
 
 def test_divergence_becomes_error_state_and_start_recovers(engine):
-    """Absurd gains make an execution diverge: status 'error' with a message; the thread lives on."""
+    """Absurd gains make an execution diverge: status 'diverged' with a message; the thread lives on."""
     engine.call(c.Configure(gains=c.freeze({"kp": 1e7, "kd": 0.0})))
     engine.call(c.Start())
-    s = wait_for(engine, lambda s: s.status == "error")
+    s = wait_for(engine, lambda s: s.status == "diverged")
     assert "diverged" in s.error and engine.alive
     engine.call(c.Reset(scope="all"))
     assert engine.snapshot().status == "idle" and engine.snapshot().error is None

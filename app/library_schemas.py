@@ -1,0 +1,26 @@
+"""Pydantic models of the library routes (:mod:`app.routes_library`)."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class LibrarySave(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    target: int | None = Field(None, ge=0, le=63, description="target whose CMP is saved; default the active one")
+
+
+class LibraryLoad(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    target: int | None = Field(None, ge=0, le=63, description="target that receives the CMP; default the active one")
+
+
+class LibraryEntry(BaseModel):
+    name: str
+    saved_at: float = Field(..., description="[s] since the epoch")
+    size_bytes: int
+
+
+class LibraryList(BaseModel):
+    folder: str
+    entries: list[LibraryEntry]

@@ -1,0 +1,51 @@
+"""Constrained field types and the error body shared by every REST model (see :mod:`app.schemas`).
+
+Numbers are strict (a JSON ``true`` is not a gain) and finite (``NaN`` and ``Infinity``, which
+Python's JSON parser accepts, are refused with "Input should be a finite number"). Coordinates
+are bounded to :data:`MAX_COORDINATE` so that no arithmetic downstream overflows.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Strict as StrictType
+
+from app.workspace import MAX_COORDINATE  # [m], |x| and |y| of targets, wall points, paths
+
+MAX_ARRAY = 20000  # [-], longest array accepted anywhere (a demonstration's points, a DMP's rows)
+MAX_KERNELS = 2000  # [-], the library's limit on kernels of a basis
+
+Finite = Annotated[float, StrictType(), Field(allow_inf_nan=False)]
+Coordinate = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+Point = tuple[Coordinate, Coordinate]
+Count = Annotated[int, StrictType()]
+
+
+class Strict(BaseModel):
+    """Base of every request body: unknown fields and non-finite numbers are refused."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class ErrorBody(BaseModel):
+    """Every error reply: ``message`` says what is wrong and what is allowed; ``detail`` is
+    pydantic's list of errors for a validation error, else the message again."""
+
+    message: str
+    detail: Any = None
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorBody, "description": text}
+    for code, text in {
+        400: "a body that cannot be parsed (not UTF-8 JSON) or an invalid Content-Length",
+        401: "a write without the token, when the lab listens beyond localhost",
+        404: "no such iteration or library entry",
+        413: "request body larger than the limit",
+        422: "invalid input: the message says what is wrong and what is allowed",
+        503: "the engine is not running",
+        504: "the engine did not answer in time",
+    }.items()
+}

@@ -1,0 +1,151 @@
+"""Divergence and faults: a diverged iteration is marked and rolled back, learning pauses and can go on;
+an exception anywhere in the engine is visible state that reset recovers; the thread never dies."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app import checkpoint, serialize
+from app import commands as c
+from app.api import create_app
+from app.engine import Engine, EngineFault
+from app.settings import Settings
+
+FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
+WILD = {"kp": 1e7, "kd": 0.0}  # stiff and undamped: the first execution explodes
+
+
+@pytest.fixture
+def engine():
+    e = Engine(FAST)
+    e.start()
+    yield e
+    e.stop()
+
+
+def wait_for(engine: Engine, predicate, timeout: float = 30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        snap = engine.snapshot()
+        if predicate(snap):
+            return snap
+        time.sleep(0.02)
+    raise AssertionError(f"not met within {timeout} s; status {engine.snapshot().status}, {engine.snapshot().error}")
+
+
+def tp_weights(engine: Engine) -> list[np.ndarray]:
+    return [np.array(engine.call(c.ExportCMP(j))["tp"]["w"]) for j in range(len(engine.snapshot().targets))]
+
+
+def test_simulation_divergence_is_marked_rolled_back_and_paused(engine):
+    """Wild gains after 3 good iterations: iteration 4 is 'diverged' with the reason, the TPs are those of
+    iteration 3, status 'diverged' says so; restoring the gains and starting learns on."""
+    for _ in range(3):
+        engine.call(c.Step())
+    good = tp_weights(engine)
+    kp, kd = engine.snapshot().gains.kp, engine.snapshot().gains.kd
+    engine.call(c.Configure(gains=c.freeze(WILD)))
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.status == "diverged")
+    assert engine.alive and s.iteration == 4
+    last = s.history[-1]
+    assert last.iteration == 4 and last.diverged
+    reasons = [t.diverged for t in last.targets if t.diverged]
+    assert reasons and all(isinstance(r, str) and r for r in reasons)
+    assert "diverged" in s.error and "rolled back to iteration 3" in s.error and "gains" in s.error
+    for w_now, w_good in zip(tp_weights(engine), good):
+        assert np.array_equal(w_now, w_good)
+    # The user changes the gains and continues: learning resumes from the good weights.
+    engine.call(c.Configure(gains=c.freeze({"kp": kp, "kd": kd})))
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.iteration >= 6)
+    engine.call(c.Pause())
+    assert s.error is None and not any(h.diverged for h in s.history[4:6])
+
+
+def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monkeypatch):
+    """A learning update whose weights exceed the limit counts as diverged; the TPs go back to zero."""
+    monkeypatch.setattr(checkpoint, "MAX_WEIGHT", 1e-12)  # any learned weight now "explodes"
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.status == "diverged")
+    assert "TP weights exploded" in s.error and s.history[-1].diverged
+    assert any("TP weights exploded" in (t.diverged or "") for t in s.history[-1].targets)
+    assert all(np.abs(w).max() == 0.0 for w in tp_weights(engine))
+    assert engine.alive
+
+
+def test_exception_in_an_execution_is_error_state_and_reset_recovers(engine, monkeypatch):
+    """A bug raised inside an execution: status 'error' with the message; reset clears it and steps work."""
+    original = engine._lab.run_next
+    monkeypatch.setattr(engine._lab, "run_next", lambda: (_ for _ in ()).throw(RuntimeError("simulated bug")))
+    engine.call(c.Start())
+    s = wait_for(engine, lambda s: s.status == "error")
+    assert "simulated bug" in s.error and engine.alive
+    monkeypatch.setattr(engine._lab, "run_next", original)
+    engine.call(c.Reset("tp"))
+    assert engine.snapshot().status == "idle" and engine.snapshot().error is None
+    assert engine.call(c.Step()) == 1
+
+
+def test_exception_while_publishing_does_not_kill_the_engine(engine, monkeypatch):
+    """serialize.bodies failing (three times in a row) is reported as error state; the thread lives on."""
+    real, failures = serialize.bodies, [3]
+
+    def flaky(*args, **kwargs):
+        if failures[0] > 0:
+            failures[0] -= 1
+            raise RuntimeError("publish failed")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(serialize, "bodies", flaky)
+    with pytest.raises(RuntimeError):
+        engine.call(c.Start(), timeout=10)
+    s = wait_for(engine, lambda s: s.status == "error")
+    assert "publish failed" in s.error and engine.alive
+    engine.call(c.Reset("all"))
+    assert engine.snapshot().status == "idle" and engine.alive
+
+
+def test_exception_in_a_command_handler_is_error_state_not_a_dead_thread(engine, monkeypatch):
+    """A non-validation exception while applying a command: the caller gets it, the state shows it."""
+    monkeypatch.setattr(engine._lab, "bump_inertia", lambda f: 1 / 0)
+    with pytest.raises(EngineFault, match="ZeroDivisionError"):
+        engine.call(c.BumpInertia(2.0))
+    s = engine.snapshot()
+    assert s.status == "error" and "ZeroDivisionError" in s.error and engine.alive
+    engine.call(c.Reset("all"))
+    assert engine.snapshot().status == "idle"
+
+
+# --- the same through REST: never a 500 ------------------------------------------------------------
+def poll(client, predicate, timeout: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        s = client.get("/api/state").json()
+        if predicate(s):
+            return s
+        time.sleep(0.05)
+    raise AssertionError(client.get("/api/state").json())
+
+
+def test_divergence_through_rest_is_a_clear_status_and_never_a_500():
+    """REST: wild gains -> status 'diverged', history marks it with the reason; every reply < 500."""
+    with TestClient(create_app(FAST), raise_server_exceptions=False) as client:
+        codes = [client.post("/api/learning/step").status_code]
+        codes.append(client.patch("/api/config", json={"gains": WILD}).status_code)
+        codes.append(client.post("/api/learning/start").status_code)
+        s = poll(client, lambda s: s["status"] == "diverged")
+        assert "diverged" in s["error"]
+        h = client.get("/api/history").json()["iterations"]
+        assert h[-1]["diverged"] and any(t["diverged"] for t in h[-1]["targets"])
+        codes += [client.get(p).status_code for p in ("/api/state", "/api/history", "/api/cmp", "/api/iterations/2")]
+        codes.append(client.post("/api/learning/step").status_code)  # diverges again: still a 200
+        codes.append(client.patch("/api/config", json={"gains": {"kp": 100.0, "kd": 20.0}}).status_code)
+        codes.append(client.post("/api/learning/start").status_code)
+        poll(client, lambda s: s["status"] == "learning" and s["iteration"] >= 5)
+        assert all(code < 500 for code in codes), codes
+        assert client.get("/api/health").json() == {"status": "ok"}
