@@ -218,9 +218,10 @@ class Engine:
         return None
 
     def _advance(self) -> None:
-        """One execution; in live pace, wait while it plays (serving commands meanwhile)."""
-        ex, done = self._lab.run_next()
+        """One execution (live pace: then wait while it plays, serving commands meanwhile), or in
+        fast pace the rest of the iteration as one batch."""
         live = self._pace == "live" and self.settings.realtime
+        ex, done = self._lab.run_next() if live else self._lab.run_rest()
         started = time.monotonic() if live else None
         if self._lab.last_divergence is not None:
             self._running, self._error, self._error_kind = False, self._lab.last_divergence, "diverged"

@@ -27,7 +27,7 @@ from cmp.experiments import ReachingScenario
 from cmp.kernels import VonMisesBasis
 from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution
+from cmp.simulation import Execution, execute_batch
 from cmp.torque_primitive import TorquePrimitive
 from cmp.trajectory import reach_and_return
 
@@ -245,11 +245,38 @@ class Lab:
     def run_next(self) -> tuple[Execution, bool]:
         """Execute (and learn from) the next target; returns it and whether the iteration is complete."""
         j = self.cursor
-        c = self.cmps[j]
         if j == 0:
             self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
         self.last_divergence = None
-        ex = c.execute(self.arm, self.q0(j), self.wall if self.wall_enabled else None, gains=self.gains)
+        ex = self.cmps[j].execute(self.arm, self.q0(j), self.wall if self.wall_enabled else None, gains=self.gains)
+        return ex, self._record(j, ex)
+
+    def run_rest(self) -> tuple[Execution, bool]:
+        """Execute the rest of the iteration's targets as one batch (fast pace), then learn from
+        each in order as :meth:`run_next` would; the same numbers, one ABA call per physics step."""
+        js = list(range(self.cursor, len(self.cmps)))
+        prims = [self.cmps[j] for j in js]
+        if len(js) < 2 or len({c.reference.n_samples for c in prims}) > 1:
+            return self.run_next()  # nothing to batch, or periods that differ
+        if self.cursor == 0:
+            self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
+        self.last_divergence = None
+        tp = prims[0].tp.params
+        wall = self.wall if self.wall_enabled else None
+        executions = execute_batch(
+            self.arm, np.array([self.q0(j) for j in js]), [c.reference for c in prims],
+            np.stack([c.feedforward() for c in prims]), [self.gains] * len(js), prims[0].params.sim,
+            [wall] * len(js), (tp.alpha_t, tp.beta_t),
+        )  # fmt: skip
+        for j, ex in zip(js, executions):
+            if self._record(j, ex):
+                return ex, True
+        return executions[-1], True
+
+    def _record(self, j: int, ex: Execution) -> bool:
+        """Learn from target j's execution and keep what the viewer and history need; True when
+        the iteration is complete (or stopped by a divergence)."""
+        c = self.cmps[j]
         reason = ex.diverged
         if reason is None:
             c.learn(ex)
@@ -266,10 +293,10 @@ class Lab:
             ideal = frozen(ideal_torques(self.arm, ex))
             self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
         if reason is None and self.cursor < len(self.cmps):
-            return ex, False
+            return False
         if reason is None:
             self._close_iteration()
-        return ex, True
+        return True
 
     def _diverge(self, j: int, reason: str) -> None:
         """Stop the iteration at target j: mark it diverged and put back the last good TP weights."""

@@ -153,6 +153,7 @@ def execute_batch(
     are the same as when it runs alone (``execute`` is this function with B = 1).
 
     Args:
+        q0: initial joint angles [rad], (n,) for all or (B, n), one each.
         references: B trajectories with the same number of samples K.
         tau_f: feed-forward torques [N m], shape (B, K, n).
         gains: B gain sets. walls: B optional walls (None: no walls at all).
@@ -174,8 +175,11 @@ def execute_batch(
     rec = {k: np.zeros((B, K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
     rec.update({k: np.zeros((B, K, 2)) for k in ("y", "yd", "force")})
     q0 = np.asarray(q0, float)
+    q0 = np.tile(q0, (B, 1)) if q0.ndim == 1 else q0  # one start for all, or one each: (B, n)
+    if q0.shape != (B, n):
+        raise ParameterError(f"q0 must have shape {(n,)} or {(B, n)}, got {q0.shape}")
     # (n, B) in column-major order: Pinocchio's batch layout, and every column contiguous
-    q = np.asfortranarray(np.tile(q0[:, None], (1, B)))
+    q = np.asfortranarray(q0.T)
     v, a, dv = (np.zeros((n, B), order="F") for _ in range(3))
     y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
     tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
@@ -226,7 +230,7 @@ def execute_batch(
         for b in map(int, np.flatnonzero(alive & ~ok)):
             reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
             reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
-            q[:, b], v[:, b] = q0, 0.0  # park it: finite, no longer recorded
+            q[:, b], v[:, b] = q0[b], 0.0  # park it: finite, no longer recorded
         if not alive.any():
             break
     out = []

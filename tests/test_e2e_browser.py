@@ -211,7 +211,9 @@ def test_bump_inertia_button_is_visible_in_the_state(page, lab):
 def test_dropping_a_wall_shows_the_wall_and_a_contact_force(page, lab):
     """Ticking 'Wall': the engine has a wall, the scene shows it, and a contact force arrow appears."""
     open_folder(page, "Wall")
-    page.get_by_role("checkbox", name="Wall").first.check(timeout=TIMEOUT_MS)
+    # a click, not check(): viser's checkbox is controlled by the server, so its ticked state
+    # arrives after a round trip, which Playwright's check() does not wait for
+    page.get_by_role("checkbox", name="Wall").first.click(timeout=TIMEOUT_MS)
     poll(lambda: state(lab)["wall"]["enabled"])
     poll(lambda: scene_node(page, "/wall", "visible") is True)
     poll(lambda: scene_node(page, "/force", "visible") is True, timeout=60, every=0.03)

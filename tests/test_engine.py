@@ -115,7 +115,8 @@ def test_exception_in_the_engine_becomes_error_state(engine, monkeypatch):
     def boom():
         raise RuntimeError("simulated failure")
 
-    monkeypatch.setattr(engine._lab, "run_next", boom)
+    monkeypatch.setattr(engine._lab, "run_next", boom)  # live pace, one execution at a time
+    monkeypatch.setattr(engine._lab, "run_rest", boom)  # fast pace, the rest of an iteration as one batch
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "error")
     assert "simulated failure" in s.error and engine.alive
@@ -194,3 +195,22 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
         wait_for(e, lambda s: s.playback is not None and s.playback.execution is not old.execution, timeout=6.0)
     finally:
         e.stop()
+
+
+def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
+    """Lab.run_rest (one batch) and repeated Lab.run_next learn the same TPs and errors."""
+    from app.lab import Lab
+
+    batched, single = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
+    for _ in range(2):
+        _, done = batched.run_rest()
+        assert done
+        done = False
+        while not done:
+            _, done = single.run_next()
+    for a, b in zip(batched.cmps, single.cmps):
+        np.testing.assert_allclose(a.tp.w, b.tp.w, rtol=0, atol=1e-12)
+    assert batched.iteration == single.iteration == 2
+    rms = [[t.rms_error_m for t in h.targets] for h in batched.history]
+    assert len(rms) == 2 and len(rms[0]) == 3
+    np.testing.assert_allclose(rms, [[t.rms_error_m for t in h.targets] for h in single.history], rtol=1e-12)

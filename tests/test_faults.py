@@ -80,12 +80,17 @@ def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monke
 
 def test_exception_in_an_execution_is_error_state_and_reset_recovers(engine, monkeypatch):
     """A bug raised inside an execution: status 'error' with the message; reset clears it and steps work."""
-    original = engine._lab.run_next
-    monkeypatch.setattr(engine._lab, "run_next", lambda: (_ for _ in ()).throw(RuntimeError("simulated bug")))
+    def bug():
+        raise RuntimeError("simulated bug")
+
+    originals = engine._lab.run_next, engine._lab.run_rest
+    monkeypatch.setattr(engine._lab, "run_next", bug)  # live pace
+    monkeypatch.setattr(engine._lab, "run_rest", bug)  # fast pace: the rest of an iteration as one batch
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "error")
     assert "simulated bug" in s.error and engine.alive
-    monkeypatch.setattr(engine._lab, "run_next", original)
+    monkeypatch.setattr(engine._lab, "run_next", originals[0])
+    monkeypatch.setattr(engine._lab, "run_rest", originals[1])
     engine.call(c.Reset("tp"))
     assert engine.snapshot().status == "idle" and engine.snapshot().error is None
     assert engine.call(c.Step()) == 1
