@@ -80,6 +80,7 @@ def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monke
 
 def test_exception_in_an_execution_is_error_state_and_reset_recovers(engine, monkeypatch):
     """A bug raised inside an execution: status 'error' with the message; reset clears it and steps work."""
+
     def bug():
         raise RuntimeError("simulated bug")
 
