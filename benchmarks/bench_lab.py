@@ -116,6 +116,36 @@ def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
     }
 
 
+def fast_pace_throughput(seconds: float, chromium: str) -> dict[str, float]:
+    """Simulated seconds per wall-clock second in fast pace, with one headless Chromium on the viewer."""
+    from playwright.sync_api import sync_playwright
+
+    with Lab(pace="fast") as lab, sync_playwright() as p:
+        viewer = lab.app.state.viewer
+        browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
+        page = browser.new_page(viewport={"width": 800, "height": 450})
+        page.goto(f"http://127.0.0.1:{viewer.port}/")
+        page.wait_for_function(
+            "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/arm/ee']", timeout=30000
+        )
+        httpx.post(lab.api + "/api/learning/start")
+        time.sleep(1.0)
+        s0 = httpx.get(lab.api + "/api/state").json()
+        frames0, t0 = viewer.frames, time.monotonic()
+        time.sleep(seconds)
+        s1 = httpx.get(lab.api + "/api/state").json()
+        frames, t1 = viewer.frames - frames0, time.monotonic()
+        browser.close()
+    n_targets = len(s1["targets"])
+    period = 2.0  # [s], the paper preset's reach and return
+    dt = t1 - t0
+    return {
+        "iterations per second": (s1["iteration"] - s0["iteration"]) / dt,
+        "simulated seconds per wall-clock second": (s1["iteration"] - s0["iteration"]) * n_targets * period / dt,
+        "viewer server loop [Hz]": frames / dt,
+    }
+
+
 def watch_viewer(port: int, chromium: str):
     """A headless Chromium drawing the viewer page until the generator is closed."""
     from playwright.sync_api import sync_playwright
@@ -203,6 +233,10 @@ def main() -> None:
             "   and the page applies queued updates once per render, so the arm moves at most at the page's\n"
             "   render rate. A browser with a GPU renders at its display rate.)"
         )
+        fast = fast_pace_throughput(max(args.seconds, 5.0), args.chromium)
+        print("\nfast pace, viewer on, one headless Chromium   target >= 50 simulated s per s, viewer >= 20 Hz")
+        for k, v in fast.items():
+            print(f"  {k:<48} {v:7.1f}")
     else:
         print(f"\n(viewer benchmark skipped: --seconds 0 or no {args.chromium})")
     runs = [("viewer on, no browser", None)]
