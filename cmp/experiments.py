@@ -236,15 +236,18 @@ def tune_high_gain(
     base: Gains,
     sim: SimParams = HIGH_GAIN_SIM,
     max_factor: float = 300.0,
-    points: int = 8,
-    rounds: int = 3,
+    points: int = 16,
+    refine_points: int = 8,
+    rounds: int = 2,
 ) -> tuple[Gains, CompliantMovementPrimitive]:
     """The softest pure-feedback gains base.scaled(s) (bandwidth x s) whose free-space RMS error is <= rms_goal.
 
     Stiffer is not always more accurate: past some s the discrete loop goes unstable. So the
-    search scans s upwards on a geometric grid over [1, max_factor] and keeps the first factor
-    that is accurate enough, then refines between it and the grid point below, ``rounds``
-    times; a diverged execution counts as not accurate enough. Every grid is one batch.
+    search scans s upwards on a geometric grid of ``points`` over [1, max_factor] (fine enough
+    not to step over a narrow window between "too soft" and "unstable", as a light arm has)
+    and keeps the first factor that is accurate enough, then refines between it and the grid
+    point below with ``refine_points``, ``rounds`` times; a diverged execution counts as not
+    accurate enough. Every grid is one batch.
     Returns the gains and a TP-less primitive on the baseline's control step (to execute them).
     """
     baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
@@ -270,7 +273,7 @@ def tune_high_gain(
         )
     for _ in range(rounds if i > 0 else 0):
         lo, hi = factors[i - 1], factors[i]
-        factors = np.geomspace(lo, hi, points + 1)[1:]  # hi itself is known to be good
+        factors = np.geomspace(lo, hi, refine_points + 1)[1:]  # hi itself is known to be good
         i = first_good(factors)
         assert i is not None
         if i == 0:

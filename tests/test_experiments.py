@@ -207,3 +207,23 @@ def test_batched_and_one_at_a_time_reaching_give_the_same_numbers():
     b = run_reaching(sc, 4, 3, batched=False)
     np.testing.assert_allclose(a.rms_error, b.rms_error, rtol=1e-12, atol=0)
     np.testing.assert_allclose(a.tp_history, b.tp_history, rtol=0, atol=1e-10)
+
+
+def test_high_gain_tuning_finds_the_narrow_stable_window_of_a_light_arm():
+    """For 0.5 kg links the gains accurate enough and still stable span a narrow window; the search finds it,
+    and the gains it returns are the softest on its grid: 2 % softer is no longer accurate enough."""
+    from cmp.arm import PlanarArm
+    from cmp.controller import Gains
+    from cmp.experiments import tune_high_gain
+
+    sc = ReachingScenario(arm=ArmParams(link_mass=0.5))
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    dmp = sc.primitive(sc.targets()[0], arm.n).dmp
+    goal = 0.63e-3
+    gains, baseline = tune_high_gain(dmp, arm, q0, goal, Gains())
+    ex = baseline.execute(arm, q0, gains=gains, use_tp=False)
+    assert ex.diverged is None and ex.rms_error <= goal
+    factor = np.sqrt(gains.kp / Gains().kp)
+    softer = baseline.execute(arm, q0, gains=Gains().scaled(factor / 1.02), use_tp=False)
+    assert softer.diverged is not None or softer.rms_error > goal
