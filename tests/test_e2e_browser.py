@@ -163,7 +163,12 @@ def test_start_raises_the_iteration_counter_and_the_error_falls(page, lab):
     page.get_by_role("button", name="Start").click(timeout=TIMEOUT_MS)
     first = poll(lambda: (s := page_status(page))[0] >= 1 and s[1] is not None and s)
     later = poll(lambda: (s := page_status(page))[0] >= first[0] + 8 and s, timeout=60)
-    assert later[1] < first[1] / 5
+    # fast pace may be several iterations in before the page first shows a number, so the start
+    # of learning is read from the history; the page shows that history's error of its iteration
+    history = httpx.get(f"{lab['api']}/api/history", timeout=10).json()["iterations"]
+    start_mm, shown_mm = (history[i]["mean_rms_error_m"] * 1e3 for i in (0, later[0] - 1))
+    assert later[1] == pytest.approx(shown_mm, abs=0.006)  # two decimals on the page
+    assert later[1] < start_mm / 5
     assert state(lab)["status"] == "learning"
     save_screenshot(page, lab)
 
