@@ -9,26 +9,13 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
-import socket
 import threading
 import time
-from pathlib import Path
 
 import httpx
 import pytest
+from support import CHROMIUM, FLAGS, require_chromium, running_lab
 
-CHROMIUM = os.environ.get("CMP_LAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 TIMEOUT_MS = 30_000
 # Ten software-WebGL tabs at once take some 80 s to connect on 2 cores (one GPU process draws them
 # all), over this file's budget; CMP_LAB_E2E_TABS=10 runs the full case.
@@ -43,50 +30,20 @@ CONNECTED = """() => {
 }"""
 
 
-def _require_chromium() -> None:
-    if Path(CHROMIUM).exists() or shutil.which(CHROMIUM):
-        return
-    message = f"{CHROMIUM} not found (apt-get install -y chromium)"
-    if os.environ.get("CI") == "true":
-        pytest.fail(message)
-    pytest.skip(message)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def lab():
     """The whole lab (uvicorn + engine + viser) on free ports, fast pace, 4 targets."""
-    _require_chromium()
-    import uvicorn
-
-    from app.api import create_app
-    from app.settings import Settings
-
-    port = _free_port()
-    app = create_app(Settings(port=port, viewer_port=0, pace="fast", n_targets=4))
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
-        time.sleep(0.05)
-    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
-    yield {"api": client, "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
-    client.close()
-    server.should_exit = True
-    thread.join(15)
+    require_chromium()
+    with running_lab(pace="fast", n_targets=4) as (app, port):
+        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+        yield {"api": client, "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
+        client.close()
 
 
 @pytest.fixture(scope="module")
 def browser(lab):
     """Chromium, warmed up: one tab opened and closed so that the baselines below are steady."""
-    _require_chromium()
+    require_chromium()
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from support import wait_for
 
 from app import commands as c
 from app.engine import Engine, EngineStopped
@@ -20,17 +21,6 @@ def engine():
     e.start()
     yield e
     e.stop()
-
-
-def wait_for(engine: Engine, predicate, timeout: float = 30.0):
-    """Poll snapshots until predicate(snapshot) holds; fail at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        snap = engine.snapshot()
-        if predicate(snap):
-            return snap
-        time.sleep(0.02)
-    raise AssertionError(f"condition not met within {timeout} s; last status {engine.snapshot().status}")
 
 
 def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from support import wait_for
 
 from app import checkpoint, serialize
 from app import commands as c
@@ -25,16 +26,6 @@ def engine():
     e.start()
     yield e
     e.stop()
-
-
-def wait_for(engine: Engine, predicate, timeout: float = 30.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        snap = engine.snapshot()
-        if predicate(snap):
-            return snap
-        time.sleep(0.02)
-    raise AssertionError(f"not met within {timeout} s; status {engine.snapshot().status}, {engine.snapshot().error}")
 
 
 def tp_weights(engine: Engine) -> list[np.ndarray]:
