@@ -9,7 +9,7 @@ paper's 0.01 s control step remove both.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,6 +158,31 @@ def execute_batch(
         tau_f: feed-forward torques [N m], shape (B, K, n).
         gains: B gain sets. walls: B optional walls (None: no walls at all).
     """
+    steps = execute_batch_stepwise(arm, q0, references, tau_f, gains, sim, walls, learning_gains)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            return finished.value
+
+
+def execute_batch_stepwise(
+    arm: PlanarArm,
+    q0: np.ndarray,
+    references: Sequence[Trajectory],
+    tau_f: np.ndarray,
+    gains: Sequence[Gains],
+    sim: SimParams | None = None,
+    walls: Sequence[Wall | None] | None = None,
+    learning_gains: tuple[float, float] = (20.0, 10.0),
+) -> Generator[int, None, list[Execution]]:
+    """:func:`execute_batch` one control step at a time: a generator that yields the number of
+    control steps done after each one and returns the executions (``StopIteration.value``).
+
+    A caller can interleave other work between two steps (the lab's engine applies commands
+    there), as long as it leaves the arguments alone; ``arm.data`` may be used meanwhile, since
+    every step recomputes what it needs from its own state.
+    """
     sim = sim or SimParams()
     B, n, h = len(references), arm.n, sim.h
     K = references[0].n_samples
@@ -223,16 +248,16 @@ def execute_batch(
             v += h * a  # semi-implicit Euler, in place
             q += h * v
         # NaN fails every comparison, so non-finite states are caught here too
-        if np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max:
-            continue
-        ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
-        all_alive = False
-        for b in map(int, np.flatnonzero(alive & ~ok)):
-            reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
-            reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
-            q[:, b], v[:, b] = q0[b], 0.0  # park it: finite, no longer recorded
-        if not alive.any():
-            break
+        if not (np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max):
+            ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
+            all_alive = False
+            for b in map(int, np.flatnonzero(alive & ~ok)):
+                reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
+                reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
+                q[:, b], v[:, b] = q0[b], 0.0  # park it: finite, no longer recorded
+            if not alive.any():
+                break
+        yield k + 1
     out = []
     for b, r in enumerate(references):
         s = slice(0, int(k_end[b]))
@@ -268,4 +293,4 @@ def _divergence(v: np.ndarray, tau: np.ndarray, sim: SimParams) -> str | None:
     return None
 
 
-__all__ = ["Execution", "SimParams", "execute", "execute_batch", "learning_error"]
+__all__ = ["Execution", "SimParams", "execute", "execute_batch", "execute_batch_stepwise", "learning_error"]
