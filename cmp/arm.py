@@ -123,7 +123,23 @@ class PlanarArm:
     def points(self, q: np.ndarray) -> np.ndarray:
         """Base, joints and end effector in the plane [m], shape (n + 1, 2)."""
         pin.framesForwardKinematics(self.model, self.data, q)
-        return np.vstack([np.zeros(2)] + [self.data.oMf[f].translation[:2] for f in self.tips])
+        out = np.zeros((self.n + 1, 2))
+        for i, f in enumerate(self.tips, 1):
+            out[i] = self.data.oMf[f].translation[:2]
+        return out
+
+    def points_along(self, qs: np.ndarray) -> np.ndarray:
+        """:meth:`points` at each of K postures at once [m], shape (K, n + 1, 2).
+
+        In closed form, since the chain is planar: joint i + 1 sits at the sum over k <= i of
+        l (cos, sin)(q_1 + ... + q_k) (the model built above; tests compare it with Pinocchio).
+        """
+        qs = np.asarray(qs, float)
+        angles = np.cumsum(qs, axis=1)
+        steps = self.params.link_length * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+        out = np.zeros((len(qs), self.n + 1, 2))
+        np.cumsum(steps, axis=1, out=out[:, 1:])
+        return out
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian dy/dq, shape (2, n)."""

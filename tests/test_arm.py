@@ -52,6 +52,16 @@ def test_points_are_base_joints_and_end_effector(arm):
     np.testing.assert_allclose(np.linalg.norm(np.diff(p, axis=0), axis=1), 1.0, atol=1e-13)
 
 
+@pytest.mark.parametrize("n_links, length", [(2, 1.0), (3, 1.0), (5, 0.4)])
+def test_points_along_a_path_equal_pinocchio_at_every_posture(n_links, length):
+    """points_along (closed form) is Pinocchio's points(q) at each of K postures."""
+    arm = PlanarArm(ArmParams(n_links=n_links, link_length=length))
+    qs = RNG.uniform(-np.pi, np.pi, size=(7, n_links))
+    along = arm.points_along(qs)
+    assert along.shape == (7, n_links + 1, 2)
+    np.testing.assert_allclose(along, [arm.points(q) for q in qs], rtol=0, atol=1e-13)
+
+
 def test_jacobian_equals_finite_differences_of_forward_kinematics(arm):
     """J(q) = dy/dq by central differences."""
     eps = 1e-6
