@@ -3,8 +3,13 @@
     routes / viewer callbacks --(frozen commands on a queue)--> engine thread --> Lab (mutable)
     routes / viewer  <--(immutable Snapshot, one reference swapped under a lock)-- engine thread
 
-Learning advances one execution (one target) at a time; commands are applied between two
-executions, and in the live pace also while an execution plays back at real time x speed.
+Live pace: learning advances one execution (one target) at a time; commands are applied between
+two executions and while an execution plays back at real time x speed. Fast pace: the rest of an
+iteration executes as one batch, a slice of a few milliseconds at a time, and commands are applied
+between two slices, so a command waits milliseconds, not an iteration. A change of gains, robot
+or wall applies from the next execution on (the ones under way finish as they began, like a real
+arm's); a reset or a change of targets, DMP or CMP drops the executions under way unlearned, and
+so does Pause.
 An exception in the engine becomes ``status == "error"`` with the message; a diverged iteration
 (rolled back by the lab to its last good TP weights) becomes ``status == "diverged"`` with the
 reason. Either way learning pauses and the thread keeps serving commands (Start or Reset recovers).
@@ -12,16 +17,18 @@ reason. Either way learning pauses and the thread keeps serving commands (Start 
 
 from __future__ import annotations
 
+import asyncio
 import queue
 import threading
 import time
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import replace
 
 from app import commands as c
 from app import serialize
 from app.cmp_io import export_cmp
-from app.lab import Lab
+from app.lab import BatchInFlight, Lab
 from app.settings import Settings
 from app.snapshot import Playback, Snapshot
 from cmp.errors import CMPError
@@ -37,6 +44,7 @@ class EngineFault(RuntimeError):
 
 
 VALIDATION_ERRORS = (ValueError, CMPError)  # a command's invalid input: the caller's 422
+SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
 
 
 class Engine:
@@ -49,6 +57,7 @@ class Engine:
         self._lab = Lab(preset, self.settings.n_targets, self.settings.max_stored_iterations)
         self._running = False
         self._stepping: list[Future] = []
+        self._batch: BatchInFlight | None = None  # fast pace: the executions under way
         self._pace, self._speed = self.settings.pace, self.settings.speed
         self._error: str | None = None
         self._error_kind = "error"  # the status while _error is set: "error" or "diverged"
@@ -92,6 +101,17 @@ class Engine:
     def call(self, command: c.Command, timeout: float | None = None):
         """Submit and wait for the result (re-raises the command's error)."""
         return self.submit(command).result(timeout or self.settings.command_timeout)
+
+    async def call_async(self, command: c.Command, timeout: float | None = None):
+        """:meth:`call` for an event loop: awaits the reply without holding a thread.
+
+        A timeout or a cancelled request leaves the command to be applied; only the wait ends.
+        """
+        reply = asyncio.wrap_future(self.submit(command))
+        try:
+            return await asyncio.wait_for(asyncio.shield(reply), timeout or self.settings.command_timeout)
+        except asyncio.TimeoutError:
+            raise FutureTimeout(f"the engine did not apply {type(command).__name__} in time") from None
 
     # --- the engine thread -------------------------------------------------------------------
     def _run(self) -> None:
@@ -171,7 +191,7 @@ class Engine:
             case c.Start():
                 self._running, self._error = True, None
             case c.Pause():
-                self._running = False
+                self._running, self._batch = False, None  # what is under way is dropped
             case c.Step():
                 self._running, self._error = False, None
                 self._stepping.append(cmd.reply)
@@ -218,10 +238,22 @@ class Engine:
         return None
 
     def _advance(self) -> None:
-        """One execution (live pace: then wait while it plays, serving commands meanwhile), or in
-        fast pace the rest of the iteration as one batch."""
+        """Live pace: one execution, then wait while it plays, serving commands meanwhile.
+        Fast pace: a slice (:data:`SLICE`) of the batch that executes the rest of the iteration;
+        ``_run`` applies the queued commands between two slices."""
         live = self._pace == "live" and self.settings.realtime
-        ex, done = self._lab.run_next() if live else self._lab.run_rest()
+        if live or self._batch is None:
+            self._batch = None if live else self._lab.begin_rest()
+        if self._batch is not None:
+            if not self._batch.advance(time.perf_counter() + SLICE):
+                return
+            batch, self._batch = self._batch, None
+            result = self._lab.finish_rest(batch)
+            if result is None:  # reset, or its targets changed meanwhile: nothing learned, begin again
+                return
+            ex, done = result
+        else:
+            ex, done = self._lab.run_next()
         started = time.monotonic() if live else None
         if self._lab.last_divergence is not None:
             self._running, self._error, self._error_kind = False, self._lab.last_divergence, "diverged"
@@ -245,7 +277,7 @@ class Engine:
                 return
 
     def _fail(self, message: str) -> None:
-        self._running, self._error, self._error_kind = False, message, "error"
+        self._running, self._error, self._error_kind, self._batch = False, message, "error", None
         for f in self._stepping:
             f.set_exception(EngineFault(message))
         self._stepping = []

@@ -7,8 +7,11 @@ One iteration executes every target once (and learns from each execution).
 
 from __future__ import annotations
 
+import math
+import time
 from collections import deque
-from dataclasses import replace
+from collections.abc import Generator
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -27,11 +30,35 @@ from cmp.experiments import ReachingScenario
 from cmp.kernels import VonMisesBasis
 from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, execute_batch
+from cmp.simulation import Execution, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive
 from cmp.trajectory import reach_and_return
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
+
+
+@dataclass(eq=False)
+class BatchInFlight:
+    """The rest of an iteration executing as one batch, advanced a control step at a time."""
+
+    targets: tuple[int, ...]
+    primitives: tuple[CompliantMovementPrimitive, ...]  # the CMPs it executes, to learn into
+    arm: PlanarArm  # the arm it executes on (the lab's may change meanwhile)
+    generation: int  # the lab's generation when it began
+    steps: Generator[int, None, list[Execution]]
+    executions: list[Execution] | None = None  # set once every step ran
+
+    def advance(self, until: float) -> bool:
+        """Run control steps until ``time.perf_counter()`` passes ``until``; True once finished."""
+        while self.executions is None:
+            try:
+                next(self.steps)
+            except StopIteration as finished:
+                self.executions = finished.value
+                break
+            if time.perf_counter() >= until:
+                break
+        return self.executions is not None
 
 
 class Lab:
@@ -40,6 +67,7 @@ class Lab:
     def __init__(self, preset: str = "paper", n_targets: int | None = None, max_stored: int = 200):
         self.n_targets_override = n_targets
         self.max_stored = max_stored
+        self.generation = 0  # [-], counts resets of the learning state
         self.load_preset(preset)
 
     # --- loading and resetting -----------------------------------------------------------------
@@ -63,13 +91,14 @@ class Lab:
             for c in self.cmps:
                 c.tp = TorquePrimitive(self.arm.n, self.tp_params)
         self.iteration, self.cursor = 0, 0
+        self.generation += 1  # executions under way no longer count (see finish_rest)
         self.checkpoint: Checkpoint | None = None  # TP state at the start of the running iteration
         self.last_divergence: str | None = None  # why the last execution's iteration was stopped
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
-        self.latest: Playback | None = None  # the last execution of any target
+        self.latest: Playback | None = None  # the last execution of any target (of a batch: its last)
         self.latest_active: Playback | None = None  # the last execution of the active target
         self.torques: TorqueCurves | None = None
         self.previous: list[deque[np.ndarray]] = [deque(maxlen=N_PREVIOUS) for _ in self.targets]
@@ -249,40 +278,72 @@ class Lab:
             self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
         self.last_divergence = None
         ex = self.cmps[j].execute(self.arm, self.q0(j), self.wall if self.wall_enabled else None, gains=self.gains)
-        return ex, self._record(j, ex)
+        return ex, self._record(j, ex, self.arm)
 
     def run_rest(self) -> tuple[Execution, bool]:
         """Execute the rest of the iteration's targets as one batch (fast pace), then learn from
         each in order as :meth:`run_next` would; the same numbers, one ABA call per physics step."""
+        batch = self.begin_rest()
+        if batch is None:
+            return self.run_next()  # nothing to batch, or periods that differ
+        batch.advance(math.inf)
+        result = self.finish_rest(batch)
+        assert result is not None  # nothing changed the lab in between
+        return result
+
+    def begin_rest(self) -> BatchInFlight | None:
+        """The rest of the iteration as a batch to advance step by step (None: run_next instead).
+
+        Nothing is learned until :meth:`finish_rest`; the caller may change the lab meanwhile.
+        """
         js = list(range(self.cursor, len(self.cmps)))
         prims = [self.cmps[j] for j in js]
         if len(js) < 2 or len({c.reference.n_samples for c in prims}) > 1:
-            return self.run_next()  # nothing to batch, or periods that differ
+            return None
         if self.cursor == 0:
             self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
         self.last_divergence = None
         tp = prims[0].tp.params
         wall = self.wall if self.wall_enabled else None
-        executions = execute_batch(
+        steps = execute_batch_stepwise(
             self.arm, np.array([self.q0(j) for j in js]), [c.reference for c in prims],
             np.stack([c.feedforward() for c in prims]), [self.gains] * len(js), prims[0].params.sim,
             [wall] * len(js), (tp.alpha_t, tp.beta_t),
         )  # fmt: skip
-        for j, ex in zip(js, executions):
-            if self._record(j, ex):
-                return ex, True
-        return executions[-1], True
+        return BatchInFlight(tuple(js), tuple(prims), self.arm, self.generation, steps)
 
-    def _record(self, j: int, ex: Execution) -> bool:
-        """Learn from target j's execution and keep what the viewer and history need; True when
-        the iteration is complete (or stopped by a divergence)."""
+    def finish_rest(self, batch: BatchInFlight) -> tuple[Execution, bool] | None:
+        """Learn from a finished batch in target order; None, learning nothing, if the lab's
+        learning state changed since :meth:`begin_rest` (reset, new targets, DMP or CMP)."""
+        if batch.executions is None:
+            raise ValueError("the batch has not finished")
+        if (
+            batch.generation != self.generation
+            or self.cursor != batch.targets[0]
+            or any(j >= len(self.cmps) or self.cmps[j] is not c for j, c in zip(batch.targets, batch.primitives))
+        ):
+            return None
+        last = batch.targets[-1]
+        for j, ex in zip(batch.targets, batch.executions):
+            if self._record(j, ex, batch.arm, show=j == last):
+                return ex, True
+        return batch.executions[-1], True
+
+    def _record(self, j: int, ex: Execution, arm: PlanarArm, show: bool = True) -> bool:
+        """Learn from target j's execution (run on ``arm``) and keep what the viewer and history
+        need; True when the iteration is complete (or stopped by a divergence).
+
+        ``show=False`` skips the arm's points along the execution for the viewer (a batch's
+        executions that no one will see), unless it is the active target's or it diverged.
+        """
         c = self.cmps[j]
         reason = ex.diverged
         if reason is None:
             c.learn(ex)
             reason = learning_diverged(c)
-        points = frozen([self.arm.points(q) for q in ex.q])
-        self.latest = Playback(j, self.iteration + 1, ex, points, None, 1.0)
+        if show or j == self.active or reason is not None:
+            points = frozen(arm.points_along(ex.q))
+            self.latest = Playback(j, self.iteration + 1, ex, points, None, 1.0)
         self.current.append(ex)
         self.reasons.append(reason)
         self.cursor += 1
@@ -290,7 +351,7 @@ class Lab:
             self._diverge(j, reason)
         elif j == self.active:
             self.latest_active = self.latest
-            ideal = frozen(ideal_torques(self.arm, ex))
+            ideal = frozen(ideal_torques(arm, ex))
             self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
         if reason is None and self.cursor < len(self.cmps):
             return False

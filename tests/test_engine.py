@@ -106,7 +106,7 @@ def test_exception_in_the_engine_becomes_error_state(engine, monkeypatch):
         raise RuntimeError("simulated failure")
 
     monkeypatch.setattr(engine._lab, "run_next", boom)  # live pace, one execution at a time
-    monkeypatch.setattr(engine._lab, "run_rest", boom)  # fast pace, the rest of an iteration as one batch
+    monkeypatch.setattr(engine._lab, "begin_rest", boom)  # fast pace, the rest of an iteration as one batch
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "error")
     assert "simulated failure" in s.error and engine.alive
@@ -204,3 +204,133 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
     rms = [[t.rms_error_m for t in h.targets] for h in batched.history]
     assert len(rms) == 2 and len(rms[0]) == 3
     np.testing.assert_allclose(rms, [[t.rms_error_m for t in h.targets] for h in single.history], rtol=1e-12)
+
+
+def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
+    """begin_rest + advance in slices of one control step + finish_rest equals run_rest."""
+    from app.lab import Lab
+
+    sliced, whole = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
+    batch = sliced.begin_rest()
+    slices = 1
+    while not batch.advance(until=0.0):  # a deadline already passed: one control step per call
+        slices += 1
+    assert slices == len(sliced.cmps[0].phi) + 1  # one per control step, and one to collect the executions
+    sliced.finish_rest(batch)
+    whole.run_rest()
+    for a, b in zip(sliced.cmps, whole.cmps):
+        np.testing.assert_array_equal(a.tp.w, b.tp.w)
+    assert sliced.history[0].mean_rms_error_m == whole.history[0].mean_rms_error_m
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda lab: lab.reset_learning(),
+        lambda lab: lab.move_target(1, (1.8, 1.2)),
+        lambda lab: lab.set_targets([(1.8, 1.2), (0.4, 1.1)], None),
+        lambda lab: lab.load_preset("paper"),
+    ],
+    ids=["reset", "move-target", "new-targets", "preset"],
+)
+def test_a_batch_is_dropped_unlearned_when_its_cmps_change_under_way(change):
+    """A reset or new targets/DMPs between two slices: finish_rest learns nothing and returns None."""
+    from app.lab import Lab
+
+    lab = Lab("paper", n_targets=2)
+    batch = lab.begin_rest()
+    batch.advance(until=0.0)
+    change(lab)
+    w = [c.tp.w.copy() for c in lab.cmps]
+    batch.advance(until=float("inf"))
+    assert lab.finish_rest(batch) is None
+    assert lab.iteration == 0 and lab.cursor == 0 and lab.history == []
+    assert all(np.array_equal(c.tp.w, wc) for c, wc in zip(lab.cmps, w))
+
+
+def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch():
+    """Gains changed between two slices: the batch finishes with its old gains and is learned from."""
+    from app.lab import Lab
+
+    changed, plain = Lab("paper", n_targets=2), Lab("paper", n_targets=2)
+    batch = changed.begin_rest()
+    batch.advance(until=0.0)
+    changed.configure({"kd": 35.0}, {}, {})
+    batch.advance(until=float("inf"))
+    assert changed.finish_rest(batch) is not None
+    plain.run_rest()
+    assert changed.iteration == plain.iteration == 1
+    for a, b in zip(changed.cmps, plain.cmps):
+        np.testing.assert_array_equal(a.tp.w, b.tp.w)  # the executions ran with the old Kd
+    assert changed.gains.kd == 35.0 and next(iter(changed.cmps)).params.gains.kd == 35.0
+
+
+def _gated_batches(engine, monkeypatch):
+    """Make the engine's fast-pace batches stall after their first control step until released."""
+    import threading
+
+    started, released = threading.Event(), threading.Event()
+    begin = engine._lab.begin_rest
+
+    def gated_begin():
+        batch = begin()
+        if batch is None:
+            return None
+        steps = batch.steps
+
+        def gated():
+            k = next(steps)
+            started.set()
+            while not released.is_set():
+                yield k  # no progress, but the engine keeps slicing and serving commands
+                time.sleep(0.001)
+            yield k
+            return (yield from steps)
+
+        batch.steps = gated()
+        return batch
+
+    monkeypatch.setattr(engine._lab, "begin_rest", gated_begin)
+    return started, released
+
+
+def test_fast_pace_applies_a_command_while_an_iteration_is_under_way(engine, monkeypatch):
+    """A gain change sent mid-iteration is applied (and answered) before the iteration ends."""
+    started, released = _gated_batches(engine, monkeypatch)
+    engine.call(c.Start())
+    assert started.wait(10)
+    engine.call(c.Configure(gains=c.freeze({"kd": 30.0})), timeout=5.0)  # answered while stalled
+    s = engine.snapshot()
+    assert s.gains.kd == 30.0 and s.iteration == 0 and s.status == "learning"
+    released.set()
+    assert wait_for(engine, lambda s: s.iteration >= 1).history[0].diverged is False
+
+
+def test_a_reset_mid_iteration_drops_the_executions_under_way(engine, monkeypatch):
+    """Reset while a batch is under way: nothing of it is learned, and learning can start again."""
+    started, released = _gated_batches(engine, monkeypatch)
+    engine.call(c.Start())
+    assert started.wait(10)
+    engine.call(c.Reset("tp"), timeout=5.0)
+    released.set()
+    time.sleep(0.2)
+    s = engine.snapshot()
+    assert s.status == "idle" and s.iteration == 0 and s.history == ()
+    assert not np.any(engine.call(c.ExportCMP(0))["tp"]["w"])
+    assert engine.call(c.Step()) == 1
+
+
+def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, monkeypatch):
+    """call_async's timeout ends only the wait: the step still completes and the engine stays well."""
+    import asyncio
+    from concurrent.futures import TimeoutError as FutureTimeout
+
+    started, released = _gated_batches(engine, monkeypatch)
+    with pytest.raises(FutureTimeout):
+        asyncio.run(engine.call_async(c.Step(), timeout=0.2))
+    assert started.is_set()
+    released.set()
+    s = wait_for(engine, lambda s: s.iteration == 1 and s.status == "paused")
+    assert s.error is None and engine.alive
+    assert asyncio.run(engine.call_async(c.Configure(gains=c.freeze({"kd": 21.0})))) is None
+    assert engine.snapshot().gains.kd == 21.0

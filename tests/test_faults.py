@@ -75,14 +75,14 @@ def test_exception_in_an_execution_is_error_state_and_reset_recovers(engine, mon
     def bug():
         raise RuntimeError("simulated bug")
 
-    originals = engine._lab.run_next, engine._lab.run_rest
+    originals = engine._lab.run_next, engine._lab.begin_rest
     monkeypatch.setattr(engine._lab, "run_next", bug)  # live pace
-    monkeypatch.setattr(engine._lab, "run_rest", bug)  # fast pace: the rest of an iteration as one batch
+    monkeypatch.setattr(engine._lab, "begin_rest", bug)  # fast pace: the rest of an iteration as one batch
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "error")
     assert "simulated bug" in s.error and engine.alive
     monkeypatch.setattr(engine._lab, "run_next", originals[0])
-    monkeypatch.setattr(engine._lab, "run_rest", originals[1])
+    monkeypatch.setattr(engine._lab, "begin_rest", originals[1])
     engine.call(c.Reset("tp"))
     assert engine.snapshot().status == "idle" and engine.snapshot().error is None
     assert engine.call(c.Step()) == 1
