@@ -1,9 +1,10 @@
 """The REST routes: read snapshots, or turn a validated body into an engine command and wait for it.
 
-Reads are ``async`` and never wait for the engine: the state and history bodies are JSON bytes
-the engine made once when it published the snapshot (one locked reference read per request).
-Writes are plain ``def`` routes, run on FastAPI's thread pool, which block until the engine has
-applied the command, then answer with the state that includes it.
+Reads never wait for the engine: the state and history bodies are JSON bytes the engine made
+once when it published the snapshot (one locked reference read per request). Writes await the
+engine's reply on the event loop (no thread held; in fast pace the engine applies commands every
+few milliseconds), then answer with the state that includes the change. Only routes with work of
+their own (a collision test, parsing a whole CMP) are plain ``def`` routes on the thread pool.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from app.schemas import (
 from app.wall_experiment import run_wall_experiment
 
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
+JSON = "application/json"
 
 
 def engine(request: Request) -> Engine:
@@ -37,7 +39,7 @@ def engine(request: Request) -> Engine:
 
 def state_response(request: Request) -> Response:
     """The latest state, as serialized by the engine at publication."""
-    return Response(engine(request).bodies().state, media_type="application/json")
+    return Response(engine(request).bodies().state, media_type=JSON)
 
 
 def accepted(request: Request) -> Accepted:
@@ -58,10 +60,10 @@ async def get_state(request: Request) -> Response:
 
 
 @router.patch("/config")
-def patch_config(body: ConfigPatch, request: Request) -> Response:
+async def patch_config(body: ConfigPatch, request: Request) -> Response:
     """Change any subset of gains, robot, wall, pace and speed; returns the new state."""
     dump = body.model_dump(exclude_none=True)
-    engine(request).call(
+    await engine(request).call_async(
         c.Configure(
             gains=c.freeze(dump.get("gains")),
             robot=c.freeze(dump.get("robot")),
@@ -74,59 +76,60 @@ def patch_config(body: ConfigPatch, request: Request) -> Response:
 
 
 @router.post("/robot/bump-inertia")
-def bump_inertia(
+async def bump_inertia(
     request: Request,
     factor: float = Query(5.0, ge=1e-3, le=1e3, allow_inf_nan=False, description="in [0.001, 1000] [-]"),
 ) -> Response:
     """Multiply the arm's rotational inertia by ``factor`` (the paper's change of dynamics)."""
-    engine(request).call(c.BumpInertia(factor))
+    await engine(request).call_async(c.BumpInertia(factor))
     return state_response(request)
 
 
 @router.put("/targets")
-def put_targets(body: TargetsPut, request: Request) -> Response:
+async def put_targets(body: TargetsPut, request: Request) -> Response:
     """Replace the targets (each DMP is relearned, the TPs are kept) and choose the active one."""
     if body.active_target >= len(body.targets):
         raise HTTPException(
             422, f"active_target {body.active_target} must be < the number of targets ({len(body.targets)})"
         )
-    engine(request).call(c.SetTargets(tuple(body.targets), body.active_target))
+    await engine(request).call_async(c.SetTargets(tuple(body.targets), body.active_target))
     return state_response(request)
 
 
 @router.post("/learning/start")
-def start(request: Request) -> Accepted:
+async def start(request: Request) -> Accepted:
     """Learn continuously in the current pace."""
-    engine(request).call(c.Start())
+    await engine(request).call_async(c.Start())
     return accepted(request)
 
 
 @router.post("/learning/pause")
-def pause(request: Request) -> Accepted:
-    engine(request).call(c.Pause())
+async def pause(request: Request) -> Accepted:
+    await engine(request).call_async(c.Pause())
     return accepted(request)
 
 
 @router.post("/learning/step")
-def step(request: Request, wait: bool = True) -> Accepted:
+async def step(request: Request, wait: bool = True) -> Accepted:
     """One iteration (every target once), then pause; with ``wait`` the reply comes when it is done."""
-    reply = engine(request).submit(c.Step())
     if wait:
-        reply.result(engine(request).settings.command_timeout)
+        await engine(request).call_async(c.Step())
+    else:
+        engine(request).submit(c.Step())
     return accepted(request)
 
 
 @router.post("/learning/reset")
-def reset(request: Request, body: ResetBody | None = None) -> Accepted:
+async def reset(request: Request, body: ResetBody | None = None) -> Accepted:
     """``scope="tp"`` zeroes the TPs and history; ``"all"`` (default) reloads the preset."""
-    engine(request).call(c.Reset((body or ResetBody()).scope))
+    await engine(request).call_async(c.Reset((body or ResetBody()).scope))
     return accepted(request)
 
 
 @router.post("/presets")
-def preset(body: PresetBody, request: Request) -> Response:
+async def preset(body: PresetBody, request: Request) -> Response:
     """Load a named preset (``paper``, ``four-targets``, ``vertical-gravity``, ``slow``)."""
-    engine(request).call(c.ApplyPreset(body.name))
+    await engine(request).call_async(c.ApplyPreset(body.name))
     return state_response(request)
 
 
@@ -135,11 +138,11 @@ async def get_history(
     request: Request, since: int = Query(0, ge=0, le=10**9, description="skip the first ``since`` iterations")
 ) -> Response:
     """Mean and per-target RMS and max errors [m] of every iteration (after ``since``)."""
-    return Response(engine(request).bodies().history(since), media_type="application/json")
+    return Response(engine(request).bodies().history(since), media_type=JSON)
 
 
-@router.get("/iterations/{n}")
-async def get_iteration(n: int, request: Request) -> dict:
+@router.get("/iterations/{n}", response_model=dict)
+def get_iteration(n: int, request: Request) -> Response:
     """t, y_d, y, q, tau, tau_f and contact force of every target's execution in iteration n."""
     s = engine(request).snapshot()
     ex = s.executions(n)
@@ -149,21 +152,21 @@ async def get_iteration(n: int, request: Request) -> dict:
             f"iteration {n} is not stored (completed: {s.iteration}; the last "
             f"{engine(request).settings.max_stored_iterations} are kept)",
         )
-    return serialize.iteration(n, ex)
+    return Response(serialize.dumps(serialize.iteration(n, ex)), media_type=JSON)  # on the thread pool: big
 
 
 @router.post("/demonstrations")
-def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
+async def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
     """Learn the active target's DMP from a demonstrated path (closed into one period)."""
-    err = engine(request).call(c.LearnDemonstration(body.dt, tuple(body.positions)))
+    err = await engine(request).call_async(c.LearnDemonstration(body.dt, tuple(body.positions)))
     s = engine(request).snapshot()
     return DemonstrationOut(fit_error_m=err, target=s.targets[s.active_target])
 
 
-@router.get("/cmp")
-def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=63)) -> dict:
+@router.get("/cmp", response_model=dict)
+async def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=63)) -> Response:
     """The CMP of one target (default the active one): DMP and TP weights and all parameters."""
-    return engine(request).call(c.ExportCMP(target))
+    return Response(serialize.dumps(await engine(request).call_async(c.ExportCMP(target))), media_type=JSON)
 
 
 @router.put("/cmp")
