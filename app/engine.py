@@ -18,7 +18,9 @@ reason. Either way learning pauses and the thread keeps serving commands (Start 
 from __future__ import annotations
 
 import asyncio
+import os
 import queue
+import sys
 import threading
 import time
 from concurrent.futures import Future
@@ -45,6 +47,23 @@ class EngineFault(RuntimeError):
 
 VALIDATION_ERRORS = (ValueError, CMPError)  # a command's invalid input: the caller's 422
 SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
+
+
+def lower_thread_priority(nice: int) -> None:
+    """Make the calling thread ``nice`` steps less urgent for the OS scheduler (Linux only).
+
+    Learning in fast pace is throughput work that takes all the CPU it gets; requests and the
+    viewer are latency work. When the machine is busy, the scheduler then serves them first,
+    and learning gets what is left. On Linux the niceness is per thread; elsewhere
+    ``setpriority`` would slow the whole process, so nothing is done.
+    """
+    if nice <= 0 or not sys.platform.startswith("linux"):
+        return
+    tid = threading.get_native_id()
+    try:
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + nice)
+    except OSError:  # not permitted (a sandbox): run at the normal priority
+        pass
 
 
 class Engine:
@@ -115,6 +134,7 @@ class Engine:
 
     # --- the engine thread -------------------------------------------------------------------
     def _run(self) -> None:
+        lower_thread_priority(self.settings.engine_nice)
         while True:
             try:
                 busy = self._running or bool(self._stepping)

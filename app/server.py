@@ -37,6 +37,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--token", default=None, help=f"write token when --host is not loopback (default ${TOKEN_ENV} or generated)"
     )
+    parser.add_argument(
+        "--engine-nice",
+        type=int,
+        default=Settings.engine_nice,
+        choices=range(20),
+        metavar="0-19",
+        help=f"Linux: lower the learning thread's CPU priority by this much, so that requests and the viewer "
+        f"come first on a busy machine (default {Settings.engine_nice}; 0: same priority)",
+    )
 
 
 def port_free(host: str, port: int) -> bool:
@@ -63,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         state_file=args.state_file,
         state_interval=args.state_interval,
         token=args.token,
+        engine_nice=args.engine_nice,
         announce=True,
     )
     # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header

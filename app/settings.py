@@ -26,6 +26,7 @@ class Settings:
     max_stored_iterations: int = 200  # [-], iterations whose time series stay available
     announce: bool = False  # print the URLs once both servers listen (the command line does)
     switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.api)
+    engine_nice: int = 10  # [-], Linux: how much lower the engine thread's CPU priority is (0: same)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
     library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library
     state_file: Path | None = None  # where the lab's state survives restarts; None: not kept
@@ -42,6 +43,8 @@ class Settings:
             raise ValueError(f"speed must be in [0.05, 100], got {self.speed!r}")
         if not 1024 <= self.max_body_bytes <= 1 << 30:
             raise ValueError(f"max_body_bytes must be in [1 KiB, 1 GiB], got {self.max_body_bytes!r}")
+        if not 0 <= self.engine_nice <= 19:
+            raise ValueError(f"engine_nice must be in [0, 19], got {self.engine_nice!r}")
         if not self.state_interval > 0:
             raise ValueError(f"state_interval must be positive, got {self.state_interval!r}")
 

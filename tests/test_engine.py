@@ -334,3 +334,16 @@ def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, mon
     assert s.error is None and engine.alive
     assert asyncio.run(engine.call_async(c.Configure(gains=c.freeze({"kd": 21.0})))) is None
     assert engine.snapshot().gains.kd == 21.0
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="per-thread niceness is Linux's")
+def test_the_engine_thread_gives_way_to_the_server_threads(engine):
+    """The engine thread runs engine_nice steps below the thread that started it (only it)."""
+    import os
+    import threading
+
+    base = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+    assert FAST.engine_nice > 0
+    engine.call(c.Pause())  # the thread is in its loop
+    assert os.getpriority(os.PRIO_PROCESS, engine._thread.native_id) == min(19, base + FAST.engine_nice)
+    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == base
