@@ -1,4 +1,4 @@
-"""Lab benchmarks, run by hand: ``python benchmarks/bench_lab.py``.
+"""Lab benchmarks, run by hand: ``python -m benchmarks.bench_lab``.
 
 1. Viewer update rate in live pace with one headless Chromium connected: websocket frames the
    browser receives per second, the server render loop's rate, the page's animation frames per
@@ -7,8 +7,8 @@
 2. REST latency while learning runs in fast pace: p50/p99 of GET /api/state, GET /api/history
    and PATCH /api/config over real HTTP, the lab in its own process as users run it (viewer on;
    with ``--browser`` also with one headless Chromium drawing the viewer). Target: p99 <= 20 ms.
-   PATCH waits for the engine to apply it between two executions (~50 ms each), so its latency
-   is bounded below by that, not by the server.
+   PATCH waits for the engine to apply it; in fast pace that happens between two slices of a
+   few milliseconds of simulation.
 
 Run from the repository root; ``PYTHONPATH=<other checkout>`` measures another version of app/.
 """
@@ -31,17 +31,8 @@ import uvicorn
 
 from app.api import create_app
 from app.settings import Settings
-
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from benchmarks.common import CHROMIUM, user_chromium
+from benchmarks.common import CHROMIUM_FLAGS as FLAGS
 
 
 def free_port() -> int:
@@ -216,14 +207,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=6.0, help="viewer measurement window [s]")
     parser.add_argument("--requests", type=int, default=400, help="requests per REST route")
-    parser.add_argument("--chromium", default="/usr/bin/chromium")
+    parser.add_argument("--chromium", default=CHROMIUM)
+    parser.add_argument("--root-browser", action="store_true", help="let Chromium raise its priority as root")
     parser.add_argument("--browser", action="store_true", help="also measure REST with a browser on the viewer")
     args = parser.parse_args()
+    chromium_path = args.chromium
+    if os.path.exists(args.chromium) and not args.root_browser:
+        args.chromium = user_chromium(args.chromium)  # see benchmarks.common.user_chromium
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"{platform.system()} {platform.release()}"
     )
-    if os.path.exists(args.chromium) and args.seconds > 0:
+    if os.path.exists(chromium_path) and args.seconds > 0:
         rates = viewer_rate(args.seconds, args.chromium)
         print("\nviewer, live pace, one headless Chromium (software WebGL)   target >= 20 Hz")
         for k, v in rates.items():
@@ -240,7 +235,7 @@ def main() -> None:
     else:
         print(f"\n(viewer benchmark skipped: --seconds 0 or no {args.chromium})")
     runs = [("viewer on, no browser", None)]
-    if args.browser and os.path.exists(args.chromium):
+    if args.browser and os.path.exists(chromium_path):
         runs.append(("viewer on, one headless Chromium drawing it", args.chromium))
     for title, chromium in runs:
         lat = rest_latency(args.requests, chromium)
@@ -251,7 +246,7 @@ def main() -> None:
                 print(f"  {k:<48} {int(p50)}")
             else:
                 print(f"  {k:<48} {p50:8.2f}  {p99:8.2f}")
-    print("  (PATCH waits for the engine to apply it between two executions of ~50 ms: a write's floor.)")
+    print("  (PATCH waits for the engine to apply it, between two slices of the batch under way.)")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Load benchmark, run by hand: ``python benchmarks/bench_load.py [--clients 20] [--duration 60] [--browser]``.
+"""Load benchmark, run by hand: ``python -m benchmarks.bench_load [--clients 20] [--duration 60] [--browser]``.
 
 20 concurrent REST clients (threads, one keep-alive connection each) poll the state and the
 history and send commands (gain changes, start, CMP exports, the odd invalid body that must be a
@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
+
+from benchmarks.common import CHROMIUM, CHROMIUM_FLAGS, user_chromium
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -158,8 +160,9 @@ def machine() -> str:
     )
 
 
-def start_lab(port: int, viewer_port: int | None) -> subprocess.Popen:
+def start_lab(port: int, viewer_port: int | None, engine_nice: int | None = None) -> subprocess.Popen:
     args = [sys.executable, "-m", "app.cli", "--port", str(port), "--pace", "fast"]
+    args += [] if engine_nice is None else ["--engine-nice", str(engine_nice)]
     args += ["--viewer-port", str(viewer_port)] if viewer_port else ["--no-viewer"]
     env = {**os.environ, "XDG_DATA_HOME": tempfile.mkdtemp(prefix="cmp-lab-bench-")}  # not the user's library
     return subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
@@ -177,14 +180,12 @@ def wait_ready(url: str, timeout: float = 60.0) -> None:
     raise RuntimeError(f"the lab did not answer at {url}")
 
 
-def open_browser(url: str):
+def open_browser(url: str, chromium: str):
     """A headless Debian Chromium showing the viewer (see ../shared/BROWSER.md); returns a closer."""
     from playwright.sync_api import sync_playwright
 
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run"]
-    flags += ["--disable-background-networking", "--disable-component-update", "--disable-sync"]
     pw = sync_playwright().start()
-    browser = pw.chromium.launch(executable_path="/usr/bin/chromium", args=flags)
+    browser = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
     page = browser.new_page(viewport={"width": 800, "height": 450})
     page.goto(url)
     page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=30000)
@@ -201,19 +202,21 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--duration", type=float, default=60.0, help="[s]")
     parser.add_argument("--browser", action="store_true", help="viewer on, one headless Chromium connected")
+    parser.add_argument("--root-browser", action="store_true", help="let Chromium raise its priority as root")
+    parser.add_argument("--engine-nice", type=int, default=None, help="the lab's --engine-nice (default: its own)")
     args = parser.parse_args()
-    sys.path.insert(0, str(ROOT))
     from app.background import free_port
 
     port = free_port()
     viewer_port = free_port() if args.browser else None
-    lab = start_lab(port, viewer_port)
+    lab = start_lab(port, viewer_port, args.engine_nice)
     close = None
     try:
         url = f"http://127.0.0.1:{port}"
         wait_ready(url)
         if viewer_port:
-            close = open_browser(f"http://127.0.0.1:{viewer_port}")
+            chromium = CHROMIUM if args.root_browser else user_chromium()  # see user_chromium
+            close = open_browser(f"http://127.0.0.1:{viewer_port}", chromium)
         report = run_load(url, args.clients, args.duration)
     finally:
         if close:
@@ -221,7 +224,8 @@ def main() -> int:
         lab.terminate()
         lab.wait(30)
     print(f"machine: {machine()}")
-    print(f"browser connected: {bool(viewer_port)}")
+    browser = "no" if not viewer_port else "yes, as root" if args.root_browser else "yes, as a user's (user_chromium)"
+    print(f"browser connected: {browser}; engine nice: {'default' if args.engine_nice is None else args.engine_nice}")
     print("\n".join(report.lines()))
     progressed = report.iterations[1] > report.iterations[0] and report.statuses[1] == "learning"
     return 0 if not report.errors and progressed else 1

@@ -2,9 +2,44 @@
 
 from __future__ import annotations
 
+import atexit
+import os
 import platform
+import shutil
+import tempfile
 import time
 from collections.abc import Callable
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's, as the browser tests use
+CHROMIUM_FLAGS = [  # headless on a machine without GPU or internet (../shared/BROWSER.md)
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def user_chromium(chromium: str = CHROMIUM) -> str:
+    """A Chromium that schedules itself as a user's browser does, for benchmarks run as root.
+
+    Run as root, Chromium raises its compositor threads to nice -8, above every other program,
+    which a browser without privileges cannot do; on a 2-core machine that software-renders
+    WebGL it then takes the CPU from the lab it is measuring. This returns a wrapper that starts
+    it without CAP_SYS_NICE (util-linux ``setpriv``), or ``chromium`` itself when not root.
+    """
+    setpriv = shutil.which("setpriv")
+    if os.geteuid() != 0 or setpriv is None:
+        return chromium
+    fd, path = tempfile.mkstemp(prefix="chromium-user-", suffix=".sh")
+    with os.fdopen(fd, "w") as f:
+        f.write(f'#!/bin/sh\nexec {setpriv} --inh-caps=-sys_nice --bounding-set=-sys_nice {chromium} "$@"\n')
+    os.chmod(path, 0o755)
+    atexit.register(os.unlink, path)
+    return path
 
 
 def median_time(fn: Callable[[], object], repeats: int = 30, warmup: int = 2) -> float:
