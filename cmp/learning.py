@@ -20,6 +20,7 @@ import numpy as np
 from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
+from cmp.errors import ParameterError
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams, execute, execute_batch
 from cmp.torque_primitive import TorquePrimitive, TPParams, secant_gain
@@ -32,6 +33,32 @@ class CMPParams:
     gains: Gains = field(default_factory=Gains)  # Eq. (8)
     tp: TPParams = field(default_factory=TPParams)  # Eqs. (9)-(10)
     sim: SimParams = field(default_factory=SimParams)
+
+
+@dataclass(frozen=True, eq=False)
+class LearningState:
+    """What a CMP's learning carries from one execution to the next besides the TP's regression
+    (weights and covariances, :meth:`cmp.torque_primitive.TorquePrimitive.set_state`).
+
+    gain: the learning gain of the next update of Eqs. (5)-(6) [-], adapted by
+    :func:`cmp.torque_primitive.secant_gain`. last_error: the errors of Eq. (10) of the last
+    execution learned from, (K, n), which the next adaptation compares with; None when there is
+    none (a fresh CMP, or the last one was cut short). The array is a read-only copy.
+    """
+
+    gain: float = 1.0
+    last_error: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.gain) and self.gain > 0):
+            raise ParameterError(f"learning gain must be finite and positive, got {self.gain!r}")
+        object.__setattr__(self, "gain", float(self.gain))
+        if self.last_error is not None:
+            e = np.array(self.last_error, dtype=float)
+            if e.ndim != 2 or not np.all(np.isfinite(e)):
+                raise ParameterError(f"last_error must be a finite (K, n) array, got shape {e.shape}")
+            e.setflags(write=False)
+            object.__setattr__(self, "last_error", e)
 
 
 class CompliantMovementPrimitive:
@@ -82,6 +109,26 @@ class CompliantMovementPrimitive:
     def reset_learning_gain(self) -> None:
         """Forget the gain adaptation (after the task or the gains changed)."""
         self.learning_gain, self._last_error = 1.0, None
+
+    def learning_state(self) -> LearningState:
+        """A frozen copy of the learning gain and the last errors of Eq. (10)."""
+        return LearningState(self.learning_gain, self._last_error)
+
+    def restore_learning_state(self, state: LearningState) -> None:
+        """Continue learning from ``state`` (from :meth:`learning_state`, of a CMP with the same
+        period and joints): the next update is the one the saved CMP would have made.
+
+        Raises ParameterError if the gain is outside ``tp.params.gain_bounds`` or the errors do not
+        have this CMP's shape (K, n); nothing changes then.
+        """
+        lo, hi = self.tp.params.gain_bounds
+        if not lo <= state.gain <= hi:
+            raise ParameterError(f"learning gain {state.gain!r} is outside the bounds [{lo}, {hi}]")
+        e = state.last_error
+        shape = (len(self.phi), self.tp.n_joints)
+        if e is not None and e.shape != shape:
+            raise ParameterError(f"last_error must have shape {shape} (samples, joints), got {e.shape}")
+        self.learning_gain, self._last_error = state.gain, e
 
     def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
         """Execute, then learn from it unless it diverged."""

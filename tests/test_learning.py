@@ -5,7 +5,8 @@ import pytest
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.controller import Gains
-from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques, relative_rms
+from cmp.errors import ParameterError
+from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, ideal_torques, relative_rms
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams
 from cmp.trajectory import reach_and_return
@@ -133,3 +134,71 @@ def test_a_shared_tp_instance_is_used_as_given(dmp):
     first = CompliantMovementPrimitive(dmp, 3)
     second = CompliantMovementPrimitive(dmp, 3, tp=first.tp)
     assert second.tp is first.tp
+
+
+def test_learning_state_round_trips_as_a_frozen_copy(arm, q0, dmp):
+    """learning_state() after some learning restores into another CMP as the same gain and errors,
+    and later learning of the original does not change the copy taken before."""
+    a = CompliantMovementPrimitive(dmp, arm.n)
+    for _ in range(3):
+        a.iterate(arm, q0)
+    state = a.learning_state()
+    assert state.gain == a.learning_gain != 1.0
+    assert state.last_error is not None and state.last_error.shape == (len(a.phi), arm.n)
+    assert not state.last_error.flags.writeable
+    b = CompliantMovementPrimitive(dmp, arm.n)
+    assert b.learning_state().gain == 1.0 and b.learning_state().last_error is None
+    b.restore_learning_state(state)
+    again = b.learning_state()
+    assert again.gain == state.gain
+    np.testing.assert_array_equal(again.last_error, state.last_error)
+    before = state.last_error.copy()
+    a.iterate(arm, q0)
+    np.testing.assert_array_equal(state.last_error, before)
+
+
+def test_restored_learning_state_makes_the_next_update_that_of_an_uninterrupted_run(arm, q0, dmp):
+    """A fresh CMP given the TP weights and the learning state of one that learned 4 times makes
+    the same secant-gain update as the original's 5th iteration, bit for bit; with the weights
+    alone (the gain restarts at 1) it does not."""
+    original = CompliantMovementPrimitive(dmp, arm.n)
+    for _ in range(4):
+        original.iterate(arm, q0)
+    resumed = CompliantMovementPrimitive(dmp, arm.n)
+    resumed.tp.set_state(original.tp.w, original.tp.P)
+    resumed.restore_learning_state(original.learning_state())
+    weights_only = CompliantMovementPrimitive(dmp, arm.n)
+    weights_only.tp.set_state(original.tp.w, original.tp.P)
+    for c in (original, resumed, weights_only):
+        c.iterate(arm, q0)
+    assert resumed.learning_gain == original.learning_gain
+    np.testing.assert_array_equal(resumed.tp.w, original.tp.w)
+    np.testing.assert_array_equal(resumed.tp.P, original.tp.P)
+    assert weights_only.learning_gain != original.learning_gain
+    assert not np.array_equal(weights_only.tp.w, original.tp.w)
+
+
+@pytest.mark.parametrize(
+    "state, match",
+    [
+        (LearningState(50.0), "outside the bounds"),
+        (LearningState(1.0, np.zeros((7, 3))), "shape"),
+    ],
+)
+def test_restoring_a_learning_state_that_does_not_fit_is_refused_and_changes_nothing(arm, q0, dmp, state, match):
+    """A gain beyond gain_bounds or errors of another shape raise ParameterError; the CMP keeps its state."""
+    c = CompliantMovementPrimitive(dmp, arm.n)
+    c.iterate(arm, q0)
+    c.iterate(arm, q0)
+    before = c.learning_state()
+    with pytest.raises(ParameterError, match=match):
+        c.restore_learning_state(state)
+    assert c.learning_gain == before.gain
+    np.testing.assert_array_equal(c.learning_state().last_error, before.last_error)
+
+
+@pytest.mark.parametrize("gain, error", [(float("nan"), None), (0.0, None), (1.0, [[float("inf"), 0.0]])])
+def test_a_learning_state_must_be_finite(gain, error):
+    """A non-finite or non-positive gain, or non-finite errors, cannot make a LearningState."""
+    with pytest.raises(ParameterError):
+        LearningState(gain, None if error is None else np.array(error))
