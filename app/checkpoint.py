@@ -1,7 +1,8 @@
 """The last good learning state, kept so that a diverged iteration can be undone.
 
 After every iteration that completed without divergence the lab copies each target's TP weights
-and covariances (and the adapted learning gain). When an execution diverges, or a learning
+and covariances and its learning state (the adapted learning gain and the last errors it adapts
+from, :class:`cmp.learning.LearningState`). When an execution diverges, or a learning
 update leaves weights that are not finite or beyond :data:`MAX_WEIGHT`, the lab restores this
 copy: the torque primitives are exactly those of the last good iteration.
 """
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmp.learning import CompliantMovementPrimitive
+from cmp.learning import CompliantMovementPrimitive, LearningState
 
 MAX_WEIGHT = 1e5  # [N m], a TP weight beyond this is an exploded learning update (cmp's max_torque)
 
@@ -21,8 +22,7 @@ MAX_WEIGHT = 1e5  # [N m], a TP weight beyond this is an exploded learning updat
 class TargetCheckpoint:
     w: np.ndarray  # (N, n) [N m]
     P: np.ndarray  # (N,)
-    learning_gain: float
-    last_error: np.ndarray | None
+    learning: LearningState
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,15 +36,7 @@ class Checkpoint:
     def take(cls, iteration: int, cmps: list[CompliantMovementPrimitive]) -> Checkpoint:
         return cls(
             iteration,
-            tuple(
-                TargetCheckpoint(
-                    c.tp.w.copy(),
-                    c.tp.P.copy(),
-                    float(c.learning_gain),
-                    None if c._last_error is None else np.array(c._last_error),
-                )
-                for c in cmps
-            ),
+            tuple(TargetCheckpoint(c.tp.w.copy(), c.tp.P.copy(), c.learning_state()) for c in cmps),
         )
 
     def matches(self, cmps: list[CompliantMovementPrimitive]) -> bool:
@@ -52,11 +44,16 @@ class Checkpoint:
         return len(cmps) == len(self.targets) and all(c.tp.w.shape == t.w.shape for c, t in zip(cmps, self.targets))
 
     def restore(self, cmps: list[CompliantMovementPrimitive]) -> None:
-        """Put the saved weights back (the caller checked :meth:`matches`)."""
+        """Put the saved weights back (the caller checked :meth:`matches`).
+
+        A target whose period changed since (a demonstration learned mid-iteration) keeps the gain
+        but not the last errors, which were sampled along the old period.
+        """
         for c, t in zip(cmps, self.targets):
             c.tp.set_state(t.w, t.P)
-            c.learning_gain = t.learning_gain
-            c._last_error = None if t.last_error is None else np.array(t.last_error)
+            e = t.learning.last_error
+            fits = e is None or len(e) == len(c.phi)
+            c.restore_learning_state(t.learning if fits else LearningState(t.learning.gain))
 
 
 def learning_diverged(c: CompliantMovementPrimitive) -> str | None:

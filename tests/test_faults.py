@@ -69,6 +69,29 @@ def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monke
     assert engine.alive
 
 
+def test_a_rollback_into_a_target_of_another_period_keeps_the_gain_and_learns_on():
+    """A checkpoint restored into a CMP whose period changed since (a demonstration learned mid-
+    iteration) gives back the weights and the gain but not the errors of the old period, and the
+    next update works (the old errors would not even broadcast against the new ones)."""
+    from cmp.arm import PlanarArm
+    from cmp.learning import CompliantMovementPrimitive
+    from cmp.periodic_dmp import PeriodicDMP
+    from cmp.trajectory import reach_and_return
+
+    arm = PlanarArm()
+    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
+    old = CompliantMovementPrimitive(PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 2.0, 0.01)), 3)
+    for _ in range(3):
+        old.iterate(arm, q0)
+    cp = checkpoint.Checkpoint.take(3, [old])
+    new = CompliantMovementPrimitive(PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 3.0, 0.01)), 3)
+    assert len(new.phi) != len(old.phi) and cp.matches([new])
+    cp.restore([new])
+    assert np.array_equal(new.tp.w, old.tp.w) and new.learning_gain == old.learning_gain != 1.0
+    assert new.learning_state().last_error is None
+    assert new.iterate(arm, q0).diverged is None
+
+
 def test_exception_in_an_execution_is_error_state_and_reset_recovers(engine, monkeypatch):
     """A bug raised inside an execution: status 'error' with the message; reset clears it and steps work."""
 
