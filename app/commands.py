@@ -121,5 +121,19 @@ class ApplyPreset(Command):
 
 
 @dataclass(frozen=True)
+class ExportState(Command):
+    """Reply with every target's CMP (as :class:`ExportCMP`) and the :class:`app.progress.Progress`,
+    all from one instant between two executions: what the state file saves."""
+
+
+@dataclass(frozen=True)
+class RestoreProgress(Command):
+    """Put back saved progress (iteration count, history, learning states; a restart), validated
+    by the lab, which stays unchanged if it is refused. Send it after the targets and CMPs."""
+
+    progress: Any
+
+
+@dataclass(frozen=True)
 class Shutdown(Command):
     """Stop the engine thread."""

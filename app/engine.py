@@ -213,6 +213,11 @@ class Engine:
                 return lab.wall_setup(cmd.target)
             case c.LoadCMP():
                 lab.load_cmp(cmd.target, cmd.loaded)
+            case c.ExportState():
+                return [export_cmp(cm, j) for j, cm in enumerate(lab.cmps)], lab.progress()
+            case c.RestoreProgress():
+                lab.restore_progress(cmd.progress)
+                self._running, self._error, self._notice = False, None, None
             case _:
                 raise TypeError(f"unknown command {type(cmd).__name__}")
         return None

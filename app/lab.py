@@ -17,6 +17,7 @@ import numpy as np
 from app import presets
 from app.checkpoint import Checkpoint, learning_diverged
 from app.demonstration import demonstration_trajectory
+from app.progress import Progress, check_progress
 from app.snapshot import GainsState, HistoryEntry, Playback, RobotState, TargetResult, TorqueCurves, WallState, frozen
 from app.wall_experiment import WallSetup
 from app.workspace import check_wall_clear_of_base
@@ -67,6 +68,7 @@ class Lab:
         self.last_divergence: str | None = None  # why the last execution's iteration was stopped
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
+        self.restored_iteration = 0  # iterations restored from a state file (their time series are not)
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
         self.latest: Playback | None = None  # the last execution of any target
@@ -334,6 +336,27 @@ class Lab:
                 self.previous[j].append(e.y)
         self.current, self.reasons, self.cursor = [], [], 0
 
+    # --- saving and restoring progress ----------------------------------------------------------
+    def progress(self) -> Progress:
+        """The iteration count, the history and every target's learning state, as of now."""
+        return Progress(self.iteration, tuple(self.history), tuple(c.learning_state() for c in self.cmps))
+
+    def restore_progress(self, p: Progress) -> None:
+        """Continue from saved progress (a restart): the next iteration is ``p.iteration + 1`` and
+        each target learns on with its saved gain and errors. All or nothing: a progress that does
+        not fit this lab (targets, shapes, bounds) raises ParameterError and changes nothing."""
+        check_progress(p, len(self.targets))
+        before = [c.learning_state() for c in self.cmps]
+        try:
+            for c, state in zip(self.cmps, p.learning):
+                c.restore_learning_state(state)
+        except ParameterError:
+            for c, state in zip(self.cmps, before):
+                c.restore_learning_state(state)
+            raise
+        self.reset_learning(zero_tp=False)
+        self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
+
     # --- describing ------------------------------------------------------------------------------
     def gains_state(self) -> GainsState:
         g, t = self.gains, self.tp_params
@@ -368,6 +391,7 @@ class Lab:
             torques=self.torques,
             demonstration=self.demonstration,
             archive=MappingProxyType(dict(self.archive)),
+            restored_iteration=self.restored_iteration,
         )
 
 

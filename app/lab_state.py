@@ -1,43 +1,59 @@
-"""The lab's state on disk (``--state-file PATH``): config, targets and every learned CMP survive a restart.
+"""The lab's state on disk (``--state-file PATH``): config, targets, learned CMPs and history survive a restart.
 
 What is saved is what a user set up and what the arm learned: the preset, gains, robot, wall,
-pace, speed, the targets and the active one, and each target's CMP (as ``GET /api/cmp`` returns
-it). The history and the stored time series are not: after a restart learning continues from
-the saved torque primitives at iteration 0.
+pace, speed, the targets and the active one, each target's CMP (as ``GET /api/cmp`` returns it),
+and the learning progress (:mod:`app.progress`): the iteration count, every history entry (as
+``GET /api/history`` returns it, divergence marks included) and each target's learning state (the
+adapted gain and the last errors of Eq. 10). After a restart ``GET /api/state`` shows the same
+iteration, ``GET /api/history`` the same entries, and learning continues at iteration N + 1 with
+the update the stopped lab would have made.
+
+The stored time series (``GET /api/iterations/{n}``, up to 200 iterations of every target's
+t, y, q, tau, ... arrays, megabytes) are not saved: they would make each save a hundred times
+larger for data that only explains the past. After a restart ``GET /api/iterations/{n}`` for an
+iteration from before it is a 404 that says so. A save made mid-iteration (live pace) keeps what
+the targets executed so far learned; that iteration then runs again from its first target.
+
+Format version 2 adds ``iteration``, ``history`` and ``learning`` to version 1, which is still
+read (a version-1 file restores at iteration 0 with an empty history, as before).
 
 Saving and restoring go through the engine's ordinary commands, so this module never touches the
-lab itself: :func:`capture` reads the snapshot and asks for each CMP; :func:`restore` queues the
-commands that rebuild it. :class:`StateKeeper` saves (atomically) every ``interval`` seconds when
-the snapshot's config or weights may have changed, and once more at shutdown.
+lab itself: :func:`capture` asks for the CMPs and the progress in one command (one instant) and
+reads the config from the snapshot; :func:`restore` checks the whole file first, then queues the
+commands that rebuild the lab. :class:`StateKeeper` saves (atomically) every ``interval`` seconds
+when the snapshot may have changed, and once more at shutdown; it encodes each history entry
+once, so a save costs the CMPs and learning states plus the new iterations.
 """
 
 from __future__ import annotations
 
 import json
 import threading
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from app import commands as c
+from app import progress
 from app.atomic import atomic_write
-from app.cmp_io import build_cmp
+from app.cmp_io import LoadedCMP, build_cmp
 from app.engine import Engine
 from cmp.errors import CMPError
 
 FORMAT = "cmp-lab/state"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: with iteration, history and learning states; 1: config and CMPs only
+READABLE_VERSIONS = (1, 2)
 
 
 class StateFileError(CMPError, ValueError):
     """A state file that this lab cannot read."""
 
 
-def capture(engine: Engine) -> dict[str, Any]:
-    """Everything to save, as JSON-able data (asks the engine for each target's CMP)."""
-    s = engine.snapshot()
-    cmps = [engine.call(c.ExportCMP(j)) for j in range(len(s.targets))]
-    return {
+def capture(engine: Engine) -> tuple[dict[str, Any], progress.Progress]:
+    """Everything to save: the JSON-able config and CMPs, and the progress (one engine command)."""
+    cmps, prog = engine.call(c.ExportState())
+    s = engine.snapshot()  # published with (or after) the command: the config of that instant or later
+    state = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "preset": s.preset,
@@ -49,11 +65,20 @@ def capture(engine: Engine) -> dict[str, Any]:
         "robot": asdict(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
         "cmps": cmps,
+        "iteration": prog.iteration,
+        "learning": progress.learning_json(prog),
     }
+    return state, prog
 
 
-def save(engine: Engine, path: Path) -> None:
-    atomic_write(Path(path), json.dumps(capture(engine), allow_nan=False).encode())
+def encode(state: dict[str, Any], prog: progress.Progress, history: progress.HistoryJSON | None = None) -> bytes:
+    """The file's bytes: ``state`` with the history spliced in (each entry encoded once by ``history``)."""
+    head = json.dumps(state, allow_nan=False, separators=(",", ":")).encode()
+    return head[:-1] + b',"history":' + (history or progress.HistoryJSON())(prog.history) + b"}"
+
+
+def save(engine: Engine, path: Path, history: progress.HistoryJSON | None = None) -> None:
+    atomic_write(Path(path), encode(*capture(engine), history))
 
 
 def read(path: Path) -> dict[str, Any] | None:
@@ -66,33 +91,69 @@ def read(path: Path) -> dict[str, Any] | None:
         raise StateFileError(f"state file {path} is not valid JSON: {exc}") from None
     if not isinstance(body, dict) or body.get("format") != FORMAT:
         raise StateFileError(f"{path} is not a CMP Lab state file")
-    if body.get("format_version") != FORMAT_VERSION:
-        version = body.get("format_version")
-        raise StateFileError(f"{path} has format version {version!r}; this lab reads {FORMAT_VERSION}")
+    version = body.get("format_version")
+    if isinstance(version, bool) or version not in READABLE_VERSIONS:
+        readable = " and ".join(map(str, READABLE_VERSIONS))
+        raise StateFileError(f"{path} has format version {version!r}; this lab reads versions {readable}")
     return body
 
 
-def restore(engine: Engine, state: dict[str, Any]) -> None:
-    """Rebuild the saved lab through commands (each validated as if it came over REST)."""
+@dataclass(frozen=True)
+class Plan:
+    """A state file read into validated values, before anything is sent to the lab."""
+
+    preset: str
+    targets: tuple[tuple[float, float], ...]
+    active_target: int
+    configure: c.Configure
+    cmps: tuple[LoadedCMP, ...]
+    progress: progress.Progress | None  # None in a version-1 file
+
+
+def plan(state: dict[str, Any]) -> Plan:
+    """Check the whole file (CMPs by the library's constructors, the progress by
+    :func:`app.progress.from_json`); StateFileError says what is wrong."""
     try:
-        engine.call(c.ApplyPreset(str(state["preset"])))
         targets = tuple((float(x), float(y)) for x, y in state["targets"])
-        engine.call(c.SetTargets(targets, int(state["active_target"])))
         wall = {k: tuple(v) if isinstance(v, list) else v for k, v in state["wall"].items()}
-        engine.call(
-            c.Configure(
-                gains=c.freeze(state["gains"]),
-                robot=c.freeze(state["robot"]),
-                wall=c.freeze(wall),
-                pace=state["pace"],
-                speed=float(state["speed"]),
-            )
+        configure = c.Configure(
+            gains=c.freeze(state["gains"]),
+            robot=c.freeze(state["robot"]),
+            wall=c.freeze(wall),
+            pace=state["pace"],
+            speed=float(state["speed"]),
         )
-        for j, cmp_json in enumerate(state["cmps"]):
-            engine.call(c.LoadCMP(j, build_cmp(cmp_json)))
-        engine.call(c.SetTargets(None, int(state["active_target"])))  # LoadCMP moved each target to its DMP
+        cmps = tuple(build_cmp(j) for j in state["cmps"])
+        if len(cmps) != len(targets):
+            raise ValueError(f"{len(cmps)} CMPs for {len(targets)} targets")
+        prog = progress.from_json(state, len(targets)) if state["format_version"] >= 2 else None
+        return Plan(str(state["preset"]), targets, int(state["active_target"]), configure, cmps, prog)
     except (KeyError, TypeError, ValueError) as exc:
         raise StateFileError(f"the state file does not describe a lab: {type(exc).__name__}: {exc}") from exc
+
+
+def restore(engine: Engine, state: dict[str, Any]) -> None:
+    """Rebuild the saved lab through commands (each validated as if it came over REST).
+
+    A file refused by :func:`plan` leaves the lab untouched. What only the lab can check (a
+    target out of this arm's reach, errors of another length than the period) is refused
+    part-way; the lab is then put back to the preset, pace and speed it had (as at start).
+    """
+    p = plan(state)
+    before = engine.snapshot()
+    try:
+        engine.call(c.ApplyPreset(p.preset))
+        engine.call(c.SetTargets(p.targets, p.active_target))
+        engine.call(p.configure)
+        for j, loaded in enumerate(p.cmps):
+            engine.call(c.LoadCMP(j, loaded))
+        engine.call(c.SetTargets(None, p.active_target))  # LoadCMP moved each target to its DMP
+        if p.progress is not None:
+            engine.call(c.RestoreProgress(p.progress))  # last: the commands above reset the history
+    except (TypeError, ValueError, CMPError) as exc:
+        engine.call(c.ApplyPreset(before.preset))
+        engine.call(c.Configure(pace=before.pace, speed=before.speed))
+        raise StateFileError(f"the state file does not fit this lab: {type(exc).__name__}: {exc}") from exc
 
 
 class StateKeeper:
@@ -103,6 +164,7 @@ class StateKeeper:
         self.saves = 0
         self.last_error: str | None = None
         self._saved_version = -1
+        self._history = progress.HistoryJSON()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cmp-state-keeper", daemon=True)
 
@@ -121,7 +183,7 @@ class StateKeeper:
     def save_now(self) -> None:
         version = self.engine.snapshot().version
         try:
-            save(self.engine, self.path)
+            save(self.engine, self.path, self._history)
         except Exception as exc:  # noqa: BLE001 - a failed save is reported, never fatal
             self.last_error = f"{type(exc).__name__}: {exc}"
             return

@@ -143,6 +143,12 @@ async def get_iteration(n: int, request: Request) -> dict:
     """t, y_d, y, q, tau, tau_f and contact force of every target's execution in iteration n."""
     s = engine(request).snapshot()
     ex = s.executions(n)
+    if ex is None and 0 < n <= s.restored_iteration:
+        raise HTTPException(
+            404,
+            f"iteration {n} ran before the lab restarted from its state file (at iteration "
+            f"{s.restored_iteration}); the state file keeps the history (GET /api/history), not the time series",
+        )
     if ex is None:
         raise HTTPException(
             404,

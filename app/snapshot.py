@@ -121,6 +121,7 @@ class Snapshot:
     torques: TorqueCurves | None
     demonstration: np.ndarray | None  # the taught path [m] (K, 2) of the active target
     archive: MappingProxyType  # iteration -> tuple[Execution, ...] (one per target)
+    restored_iteration: int = 0  # iterations 1..this came from a state file: history only, no time series
 
     def executions(self, iteration: int) -> tuple[Execution, ...] | None:
         return self.archive.get(iteration)

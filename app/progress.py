@@ -1,0 +1,146 @@
+"""Learning progress: the completed iterations, their history and each target's learning state.
+
+This is what a restart must keep of learning besides the CMPs themselves (:mod:`app.lab_state`):
+the iteration count, every :class:`~app.snapshot.HistoryEntry` with its per-target errors and
+divergence marks, and each target's :class:`cmp.learning.LearningState` (adapted gain and last
+errors of Eq. 10), so that the restarted lab continues at iteration N + 1 with the update the
+stopped one would have made.
+
+In the state file the history entries are exactly those of ``GET /api/history`` (a non-finite
+error of a diverged execution is ``null`` there and here); :class:`HistoryJSON` encodes each entry
+once, so a periodic save re-encodes only the iterations since the last one. :func:`from_json`
+validates a file's progress as strictly as any input and :func:`check_progress` holds what any
+:class:`Progress` must satisfy (the lab checks it again before it restores one).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app import serialize
+from app.snapshot import HistoryEntry, TargetResult
+from cmp.errors import ParameterError
+from cmp.learning import LearningState
+
+MAX_ITERATIONS = 10_000_000  # [-], a bound against tampered files (the lab holds ~2 kB per iteration in memory)
+
+
+@dataclass(frozen=True, eq=False)
+class Progress:
+    """Iterations completed, their history (entry i is iteration i + 1) and one learning state per target."""
+
+    iteration: int
+    history: tuple[HistoryEntry, ...]
+    learning: tuple[LearningState, ...]
+
+
+def _error(value: float, allow_nan: bool, where: str) -> None:
+    """An error [m] must be finite and >= 0; NaN (null in JSON) only where an execution diverged."""
+    if math.isnan(value) and allow_nan:
+        return
+    if not (math.isfinite(value) and value >= 0):
+        raise ParameterError(f"{where} must be a finite error >= 0 m, got {value!r}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def check_progress(p: Progress, n_targets: int) -> None:
+    """Raise ParameterError unless ``p`` is progress a lab of ``n_targets`` targets could have made."""
+    if not _is_int(p.iteration) or not 0 <= p.iteration <= MAX_ITERATIONS:
+        raise ParameterError(f"iteration must be an integer in [0, {MAX_ITERATIONS}], got {p.iteration!r}")
+    if len(p.history) != p.iteration:
+        raise ParameterError(f"the history has {len(p.history)} entries for {p.iteration} iterations")
+    if len(p.learning) != n_targets:
+        raise ParameterError(f"{len(p.learning)} learning states for {n_targets} targets")
+    for i, h in enumerate(p.history):
+        where = f"history[{i}]"
+        if not _is_int(h.iteration) or h.iteration != i + 1:
+            raise ParameterError(f"{where} is iteration {h.iteration!r}, expected {i + 1}")
+        marks = [t.diverged is not None for t in h.targets]
+        # An iteration stops at the target that diverged: only then has it fewer results than targets.
+        if not (1 <= len(h.targets) <= n_targets and (len(h.targets) == n_targets or any(marks))):
+            raise ParameterError(f"{where} has results of {len(h.targets)} targets, the lab has {n_targets}")
+        if not isinstance(h.diverged, bool) or h.diverged != any(marks):
+            raise ParameterError(f"{where}.diverged is {h.diverged!r} but its targets say {any(marks)}")
+        _error(h.mean_rms_error_m, h.diverged, f"{where}.mean_rms_error_m")
+        _error(h.max_error_m, h.diverged, f"{where}.max_error_m")
+        for j, t in enumerate(h.targets):
+            if t.diverged is not None and not (isinstance(t.diverged, str) and t.diverged):
+                raise ParameterError(f"{where}.targets[{j}].diverged must be null or a reason, got {t.diverged!r}")
+            _error(t.rms_error_m, t.diverged is not None, f"{where}.targets[{j}].rms_error_m")
+            _error(t.max_error_m, t.diverged is not None, f"{where}.targets[{j}].max_error_m")
+
+
+# --- the state file's form ------------------------------------------------------------------------
+class HistoryJSON:
+    """The history as a JSON array, each entry encoded once (as :func:`app.serialize.bodies` does)."""
+
+    def __init__(self) -> None:
+        self._source: tuple[HistoryEntry, ...] = ()
+        self._encoded: list[bytes] = []
+
+    def __call__(self, history: tuple[HistoryEntry, ...]) -> bytes:
+        n = len(self._source)
+        # The history only grows until a reset replaces it: one identity check tells which.
+        if not (n <= len(history) and (n == 0 or history[n - 1] is self._source[-1])):
+            self._encoded, n = [], 0
+        self._encoded[n:] = [serialize.dumps(serialize.history_entry(h)) for h in history[n:]]
+        self._source = history
+        return b"[" + b",".join(self._encoded) + b"]"
+
+
+def learning_json(p: Progress) -> list[dict[str, Any]]:
+    return [{"gain": s.gain, "last_error": None if s.last_error is None else s.last_error.tolist()} for s in p.learning]
+
+
+def _number(v: Any, where: str) -> float:
+    """A JSON number (null: NaN, as the REST history writes a diverged run's non-finite error)."""
+    if v is None:
+        return math.nan
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ParameterError(f"{where} must be a number, got {v!r}")
+    return float(v)
+
+
+def _entry(d: Any, i: int) -> HistoryEntry:
+    where = f"history[{i}]"
+    if not isinstance(d, dict) or not isinstance(d.get("targets"), list):
+        raise ParameterError(f"{where} must be an object with a list of targets")
+    targets = []
+    for j, t in enumerate(d["targets"]):
+        if not isinstance(t, dict):
+            raise ParameterError(f"{where}.targets[{j}] must be an object")
+        w = f"{where}.targets[{j}]"
+        targets.append(TargetResult(_number(t["rms_error_m"], w), _number(t["max_error_m"], w), t["diverged"]))
+    return HistoryEntry(
+        d["iteration"],
+        _number(d["mean_rms_error_m"], where),
+        _number(d["max_error_m"], where),
+        tuple(targets),
+        d["diverged"],
+    )
+
+
+def from_json(data: dict[str, Any], n_targets: int) -> Progress:
+    """The progress of a state file (keys ``iteration``, ``history``, ``learning``), checked by
+    :func:`check_progress`; ParameterError (or KeyError for a missing key) says what is wrong."""
+    history, learning = data["history"], data["learning"]
+    if not isinstance(history, list) or not isinstance(learning, list):
+        raise ParameterError("history and learning must be lists")
+    if len(history) > MAX_ITERATIONS:
+        raise ParameterError(f"the history has {len(history)} entries, more than {MAX_ITERATIONS}")
+    states = []
+    for j, s in enumerate(learning):
+        if not isinstance(s, dict):
+            raise ParameterError(f"learning[{j}] must be an object")
+        e = None if s["last_error"] is None else np.array(s["last_error"], float)
+        states.append(LearningState(_number(s["gain"], f"learning[{j}].gain"), e))
+    p = Progress(data["iteration"], tuple(_entry(d, i) for i, d in enumerate(history)), tuple(states))
+    check_progress(p, n_targets)
+    return p
