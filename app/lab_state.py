@@ -8,11 +8,12 @@ adapted gain and the last errors of Eq. 10). After a restart ``GET /api/state`` 
 iteration, ``GET /api/history`` the same entries, and learning continues at iteration N + 1 with
 the update the stopped lab would have made.
 
-The stored time series (``GET /api/iterations/{n}``, up to 200 iterations of every target's
-t, y, q, tau, ... arrays, megabytes) are not saved: they would make each save a hundred times
-larger for data that only explains the past. After a restart ``GET /api/iterations/{n}`` for an
-iteration from before it is a 404 that says so. A save made mid-iteration (live pace) keeps what
-the targets executed so far learned; that iteration then runs again from its first target.
+The stored time series (``GET /api/iterations/{n}``) are not saved: 200 iterations of 8 targets
+are some 9 million numbers (about 190 MB of JSON, against 0.4 MB for everything else after 300
+iterations), written every few seconds for data that only explains the past. After a restart
+``GET /api/iterations/{n}`` for an iteration from before it is a 404 that says so. A save made
+mid-iteration (live pace) keeps what the targets executed so far learned; that iteration then
+runs again from its first target.
 
 Format version 2 adds ``iteration``, ``history`` and ``learning`` to version 1, which is still
 read (a version-1 file restores at iteration 0 with an empty history, as before).
@@ -21,8 +22,8 @@ Saving and restoring go through the engine's ordinary commands, so this module n
 lab itself: :func:`capture` asks for the CMPs and the progress in one command (one instant) and
 reads the config from the snapshot; :func:`restore` checks the whole file first, then queues the
 commands that rebuild the lab. :class:`StateKeeper` saves (atomically) every ``interval`` seconds
-when the snapshot may have changed, and once more at shutdown; it encodes each history entry
-once, so a save costs the CMPs and learning states plus the new iterations.
+when the snapshot may have changed, and once more at shutdown; the history in it is the bytes
+the engine already made for ``GET /api/history``, so a save encodes only CMPs and learning states.
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ class StateFileError(CMPError, ValueError):
     """A state file that this lab cannot read."""
 
 
-def capture(engine: Engine) -> tuple[dict[str, Any], progress.Progress]:
-    """Everything to save: the JSON-able config and CMPs, and the progress (one engine command)."""
+def capture(engine: Engine) -> tuple[dict[str, Any], bytes]:
+    """Everything to save: the JSON-able config, CMPs and learning states, and the history as
+    JSON bytes; the CMPs and the progress come from one engine command (one instant)."""
     cmps, prog = engine.call(c.ExportState())
     s = engine.snapshot()  # published with (or after) the command: the config of that instant or later
     state = {
@@ -68,17 +70,17 @@ def capture(engine: Engine) -> tuple[dict[str, Any], progress.Progress]:
         "iteration": prog.iteration,
         "learning": progress.learning_json(prog),
     }
-    return state, prog
+    return state, progress.history_json(prog.history, engine.bodies())
 
 
-def encode(state: dict[str, Any], prog: progress.Progress, history: progress.HistoryJSON | None = None) -> bytes:
-    """The file's bytes: ``state`` with the history spliced in (each entry encoded once by ``history``)."""
+def encode(state: dict[str, Any], history: bytes) -> bytes:
+    """The file's bytes: ``state`` with the ``history`` array spliced in as its last key."""
     head = json.dumps(state, allow_nan=False, separators=(",", ":")).encode()
-    return head[:-1] + b',"history":' + (history or progress.HistoryJSON())(prog.history) + b"}"
+    return head[:-1] + b',"history":' + history + b"}"
 
 
-def save(engine: Engine, path: Path, history: progress.HistoryJSON | None = None) -> None:
-    atomic_write(Path(path), encode(*capture(engine), history))
+def save(engine: Engine, path: Path) -> None:
+    atomic_write(Path(path), encode(*capture(engine)))
 
 
 def read(path: Path) -> dict[str, Any] | None:
@@ -164,7 +166,6 @@ class StateKeeper:
         self.saves = 0
         self.last_error: str | None = None
         self._saved_version = -1
-        self._history = progress.HistoryJSON()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="cmp-state-keeper", daemon=True)
 
@@ -183,7 +184,7 @@ class StateKeeper:
     def save_now(self) -> None:
         version = self.engine.snapshot().version
         try:
-            save(self.engine, self.path, self._history)
+            save(self.engine, self.path)
         except Exception as exc:  # noqa: BLE001 - a failed save is reported, never fatal
             self.last_error = f"{type(exc).__name__}: {exc}"
             return

@@ -7,8 +7,8 @@ errors of Eq. 10), so that the restarted lab continues at iteration N + 1 with t
 stopped one would have made.
 
 In the state file the history entries are exactly those of ``GET /api/history`` (a non-finite
-error of a diverged execution is ``null`` there and here); :class:`HistoryJSON` encodes each entry
-once, so a periodic save re-encodes only the iterations since the last one. :func:`from_json`
+error of a diverged execution is ``null`` there and here), the very bytes the engine made for it
+(:func:`history_json`), so a periodic save encodes no history. :func:`from_json`
 validates a file's progress as strictly as any input and :func:`check_progress` holds what any
 :class:`Progress` must satisfy (the lab checks it again before it restores one).
 """
@@ -78,21 +78,17 @@ def check_progress(p: Progress, n_targets: int) -> None:
 
 
 # --- the state file's form ------------------------------------------------------------------------
-class HistoryJSON:
-    """The history as a JSON array, each entry encoded once (as :func:`app.serialize.bodies` does)."""
-
-    def __init__(self) -> None:
-        self._source: tuple[HistoryEntry, ...] = ()
-        self._encoded: list[bytes] = []
-
-    def __call__(self, history: tuple[HistoryEntry, ...]) -> bytes:
-        n = len(self._source)
-        # The history only grows until a reset replaces it: one identity check tells which.
-        if not (n <= len(history) and (n == 0 or history[n - 1] is self._source[-1])):
-            self._encoded, n = [], 0
-        self._encoded[n:] = [serialize.dumps(serialize.history_entry(h)) for h in history[n:]]
-        self._source = history
-        return b"[" + b",".join(self._encoded) + b"]"
+def history_json(history: tuple[HistoryEntry, ...], published: serialize.Bodies) -> bytes:
+    """The history as a JSON array. The engine serializes each entry once, for ``GET /api/history``
+    (``published``, its latest bodies); when they hold these entries their bytes are reused,
+    so a save encodes no history at all. Otherwise (a reset raced the save) it is encoded here."""
+    n, known = len(history), published.history_source
+    # The history only grows until a reset replaces it: one identity check tells which.
+    if n == 0 or (len(known) >= n and known[n - 1] is history[-1]):
+        encoded = published.iterations[:n]
+    else:
+        encoded = tuple(serialize.dumps(serialize.history_entry(h)) for h in history)
+    return b"[" + b",".join(encoded) + b"]"
 
 
 def learning_json(p: Progress) -> list[dict[str, Any]]:

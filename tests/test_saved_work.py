@@ -12,7 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app import commands as c
-from app import lab_state
+from app import lab_state, progress
 from app.api import create_app
 from app.engine import Engine
 from app.settings import Settings
@@ -168,6 +168,25 @@ def test_state_survives_a_restart(tmp_path):
         new = client.get("/api/history").json()["iterations"]
         assert new[:4] == history and new[4]["iteration"] == 5
         assert client.get("/api/iterations/5").status_code == 200
+
+
+def test_the_saved_history_is_the_engines_own_json_or_the_same_bytes_made_afresh():
+    """history_json reuses the bytes the engine made for GET /api/history; for a history those
+    bytes do not hold (a reset raced the save) it encodes the entries itself, identically."""
+    engine = Engine(Settings(**FAST))
+    engine.start()
+    try:
+        for _ in range(3):
+            engine.call(c.Step())
+        history, published = engine.snapshot().history, engine.bodies()
+        engine.call(c.Reset("tp"))
+        saved = progress.history_json(history, published)
+        assert saved == b"[" + b",".join(published.iterations) + b"]"
+        assert json.loads(saved) == json.loads(published.history())["iterations"]
+        assert progress.history_json(history, engine.bodies()) == saved  # engine.bodies() no longer holds them
+        assert progress.history_json((), engine.bodies()) == b"[]"
+    finally:
+        engine.stop()
 
 
 def restarted(engine_settings: Settings, state: dict) -> Engine:
