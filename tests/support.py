@@ -77,3 +77,105 @@ def wait_for(engine, predicate, timeout: float = 30.0):
         time.sleep(0.02)
     last = engine.snapshot()
     raise AssertionError(f"condition not met within {timeout} s; status {last.status}, error {last.error}")
+
+
+class ViserTab:
+    """A viewer tab without a browser: viser's websocket protocol spoken from Python.
+
+    It connects as the page does (the version subprotocol, then a camera message, after which
+    viser counts it as a client), keeps every message the server sends it, and sends what the
+    page would send when a user clicks, types or drags. The server cannot tell it from a page.
+    """
+
+    def __init__(self, port: int, timeout: float = 20.0):
+        import viser
+        from websockets.sync.client import connect
+
+        self.messages: list[dict] = []
+        self._ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        self._reader = threading.Thread(target=self._read, name="viser-tab", daemon=True)
+        self._reader.start()
+        from viser import _messages as m
+
+        self.send(
+            m.ViewerCameraMessage(
+                wxyz=(1.0, 0.0, 0.0, 0.0),
+                position=(1.0, -0.9, 3.3),
+                fov=1.0,
+                near=0.01,
+                far=100.0,
+                image_height=300,
+                image_width=400,
+                look_at=(1.0, 1.25, 0.0),
+                up_direction=(0.0, 0.0, 1.0),
+            )
+        )
+        self.wait(lambda: self.find("GuiButtonMessage", "Start"), timeout)
+
+    def _read(self) -> None:
+        import msgspec
+        import zstandard
+
+        unzip = zstandard.ZstdDecompressor()
+        try:
+            for raw in self._ws:
+                assert isinstance(raw, bytes)
+                n, k = int.from_bytes(raw[:8], "little"), int.from_bytes(raw[8:16], "little")
+                inner = msgspec.msgpack.decode(unzip.decompress(raw[16 : 16 + k], max_output_size=n))
+                self.messages.extend(inner["messages"])
+        except Exception:  # noqa: BLE001 - the connection closed
+            pass
+
+    def send(self, message) -> None:
+        import msgspec
+
+        self._ws.send(msgspec.msgpack.encode(message.as_serializable_dict()))
+
+    def find(self, kind: str, label: str) -> str | None:
+        """The uuid of the widget of this kind and label the server has shown this tab, or None."""
+        for msg in list(self.messages):
+            if msg["type"] == kind and msg.get("props", {}).get("label") == label:
+                return msg["uuid"]
+        return None
+
+    def notifications(self) -> list[str]:
+        """Titles and bodies of the notifications shown to this tab."""
+        return [
+            f"{msg['props']['title']}: {msg['props']['body']}"
+            for msg in list(self.messages)
+            if msg["type"] == "NotificationShowMessage"
+        ]
+
+    def set(self, kind: str, label: str, value) -> None:
+        """Change a widget as a user would (a button click is value True)."""
+        from viser import _messages as m
+
+        uuid = self.find(kind, label)
+        assert uuid is not None, f"no {kind} {label!r} shown to this tab"
+        self.send(m.GuiUpdateMessage(uuid, {"value": value}))
+
+    def click(self, label: str) -> None:
+        self.set("GuiButtonMessage", label, True)
+
+    def drag(self, name: str, positions) -> None:
+        """Drag a transform-controls gizmo through positions (x, y, z), then release it."""
+        from viser import _messages as m
+
+        self.send(m.TransformControlsDragStartMessage(name))
+        for p in positions:
+            self.send(m.TransformControlsUpdateMessage(name, (1.0, 0.0, 0.0, 0.0), tuple(map(float, p))))
+        self.send(m.TransformControlsDragEndMessage(name))
+
+    @staticmethod
+    def wait(predicate, timeout: float = 20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(0.02)
+        raise AssertionError(f"condition not met within {timeout} s")
+
+    def close(self) -> None:
+        self._ws.close()
+        self._reader.join(5)
