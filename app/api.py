@@ -59,7 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if settings.viewer:
                 from app.viewer import Viewer
 
-                viewer = Viewer(engine, settings)
+                viewer = Viewer(engine, settings, app.state.token)
                 viewer.start()
                 app.state.viewer = viewer
             if settings.announce:
@@ -167,7 +167,7 @@ def announce(settings: Settings, viewer_port: int | None, token: str | None = No
     if token is not None:
         lines.append(f"  write token    {token}   (send 'Authorization: Bearer <token>' with changes)")
         if viewer_port is not None:
-            lines.append("  note: the viewer's controls need no token; use --no-viewer on untrusted networks")
+            lines.append("  viewer         each tab unlocks its controls with this token (Access folder)")
     lines.append("  Ctrl-C to stop.")
     print("\n" + "\n".join(lines) + "\n", flush=True)
 

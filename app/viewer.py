@@ -1,13 +1,20 @@
-"""The viser viewer: one server, one render thread reading engine snapshots at 20-30 Hz.
+"""The viser viewer: one server, one render loop reading engine snapshots at 20-30 Hz.
 
 Scene handles and GUI widgets are created once (:mod:`app.viewer_scene`, :mod:`app.viewer_gui`,
 :mod:`app.viewer_plots`); the render loop only updates them, inside ``server.atomic()`` so that
 each frame arrives whole. User actions (widgets, dragged targets, a taught path) become engine
-commands; the viewer holds no learning state. Every browser tab sees the same shared scene.
+commands (:mod:`app.viewer_actions`), refused for a tab that has not unlocked the lab when a
+token is in force (:mod:`app.viewer_access`); the viewer holds no learning state. Every browser
+tab sees the same shared scene.
+
+After construction everything here runs on viser's event loop, the one thread that changes
+the scene and the widgets (:mod:`app.viewer_loop` says why): the render loop is a task on it and
+the callbacks are ``async``.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 import time
@@ -19,12 +26,16 @@ import numpy as np
 import viser
 
 from app import commands as c
-from app.engine import Engine, EngineStopped
+from app.access import resolve_token
+from app.engine import Engine
 from app.library import Library
 from app.settings import Settings
 from app.snapshot import Playback
+from app.viewer_access import ViewerAccess
+from app.viewer_actions import Actions
 from app.viewer_gui import Panels
 from app.viewer_library import LibraryPanel
+from app.viewer_loop import ViewerLoop
 from app.viewer_plots import Plots
 from app.viewer_scene import Scene
 
@@ -42,23 +53,31 @@ def playback_step(pb: Playback, now: float) -> int:
 
 
 class Viewer:
-    """The viser server and its render thread; ``start``/``stop`` from the app's lifespan."""
+    """The viser server and its render loop; ``start``/``stop`` from the app's lifespan.
 
-    def __init__(self, engine: Engine, settings: Settings):
+    ``token``: what a tab must present to change the lab (the REST token; None: no token, every
+    tab may act). Left out, it is resolved from the settings as the REST API does.
+    """
+
+    def __init__(self, engine: Engine, settings: Settings, token: str | None = None):
         self.engine, self.settings = engine, settings
+        self.token = token if token is not None else resolve_token(settings.host, settings.token)
         self.server = viser.ViserServer(host=settings.host, port=settings.viewer_port, verbose=False)
         self.port = self.server.get_port()
         self.frames = 0  # render-loop frames drawn so far (for benchmarks)
         self.draw_without_clients = False  # tests draw frames with no browser connected
         self.last_error: str | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, name="cmp-viewer", daemon=True)
+        self._render: Future | None = None
         self._dragging: set[int] = set()
-        self._teach_lock = threading.Lock()
         self._teach_path: list[tuple[float, float, float]] = []
         self._version = -1
         self._idle = True
+        self._resync = False
         self._last_plot = self._last_static = 0.0
+        self.loop = ViewerLoop(self.server)
+        self.access = ViewerAccess(self.server, self.token, on_refused=self.resync)
+        self.actions = Actions(self.server, engine, self.access, self.loop)
         snap = engine.snapshot()
         self.server.gui.configure_theme(
             control_width="medium", show_logo=False, show_share_button=False, brand_color=(52, 101, 164)
@@ -73,34 +92,42 @@ class Viewer:
         def make_plots() -> None:
             self.plots = Plots(self.server, n)
 
-        self.panels = Panels(self.server, engine, self.notify, after_learning=make_plots)
-        self.panels.record.on_update(self._on_record)
-        self.library = LibraryPanel(self.server, engine, Library(settings.library), self.notify)
+        self.panels = Panels(self.server, self.actions, after_learning=make_plots)
+        self.panels.record.on_update(self.actions.on_local(self.panels.record, self._on_record))
+        self.library = LibraryPanel(self.server, self.actions, Library(settings.library))
         self.scene.teach.on_update(self._on_teach)
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
-        self._thread.start()
+        self._render = asyncio.run_coroutine_threadsafe(self._loop(), self.loop.loop)
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(5.0)
+        if self._render is not None:
+            try:
+                self._render.result(5.0)
+            except Exception:  # noqa: BLE001 - stopping anyway; the loop's errors are in last_error
+                log.exception("viewer render loop did not stop cleanly")
+        self.loop.close()
         self.server.stop()
 
     def notify(self, title: str, body: str) -> None:
-        """A short message in every connected browser."""
-        for client in list(self.server.get_clients().values()):
-            try:
-                client.add_notification(title, body, auto_close_seconds=6.0, color="red")
-            except Exception:  # noqa: BLE001 - a closing tab must not break the caller
-                pass
+        """A short message in every connected browser (from any thread)."""
+        self.actions.notify(title, body)
 
-    # --- render loop ------------------------------------------------------------------------------
-    def _loop(self) -> None:
+    def resync(self) -> None:
+        """Write the engine's values into every widget and target again at the next frame (after a
+        locked tab changed them). On the loop."""
+        self._resync = True
+
+    # --- render loop (a task on viser's event loop) -------------------------------------------------
+    async def _loop(self) -> None:
         period = 1.0 / self.settings.viewer_rate
         next_t = time.monotonic()
-        while not self._stop.wait(max(0.0, next_t - time.monotonic())):
+        while not self._stop.is_set():
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+            if self._stop.is_set():
+                break
             next_t = max(next_t + period, time.monotonic() - period)
             try:
                 self.frame()
@@ -120,6 +147,10 @@ class Viewer:
             self._version = -1
             self.scene.forget()
             self.plots.forget()
+        if self._resync:  # a locked tab moved widgets or targets: put the engine's values back now
+            self._resync = False
+            self._version, self._last_static = -1, 0.0
+            self.scene.forget()
         snap = self.engine.snapshot()
         now = time.monotonic()
         pb = snap.playback
@@ -140,8 +171,11 @@ class Viewer:
     # Drag and widget callbacks are ``async``: viser runs them on its event loop in the order the
     # browser sent the events (plain ``def`` callbacks run on a thread pool, possibly reordered, so
     # the end of a quick drag could reach the engine before its start). They only queue commands.
+    # A locked tab's drag is refused at every phase; the target snaps back at the next frame.
     def _on_drag(self, j: int) -> Callable[[viser.TransformControlsEvent], Coroutine[Any, Any, None]]:
         async def callback(event: viser.TransformControlsEvent) -> None:
+            if not self.access.allows(event):
+                return
             if event.phase == "start":
                 self._dragging.add(j)
                 self._send(c.SetTargets(None, j))
@@ -153,43 +187,40 @@ class Viewer:
 
         return callback
 
-    def _send(self, command: c.Command):
-        try:
-            reply = self.engine.submit(command)
-        except EngineStopped as exc:
-            self.notify("Engine stopped", str(exc))
-            return None
-        reply.add_done_callback(self._report)
-        return reply
-
-    def _report(self, reply: Future) -> None:
-        exc = reply.exception()
-        if exc is not None:
-            self.notify("Not applied", str(exc))
+    def _send(self, command: c.Command) -> Future | None:
+        return self.actions.send(command)
 
     # --- teaching by dragging -------------------------------------------------------------------------
-    def _on_record(self, event) -> None:
+    def _on_record(self, event: viser.GuiEvent | None = None) -> None:
+        """Show the teach handle (at the active path's start) while Record is ticked."""
         snap = self.engine.snapshot()
         start = snap.desired[snap.active_target][0]
         self.scene.teach.position = (float(start[0]), float(start[1]), 0.0)
         self.scene.teach.visible = bool(self.panels.record.value)
 
     async def _on_teach(self, event: viser.TransformControlsEvent) -> None:
-        x, y, _ = event.target.position
-        with self._teach_lock:
-            if event.phase == "start":
-                self._teach_path = []
-            self._teach_path.append((time.monotonic(), float(x), float(y)))
-            if event.phase != "end":
-                return
-            path = np.array(self._teach_path)
+        if not self.access.allows(event):  # a locked tab: nothing recorded, the handle goes back
             self._teach_path = []
+            if event.phase == "end":
+                self._on_record()
+            return
+        x, y, _ = event.target.position
+        if event.phase == "start":
+            self._teach_path = []
+        self._teach_path.append((time.monotonic(), float(x), float(y)))
+        if event.phase != "end":
+            return
+        path = np.array(self._teach_path)
+        self._teach_path = []
         self.learn_path(path)
 
+    def _teach_text(self, text: str) -> None:
+        self.loop.post(setattr, self.panels.teach_info, "content", text)
+
     def learn_path(self, path: np.ndarray) -> None:
-        """Resample a timed path (rows t, x, y) at TEACH_DT and learn it as the active DMP."""
+        """Resample a timed path (rows t, x, y) at TEACH_DT and learn it as the active DMP (any thread)."""
         if len(path) < 3 or path[-1, 0] - path[0, 0] < 0.3:
-            self.panels.teach_info.content = "Too short: drag for at least half a second."
+            self._teach_text("Too short: drag for at least half a second.")
             return
         t = np.arange(path[0, 0], path[-1, 0], TEACH_DT)
         positions = np.stack([np.interp(t, path[:, 0], path[:, 1]), np.interp(t, path[:, 0], path[:, 2])], axis=1)
@@ -197,13 +228,13 @@ class Viewer:
         if reply is None:
             return
 
-        def done(f) -> None:
+        def done(f) -> None:  # on the engine thread
             if f.exception() is None:
-                self.panels.teach_info.content = (
+                self._teach_text(
                     f"Learned a {len(positions) * TEACH_DT:.1f} s demonstration: "
                     f"DMP fit error {f.result() * 1e3:.1f} mm. Start to learn its TP."
                 )
             else:
-                self.panels.teach_info.content = f"Not learned: {f.exception()}"
+                self._teach_text(f"Not learned: {f.exception()}")
 
         reply.add_done_callback(done)

@@ -1,8 +1,9 @@
 """The Wall panel's collision test: the paper's Fig. 3 (right) on the lab's current CMP.
 
-The button asks the engine for copies of the active target's CMP (a command, like every other
-widget) and runs the experiment in the viser callback's worker thread, never in the engine's;
-then it shows both impulses and the contact force of the CMP and of the high-gain controller.
+The button (for a tab that may change the lab) asks the engine for copies of the active target's
+CMP (a command, like every other widget) and runs the experiment on the viewer's worker thread,
+never in the engine's nor on viser's event loop; back on the loop it shows both impulses and the
+contact force of the CMP and of the high-gain controller.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import viser
 import viser.uplot as up
 
 from app import commands as c
-from app.engine import Engine
+from app.viewer_actions import Actions
 from app.wall_experiment import DAMPING, FRACTION, STIFFNESS, run_wall_experiment
 
 PLOT_POINTS = 1000  # force samples drawn per curve
@@ -32,9 +33,9 @@ def force_curves(result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.nda
 class CollisionTest:
     """Button, result text and force plot; created inside the Wall folder."""
 
-    def __init__(self, server: viser.ViserServer, engine: Engine):
+    def __init__(self, server: viser.ViserServer, actions: Actions):
         gui = server.gui
-        self.engine = engine
+        self.actions = actions
         self.button = gui.add_button(
             "Run collision test", icon=viser.Icon.PLAYER_PLAY, hint="CMP vs high gain against a wall across the path"
         )
@@ -52,18 +53,18 @@ class CollisionTest:
             visible=False,
         )
         self.last: dict[str, Any] | None = None
-        self.button.on_click(self._clicked)
+        self.button.on_click(actions.on_click(self.run))
 
-    def _clicked(self, _: viser.GuiEvent) -> None:
-        self.run()
+    def _experiment(self) -> dict[str, Any]:  # on a worker thread: no viser here
+        setup = self.actions.engine.call(c.PrepareWallExperiment())
+        return run_wall_experiment(setup, FRACTION, STIFFNESS, DAMPING)
 
-    def run(self) -> dict[str, Any] | None:
-        """Run the test now (blocking this thread about a second); the result, or None if refused."""
+    async def run(self) -> dict[str, Any] | None:
+        """Run the test now (about a second on a worker); the result, or None if refused. On the loop."""
         self.button.disabled = True
         self.info.content = "Running the collision test…"
         try:
-            setup = self.engine.call(c.PrepareWallExperiment())
-            result = run_wall_experiment(setup, FRACTION, STIFFNESS, DAMPING)
+            result = await self.actions.loop.blocking(self._experiment)
         except Exception as exc:  # noqa: BLE001 - shown to the user instead
             self.info.content = f"Collision test not run: {exc}"
             return None

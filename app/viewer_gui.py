@@ -1,20 +1,22 @@
 """The viewer's control panels: every widget sends an engine command, and follows the snapshot.
 
-Callbacks ignore programmatic updates (``event.client is None``), so that writing a snapshot's
-value into a widget never sends a command back.
+Callbacks come from :class:`app.viewer_actions.Actions`: they run on viser's event loop, refuse
+a locked tab (see :mod:`app.viewer_access`) and ignore programmatic updates
+(``event.client is None``), so that writing a snapshot's value into a widget never sends a
+command back.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Coroutine
+from collections.abc import Callable
 from typing import Any
 
 import viser
 
 from app import commands as c
-from app.engine import Engine, EngineStopped
 from app.presets import PRESETS
 from app.snapshot import Snapshot
+from app.viewer_actions import Actions
 from app.viewer_collision import CollisionTest
 
 GAIN_SLIDERS = {  # name: (label, min, max, step)
@@ -38,51 +40,49 @@ class Panels:
     def __init__(
         self,
         server: viser.ViserServer,
-        engine: Engine,
-        notify: Callable[[str, str], None],
+        actions: Actions,
         after_learning: Callable[[], None] | None = None,
     ):
         gui = server.gui
-        self.engine, self.notify = engine, notify
-        s = engine.snapshot()
+        self.actions = a = actions
+        s = actions.engine.snapshot()
         self.status = gui.add_markdown(self._status_text(s))
         with gui.add_folder("Learning"):
-            start = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
-            start.on_click(lambda e: self._send(c.Start()))
-            gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE).on_click(lambda e: self._send(c.Pause()))
-            gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT).on_click(lambda e: self._send(c.Step()))
-            gui.add_button("Reset TP", color="gray").on_click(lambda e: self._send(c.Reset("tp")))
-            gui.add_button("Reset all", color="red").on_click(lambda e: self._send(c.Reset("all")))
+            gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY).on_click(a.sends(c.Start))
+            gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE).on_click(a.sends(c.Pause))
+            gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT).on_click(a.sends(c.Step))
+            gui.add_button("Reset TP", color="gray").on_click(a.sends(lambda: c.Reset("tp")))
+            gui.add_button("Reset all", color="red").on_click(a.sends(lambda: c.Reset("all")))
             self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
-            self.pace.on_update(self._user(lambda v: c.Configure(pace=str(v))))
+            self.pace.on_update(a.on_change(lambda v: c.Configure(pace=str(v))))
             self.speed = gui.add_slider("Speed ×", 0.25, 16.0, 0.25, float(s.speed))
-            self.speed.on_update(self._user(lambda v: c.Configure(speed=float(v))))
+            self.speed.on_update(a.on_change(lambda v: c.Configure(speed=float(v))))
         if after_learning is not None:
             after_learning()
         with gui.add_folder("Gains", expand_by_default=False):
             self.gains: dict[str, viser.GuiSliderHandle[float]] = {}
             for name, (label, lo, hi, step) in GAIN_SLIDERS.items():
                 h = gui.add_slider(label, lo, hi, step, float(getattr(s.gains, name)))
-                h.on_update(self._user(_set_gain(name)))
+                h.on_update(a.on_change(_set_gain(name)))
                 self.gains[name] = h
             self.kernels = gui.add_slider("TP kernels", 5, 200, 1, int(s.gains.n_kernels))
-            self.kernels.on_update(self._user(lambda v: c.Configure(gains=c.freeze({"n_kernels": int(v)}))))
+            self.kernels.on_update(a.on_change(lambda v: c.Configure(gains=c.freeze({"n_kernels": int(v)}))))
         with gui.add_folder("Robot", expand_by_default=False):
             self.inertia = gui.add_slider("Inertia ×", 0.1, 50.0, 0.1, float(s.robot.inertia_scale))
-            self.inertia.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"inertia_scale": float(v)}))))
+            self.inertia.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"inertia_scale": float(v)}))))
             self.mass = gui.add_slider("Mass ×", 0.1, 10.0, 0.1, float(s.robot.mass_scale))
-            self.mass.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"mass_scale": float(v)}))))
+            self.mass.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"mass_scale": float(v)}))))
             self.gravity = gui.add_checkbox("Gravity", s.robot.gravity)
-            self.gravity.on_update(self._user(lambda v: c.Configure(robot=c.freeze({"gravity": bool(v)}))))
-            gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(lambda e: self._send(c.BumpInertia(5.0)))
+            self.gravity.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"gravity": bool(v)}))))
+            gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(a.sends(lambda: c.BumpInertia(5.0)))
         with gui.add_folder("Wall", expand_by_default=False):
             self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
-            self.wall.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"enabled": bool(v)}))))
+            self.wall.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"enabled": bool(v)}))))
             self.wall_point = gui.add_vector2("Wall point [m]", s.wall.point, step=0.05)
-            self.wall_point.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"point": tuple(v)}))))
+            self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"point": tuple(v)}))))
             self.stiffness = gui.add_slider("Stiffness [kN/m]", 1.0, 500.0, 1.0, s.wall.stiffness / 1e3)
-            self.stiffness.on_update(self._user(lambda v: c.Configure(wall=c.freeze({"stiffness": float(v) * 1e3}))))
-            self.collision = CollisionTest(server, engine)
+            self.stiffness.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"stiffness": float(v) * 1e3}))))
+            self.collision = CollisionTest(server, actions)
         with gui.add_folder("Teach", expand_by_default=False):
             self.record = gui.add_checkbox(
                 "Record demonstration", False, hint="then drag the purple handle along a path; release to learn it"
@@ -93,35 +93,11 @@ class Panels:
         with gui.add_folder("Presets", expand_by_default=False):
             self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value=s.preset)
             self.preset_info = gui.add_markdown(PRESETS[s.preset].description)
-            self.preset.on_update(lambda e: setattr(self.preset_info, "content", PRESETS[e.target.value].description))
-            gui.add_button("Load preset").on_click(lambda e: self._send(c.ApplyPreset(self.preset.value)))
+            self.preset.on_update(a.on_local(self.preset, self._describe_preset))
+            gui.add_button("Load preset").on_click(a.sends(lambda: c.ApplyPreset(self.preset.value)))
 
-    # --- sending --------------------------------------------------------------------------------
-    def _send(self, command: c.Command) -> None:
-        try:
-            reply = self.engine.submit(command)
-        except EngineStopped as exc:
-            self.notify("Engine stopped", str(exc))
-            return
-        reply.add_done_callback(self._report)
-
-    def _report(self, reply) -> None:
-        exc = reply.exception()
-        if exc is not None:
-            self.notify("Not applied", str(exc))
-
-    def _user(self, make: Callable[[Any], c.Command]) -> Callable[[viser.GuiEvent], Coroutine[Any, Any, None]]:
-        """An on_update callback that sends make(value) for changes made in a browser only.
-
-        ``async`` so that viser runs it on its event loop, in the order of the browser's events:
-        a quick slider drag reaches the engine in order, its last value last.
-        """
-
-        async def callback(event: viser.GuiEvent) -> None:
-            if event.client is not None:
-                self._send(make(event.target.value))
-
-        return callback
+    def _describe_preset(self, event: viser.GuiEvent) -> None:
+        self.preset_info.content = PRESETS[self.preset.value].description
 
     # --- following the snapshot -----------------------------------------------------------------
     @staticmethod

@@ -76,27 +76,27 @@ def test_a_corrupt_library_file_is_a_clear_422(lib_client, tmp_path):
 
 def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path):
     """The viewer's Library folder: a bad name is refused with a visible message; save/load/delete work."""
-    import viser
-
     from app.library import Library
-    from app.viewer_library import LibraryPanel
+    from app.viewer import Viewer
 
-    engine = Engine(Settings(**FAST))
+    settings = Settings(**{**FAST, "viewer": True}, viewer_port=0, library=tmp_path / "lib")
+    engine = Engine(settings)
     engine.start()
-    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    viewer = Viewer(engine, settings)
     try:
         notes: list[tuple[str, str]] = []
-        panel = LibraryPanel(server, engine, Library(tmp_path / "lib"), lambda t, b: notes.append((t, b)))
-        assert not panel.do_save("../escape") and "refused" in panel.status.content and notes
-        assert not panel.do_load(panel.saved.value)  # nothing saved yet: refused, visibly
+        viewer.actions.notify = lambda t, b: notes.append((t, b))
+        panel, run = viewer.library, viewer.loop.run  # the buttons' actions, run on viser's loop
+        assert not run(panel.do_save("../escape")) and "refused" in panel.status.content and notes
+        assert not run(panel.do_load(panel.saved.value))  # nothing saved yet: refused, visibly
         engine.call(c.Step())
         learned = engine.call(c.ExportCMP(0))["tp"]["w"]
-        assert panel.do_save("mine") and panel.saved.value == "mine" and "Saved" in panel.status.content
+        assert run(panel.do_save("mine")) and panel.saved.value == "mine" and "Saved" in panel.status.content
         engine.call(c.Reset("tp"))
-        assert panel.do_load("mine") and engine.call(c.ExportCMP(0))["tp"]["w"] == learned
-        assert panel.do_delete("mine") and Library(tmp_path / "lib").list() == []
+        assert run(panel.do_load("mine")) and engine.call(c.ExportCMP(0))["tp"]["w"] == learned
+        assert run(panel.do_delete("mine")) and Library(tmp_path / "lib").list() == []
     finally:
-        server.stop()
+        viewer.stop()
         engine.stop()
 
 
@@ -109,14 +109,14 @@ def test_viewer_refuses_a_wall_through_the_base_with_a_notification():
     viewer = Viewer(engine, Settings(**{**FAST, "viewer": True}, viewer_port=0))
     try:
         notes: list[tuple[str, str]] = []
-        viewer.panels.notify = lambda t, b: notes.append((t, b))
+        viewer.actions.notify = lambda t, b: notes.append((t, b))
         before = engine.snapshot().wall
-        viewer.panels._send(c.Configure(wall=c.freeze({"point": (0.5, 0.0), "normal": (1.0, 0.0)})))
+        viewer.actions.send(c.Configure(wall=c.freeze({"point": (0.5, 0.0), "normal": (1.0, 0.0)})))
         deadline = time.monotonic() + 10
         while not notes and time.monotonic() < deadline:
             time.sleep(0.02)
         assert notes and notes[0][0] == "Not applied" and "base" in notes[0][1]
-        viewer.panels._send(c.Configure(wall=c.freeze({"point": (1e9, 1.0)})))
+        viewer.actions.send(c.Configure(wall=c.freeze({"point": (1e9, 1.0)})))
         deadline = time.monotonic() + 10
         while len(notes) < 2 and time.monotonic() < deadline:
             time.sleep(0.02)

@@ -107,7 +107,7 @@ def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
     engine, viewer = lab
     engine.call(c.Step())
     test = viewer.panels.collision
-    result = test.run()
+    result = viewer.loop.run(test.run())  # the button's action, on viser's loop
     assert result is not None
     assert result["high_gain"]["impulse_Ns"] > result["cmp"]["impulse_Ns"] > 0
     assert "CMP" in test.info.content and "high gain" in test.info.content
