@@ -17,9 +17,10 @@ import pytest
 from support import CHROMIUM, FLAGS, require_chromium, running_lab
 
 TIMEOUT_MS = 30_000
-# Ten software-WebGL tabs at once take some 80 s to connect on 2 cores (one GPU process draws them
-# all), over this file's budget; CMP_LAB_E2E_TABS=10 runs the full case.
-N_TABS = int(os.environ.get("CMP_LAB_E2E_TABS", "3"))
+# Issue 5 asks for ten tabs. Ten software-WebGL tabs at once take 60-80 s to connect on 2 shared
+# cores (one GPU process draws them all; the whole file took 118 s at load 10); CMP_LAB_E2E_TABS=3
+# is a quicker run of the same checks.
+N_TABS = int(os.environ.get("CMP_LAB_E2E_TABS", "10"))
 N_RELOADS = 3
 THREAD_MARGIN = 3  # worker pools (anyio, viser's callback executor) may keep a few idle threads
 # The page is connected and has drawn the arm.
