@@ -46,6 +46,7 @@ class EngineFault(RuntimeError):
 
 
 VALIDATION_ERRORS = (ValueError, CMPError)  # a command's invalid input: the caller's 422
+READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
 SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
 
 
@@ -170,7 +171,8 @@ class Engine:
             except queue.Empty:
                 break
         try:
-            self._publish(self._shown())
+            if any(not isinstance(cmd, READS) or isinstance(exc, EngineFault) for cmd, _, exc in done):
+                self._publish(self._shown())  # reads alone change nothing: no new version to draw
         except Exception as failure:
             fault = EngineFault(f"{type(failure).__name__}: {failure}")
             for cmd, _, _ in done:

@@ -347,3 +347,13 @@ def test_the_engine_thread_gives_way_to_the_server_threads(engine):
     engine.call(c.Pause())  # the thread is in its loop
     assert os.getpriority(os.PRIO_PROCESS, engine._thread.native_id) == min(19, base + FAST.engine_nice)
     assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == base
+
+
+def test_reading_a_cmp_publishes_no_new_snapshot(engine):
+    """ExportCMP and PrepareWallExperiment change nothing, so the snapshot version stays; a write bumps it."""
+    v = engine.snapshot().version
+    engine.call(c.ExportCMP(0))
+    engine.call(c.PrepareWallExperiment(None))
+    assert engine.snapshot().version == v
+    engine.call(c.Configure(gains=c.freeze({"kd": 22.0})))
+    assert engine.snapshot().version > v
