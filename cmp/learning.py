@@ -77,7 +77,7 @@ class CompliantMovementPrimitive:
         if p.adaptive_gain and full and self._last_error is not None:
             self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
         self._last_error = e if full else None
-        self.tp.regression.update_many(self._psi_lead[: len(e)], e, self.learning_gain)  # Eqs. (5)-(6)
+        self.tp.update(self._psi_lead[: len(e)], e, self.dmp.omega, self.learning_gain)  # Eqs. (5)-(6)
 
     def reset_learning_gain(self) -> None:
         """Forget the gain adaptation (after the task or the gains changed)."""

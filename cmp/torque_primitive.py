@@ -13,7 +13,15 @@ iterations to converge and leaves the converged error unchanged. (2) The error o
 time t updates the kernels active at the phase of t - lead rather than t. A torque changes
 the position only through two integrations (relative degree two), so the torque that caused an
 error acted earlier; without the lead the update chases the error and learning stalls at
-centimetres. The paper's law is lead = 0.
+centimetres. The paper's law is lead = 0. (3) After each update the weights pass a Q-filter
+(:func:`q_filter`), as in robust iterative learning control: only harmonics up to
+``learning_bandwidth`` (5 Hz) are kept, and they leak by ``leakage`` (0.1 %) per update. The
+80 ms lead turns the update's phase past 90 degrees above about 5.5 Hz, where learning makes the
+error grow at any gain (measured: the learning map's eigenvalues reach 1.009 per iteration at
+6-8 Hz at the lowest adapted gain), and the TP's torques in the arm's null space are invisible
+to Eq. (10), so learning neither corrects nor damps them (eigenvalues 1.0002). Without the
+filter the lab's 4-target preset diverged after 565 iterations and the paper's scenario after
+450. The paper's law is ``learning_bandwidth=None, leakage=0``.
 """
 
 from __future__ import annotations
@@ -38,6 +46,8 @@ class TPParams:
     lead: float = 0.08  # [s], phase lead of the update (departure, see module docstring)
     adaptive_gain: bool = True  # [-], secant adaptation of the learning gain (departure, see secant_gain)
     gain_bounds: tuple[float, float] = (0.2, 10.0)  # [-], limits of the adapted learning gain
+    learning_bandwidth: float | None = 5.0  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
+    leakage: float = 1e-3  # [-], Q-filter leakage per update (departure, see q_filter)
 
     def __post_init__(self) -> None:
         lo, hi = self.gain_bounds
@@ -49,6 +59,11 @@ class TPParams:
                 raise ParameterError(f"{name} must be in [0, 1e4], got {v!r}")
         if not (np.isfinite(self.lead) and 0.0 <= self.lead <= 1.0):
             raise ParameterError(f"lead must be in [0, 1] s, got {self.lead!r}")
+        f = self.learning_bandwidth
+        if f is not None and not (isinstance(f, int | float | np.floating) and np.isfinite(f) and 0.0 < f <= 1e3):
+            raise ParameterError(f"learning_bandwidth must be None or in (0, 1000] Hz, got {f!r}")
+        if not (np.isfinite(self.leakage) and 0.0 <= self.leakage <= 0.1):
+            raise ParameterError(f"leakage must be in [0, 0.1], got {self.leakage!r}")
 
 
 def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
@@ -86,6 +101,37 @@ def secant_gain(
     return float(np.sqrt(gain * min(max(g_star, lo), hi)))
 
 
+def q_filter(w: np.ndarray, omega: float, bandwidth: float | None, leakage: float) -> np.ndarray:
+    """The Q-filter of robust iterative learning control on the TP weights (departure).
+
+    The kernels are equally spaced on the phase circle, so the discrete Fourier transform F of
+    the weights over the kernel index is the TP's spectrum: harmonic m is m Omega / (2 pi) [Hz].
+    After each update the weights are filtered by
+
+        w <- F^-1 diag(q_m) F w,   q_m = (1 - leakage) 1[m Omega / (2 pi) <= f_Q]     (Q-filter)
+
+    the Q of robust iterative learning control, w_(j+1) = Q (w_j + dw_j), with |q_m| < 1: it
+    keeps the learning loop contractive where the update alone is not. Above f_Q the update's
+    80 ms phase lead overshoots the plant's phase lag past 90 degrees, so the update makes the
+    error grow at any gain; the band limit removes those harmonics. Torques in the arm's null
+    space do not show in the error of Eq. (10), so learning leaves them undamped and residual
+    errors drift them; the leakage bounds them. Both are departures from the paper (measured
+    reasons in the module docstring); ``bandwidth=None, leakage=0`` is the identity.
+
+    Args:
+        w: weights, shape (N, n). omega: phase velocity Omega [rad/s].
+        bandwidth: f_Q [Hz], or None for no band limit. leakage: [-], in [0, 1).
+    """
+    N = len(w)
+    m = np.arange(N // 2 + 1)
+    keep = m * omega / (2.0 * np.pi) <= (np.inf if bandwidth is None else bandwidth)
+    if keep.all():
+        return (1.0 - leakage) * w if leakage else w
+    W = np.fft.rfft(w, axis=0)
+    W[~keep] = 0.0
+    return (1.0 - leakage) * np.fft.irfft(W, n=N, axis=0)  # Q-filter
+
+
 class TorquePrimitive:
     """One TP per joint: weights w (N, n) and covariances P (N,) of the recursive regression."""
 
@@ -116,13 +162,20 @@ class TorquePrimitive:
         """Eq. (9): tau_f(phi) [N m], shape S + (n,)."""
         return weighted_sum(self.params.basis.activations(phi), self.w)
 
-    def learn(self, phi: np.ndarray, e: np.ndarray, omega: float) -> None:
+    def learn(self, phi: np.ndarray, e: np.ndarray, omega: float, gain: float = 1.0) -> None:
         """Feed one execution's errors of Eq. (10) into Eqs. (5)-(6).
 
         Args:
             phi: phases of the samples [rad], shape (K,).
             e: errors of Eq. (10), shape (K, n).
             omega: phase velocity Omega [rad/s], to turn the lead into a phase.
+            gain: learning gain scaling the increments [-].
         """
-        psi = self.params.basis.activations(phi - omega * self.params.lead)
-        self.regression.update_many(psi, e)
+        self.update(self.params.basis.activations(phi - omega * self.params.lead), e, omega, gain)
+
+    def update(self, psi_seq: np.ndarray, e: np.ndarray, omega: float, gain: float = 1.0) -> None:
+        """Eqs. (5)-(6) with the kernel activations psi_seq (K, N) of the (lagged) samples, then
+        the Q-filter of :func:`q_filter`."""
+        self.regression.update_many(psi_seq, e, gain)  # Eqs. (5)-(6)
+        p = self.params
+        self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, p.leakage)

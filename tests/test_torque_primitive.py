@@ -7,10 +7,19 @@ from cmp.controller import pseudo_inverse
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis, weighted_sum
 from cmp.regression import RecursiveRegression, RegressionParams
-from cmp.torque_primitive import TorquePrimitive, TPParams, learning_error
+from cmp.torque_primitive import TorquePrimitive, TPParams, learning_error, q_filter
 
 RNG = np.random.default_rng(11)
-PARAMS = TPParams(basis=VonMisesBasis(20), regression=RegressionParams(lam=0.99), alpha_t=20.0, beta_t=10.0, lead=0.08)
+# Eqs. (5)-(6) with the lead and without the Q-filter, whose own tests are below
+PARAMS = TPParams(
+    basis=VonMisesBasis(20),
+    regression=RegressionParams(lam=0.99),
+    alpha_t=20.0,
+    beta_t=10.0,
+    lead=0.08,
+    learning_bandwidth=None,
+    leakage=0.0,
+)
 OMEGA = np.pi  # a 2 s period
 PHI = OMEGA * 0.01 * np.arange(200)
 
@@ -92,7 +101,7 @@ def test_learn_feeds_the_regression_at_the_lagged_phase():
 
 def test_zero_lead_is_the_papers_update_law():
     """lead = 0: the error at phase phi updates the kernels active at phi (Eqs. 5-6 as printed)."""
-    params = TPParams(basis=VonMisesBasis(20), lead=0.0)
+    params = TPParams(basis=VonMisesBasis(20), lead=0.0, learning_bandwidth=None, leakage=0.0)
     tp = TorquePrimitive(2, params)
     e = RNG.normal(size=(PHI.size, 2))
     tp.learn(PHI, e, OMEGA)
@@ -145,12 +154,42 @@ def test_set_state_rejects_bad_shapes_and_values(w, P):
         {"lead": -0.01},
         {"lead": 1.5},
         {"lead": float("inf")},
+        {"learning_bandwidth": 0.0},
+        {"learning_bandwidth": float("nan")},
+        {"leakage": -1e-3},
+        {"leakage": 0.5},
     ],
 )
 def test_invalid_tp_parameters_raise_parameter_error(kwargs):
     """Negative, non-finite or too large learning gains, or a lead outside [0, 1] s, raise ParameterError."""
     with pytest.raises(ParameterError):
         TPParams(**kwargs)
+
+
+def test_q_filter_keeps_the_harmonics_up_to_the_bandwidth_and_leaks_them():
+    """Harmonics 2 (1 Hz) and 15 (7.5 Hz) of a 2 s period: a 5 Hz filter keeps 1 - leakage of one, none of the other."""
+    c = VonMisesBasis(50).centers[:, None]
+    low, high = np.cos(2 * c) * [1.0, -2.0, 0.5], np.sin(15 * c) * [3.0, 1.0, -1.0]
+    out = q_filter(low + high, OMEGA, 5.0, 1e-3)
+    np.testing.assert_allclose(out, (1 - 1e-3) * low, atol=1e-12)
+    np.testing.assert_array_equal(q_filter(low + high, OMEGA, None, 0.0), low + high)
+
+
+def test_learn_applies_the_q_filter_after_the_regression():
+    """With the default Q-filter, learn() equals Eqs. (5)-(6) followed by q_filter of the weights."""
+    params = TPParams(basis=VonMisesBasis(50))
+    tp = TorquePrimitive(3, params)
+    w0 = RNG.normal(size=(50, 3))
+    tp.set_state(w0, np.ones(50))
+    e = RNG.normal(size=(PHI.size, 3))
+    tp.learn(PHI, e, OMEGA)
+    reg = RecursiveRegression(50, 3, params.regression)
+    reg.w = w0.copy()
+    reg.update_many(params.basis.activations(PHI - OMEGA * params.lead), e)
+    expected = q_filter(reg.w, OMEGA, params.learning_bandwidth, params.leakage)
+    np.testing.assert_allclose(tp.w, expected, rtol=1e-12, atol=1e-12)
+    spectrum = np.abs(np.fft.rfft(tp.w, axis=0))
+    assert np.all(spectrum[11:] < 1e-12) and np.all(spectrum[1:11].max(axis=0) > 0.1)  # 11/2 Hz > 5 Hz
 
 
 def test_paper_learning_gains_are_the_defaults():
