@@ -21,7 +21,9 @@ error grow at any gain (measured: the learning map's eigenvalues reach 1.009 per
 6-8 Hz at the lowest adapted gain), and the TP's torques in the arm's null space are invisible
 to Eq. (10), so learning neither corrects nor damps them (eigenvalues 1.0002). Without the
 filter the lab's 4-target preset diverged after 565 iterations and the paper's scenario after
-450. The paper's law is ``learning_bandwidth=None, leakage=0``.
+450; with it the 4-target preset stays below 1 mm for 2000 iterations, while the paper's
+scenario still drifts at the band's edge (4.5-5 Hz), above 2 mm after about 1800 iterations.
+The paper's law is ``learning_bandwidth=None, leakage=0``.
 """
 
 from __future__ import annotations
