@@ -62,6 +62,8 @@ def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
                 "alpha_t": tp.params.alpha_t,
                 "beta_t": tp.params.beta_t,
                 "lead": tp.params.lead,
+                "learning_bandwidth": tp.params.learning_bandwidth,
+                "leakage": tp.params.leakage,
                 **_basis(tp.params.basis),
                 **_regression(tp.params.regression),
             },
@@ -122,6 +124,9 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
         alpha_t=tpp["alpha_t"],
         beta_t=tpp["beta_t"],
         lead=tpp["lead"],
+        # Q-filter: absent in CMPs saved before it existed, which then get today's default
+        learning_bandwidth=tpp.get("learning_bandwidth", TPParams.learning_bandwidth),
+        leakage=tpp.get("leakage", TPParams.leakage),
     )
     g = data["gains"]
     return LoadedCMP(

@@ -14,6 +14,7 @@ from pydantic import Strict as StrictType
 from app import wall_experiment
 from app.checkpoint import MAX_WEIGHT
 from app.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
+from cmp.torque_primitive import TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
 TPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
@@ -117,6 +118,10 @@ class TPParamsModel(Strict):
     alpha_t: Finite
     beta_t: Finite
     lead: Finite
+    learning_bandwidth: Finite | None = Field(
+        TPParams.learning_bandwidth, gt=0, le=1e3, description="Q-filter band [Hz]; null: none (the paper's law)"
+    )
+    leakage: Finite = Field(TPParams.leakage, ge=0, le=0.1, description="Q-filter leakage per update [-]")
     n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
     h: Finite
     lam: Finite

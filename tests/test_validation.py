@@ -217,6 +217,8 @@ def test_exported_cmp_carries_its_format_version(cmp_json):
         (lambda d: d["tp"].update(w=[[1e300] * len(r) for r in d["tp"]["w"]]), "tp.w"),
         (lambda d: d.update(target=99), "target"),
         (lambda d: d.update(sim={"dt": -1.0, "substeps": 1}), "sim.dt"),
+        (lambda d: d["tp"]["params"].update(learning_bandwidth=0.0), "learning_bandwidth"),
+        (lambda d: d["tp"]["params"].update(leakage=0.5), "leakage"),
     ],
 )
 def test_put_cmp_refuses_other_versions_wrong_shapes_and_missing_keys(client, cmp_json, edit, words):
@@ -230,6 +232,24 @@ def test_put_cmp_refuses_nan_weights(client, cmp_json):
     """A NaN weight in the TP: 422 'finite'."""
     text = json.dumps(cmp_json).replace('"w": [[', '"w": [[NaN, ', 1)
     assert "finite" in send(client, "PUT", "/api/cmp", text)["message"]
+
+
+def test_a_cmp_carries_its_q_filter_and_one_saved_before_it_gets_the_default(client, cmp_json):
+    """The Q-filter's band and leakage go out and come back (null: the paper's law); a CMP without
+    them (saved before they existed) loads with today's defaults."""
+    from cmp.torque_primitive import TPParams
+
+    params = cmp_json["tp"]["params"]
+    assert (params["learning_bandwidth"], params["leakage"]) == (TPParams.learning_bandwidth, TPParams.leakage)
+    papers = json.loads(json.dumps(cmp_json))
+    papers["tp"]["params"].update(learning_bandwidth=None, leakage=0.0)
+    assert client.put("/api/cmp", json=papers).status_code == 200
+    back = client.get("/api/cmp").json()["tp"]["params"]
+    assert back["learning_bandwidth"] is None and back["leakage"] == 0.0
+    old = json.loads(json.dumps(cmp_json))
+    del old["tp"]["params"]["learning_bandwidth"], old["tp"]["params"]["leakage"]
+    assert client.put("/api/cmp", json=old).status_code == 200
+    assert client.get("/api/cmp").json()["tp"]["params"]["learning_bandwidth"] == TPParams.learning_bandwidth
 
 
 def test_the_round_trip_still_works_after_all_the_refusals(client, cmp_json):
