@@ -26,6 +26,7 @@ from app.library import Library
 from app.routes import router
 from app.routes_library import router as library_router
 from app.settings import Settings
+from app.timing import ServerTiming
 from cmp.errors import CMPError
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
@@ -96,7 +97,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         allow_origins=cors_origins(settings.host, settings.port, settings.viewer_port if settings.viewer else None),
         allow_methods=["GET", "PUT", "POST", "PATCH", "DELETE"],
         allow_headers=["content-type", "authorization", "x-cmp-lab-token"],
+        expose_headers=["server-timing"],
     )
+    app.add_middleware(ServerTiming)  # outermost: times everything the lab does for a request
 
     @app.exception_handler(RequestValidationError)
     async def invalid_body(request: Request, exc: RequestValidationError):

@@ -236,3 +236,18 @@ def test_divergence_is_reported_in_state(client):
     assert "diverged" in s["error"]
     client.post("/api/learning/reset")
     assert client.get("/api/state").json()["error"] is None
+
+
+def test_every_response_says_how_long_the_lab_took(client):
+    """A read, a write, a refused write and an unknown route each carry Server-Timing app;dur=<ms>."""
+    import re
+
+    for r in (
+        client.get("/api/state"),
+        client.patch("/api/config", json={"gains": {"kd": 21.0}}),
+        client.patch("/api/config", json={"gains": {"kd": -1.0}}),
+        client.get("/api/no-such-route"),
+    ):
+        m = re.fullmatch(r"app;dur=(\d+\.\d\d)", r.headers.get("server-timing", ""))
+        assert m is not None, (r.status_code, r.headers)
+        assert 0.0 <= float(m.group(1)) < 30_000
