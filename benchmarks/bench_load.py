@@ -1,4 +1,4 @@
-"""Load benchmark, run by hand: ``python -m benchmarks.bench_load [--clients 20] [--duration 60] [--browser]``.
+"""Load benchmark, run by hand: ``python -m benchmarks.bench_load [--clients 20] [--rate 10] [--browser]``.
 
 20 concurrent REST clients (threads, one keep-alive connection each) poll the state and the
 history and send commands (gain changes, start, CMP exports, the odd invalid body that must be a
@@ -7,6 +7,11 @@ does (REST on a free port, viewer on with ``--browser``, where one headless Chro
 throughout). Reports requests served, p50/p99 latency per kind and overall, errors (a 5xx, an
 unexpected status or a failed connection) and the iterations learned meanwhile.
 Goal (issue 5): 0 errors, p99 <= 50 ms, learning still progressing.
+
+Each client polls at ``--rate`` requests per second (default 10: 200 requests/s in all, a
+dashboard's or a script's pace) on a fixed schedule, latency counted from the scheduled time.
+``--rate 0`` sends back to back: that measures the server's capacity, and its latency is then
+just clients / throughput (Little's law), whatever the server does.
 
 The same :func:`run_load` runs, short and small, in ``tests/test_load.py``.
 """
@@ -53,14 +58,22 @@ class LoadReport:
     errors: list[str] = field(default_factory=list)
     iterations: tuple[int, int] = (0, 0)  # completed iterations at start and end
     statuses: tuple[str, str] = ("", "")
+    rate: float = 0.0  # [1/s] per client; 0: back to back
+    server: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))  # [s], Server-Timing
+    lags: list[float] = field(default_factory=list)  # [s], how late each request left its client
 
     @property
     def served(self) -> int:
         return sum(len(v) for v in self.latencies.values())
 
-    def percentiles(self, kind: str | None = None) -> tuple[float, float]:
-        """p50 and p99 latency [ms] of one kind (None: all)."""
-        xs = sorted(self.latencies[kind] if kind else [x for v in self.latencies.values() for x in v])
+    def percentiles(self, kind: str | None = None, of: str = "latencies") -> tuple[float, float]:
+        """p50 and p99 [ms] of one kind (None: all) of the client latencies, or of="server" the
+        lab's own time (Server-Timing), or of="lags" the clients' send delays."""
+        data = getattr(self, of)
+        if isinstance(data, list):
+            xs = sorted(data)
+        else:
+            xs = sorted(data[kind] if kind else [x for v in data.values() for x in v])
         if not xs:
             return float("nan"), float("nan")
         return 1e3 * statistics.median(xs), 1e3 * xs[min(len(xs) - 1, int(0.99 * len(xs)))]
@@ -68,14 +81,21 @@ class LoadReport:
     def lines(self) -> list[str]:
         p50, p99 = self.percentiles()
         out = [
-            f"{self.clients} clients for {self.duration_s:.1f} s: {self.served} requests served "
+            f"{self.clients} clients ({f'{self.rate:g} requests/s each' if self.rate else 'back to back'}) "
+            f"for {self.duration_s:.1f} s: {self.served} requests served "
             f"({self.served / max(self.duration_s, 1e-9):.0f}/s), {len(self.errors)} errors",
-            f"latency p50 {p50:.1f} ms, p99 {p99:.1f} ms (all requests)",
+            f"latency p50 {p50:.1f} ms, p99 {p99:.1f} ms (all requests, as the clients saw it)",
+            "  of which in the lab (Server-Timing): p50 {:.1f} ms, p99 {:.1f} ms; clients sent late "
+            "by p50 {:.1f} ms, p99 {:.1f} ms".format(*self.percentiles(of="server"), *self.percentiles(of="lags")),
         ]
         for kind in ACTIONS:
             if self.latencies[kind]:
                 a, b = self.percentiles(kind)
-                out.append(f"  {kind:8s} n={len(self.latencies[kind]):6d}  p50 {a:6.1f} ms  p99 {b:6.1f} ms")
+                c, d = self.percentiles(kind, of="server")
+                out.append(
+                    f"  {kind:8s} n={len(self.latencies[kind]):6d}  p50 {a:6.1f} ms  p99 {b:6.1f} ms"
+                    f"   in the lab: p50 {c:6.1f} ms  p99 {d:6.1f} ms"
+                )
         out.append(
             f"learning: iteration {self.iterations[0]} -> {self.iterations[1]} "
             f"(status {self.statuses[0]} -> {self.statuses[1]})"
@@ -92,17 +112,46 @@ def _body(kind: str | None, rng: random.Random):
     return None
 
 
-def _client(url: str, deadline: float, seed: int, report: LoadReport, lock: threading.Lock, headers: dict) -> None:
+def _client(
+    url: str,
+    duration: float,
+    go: threading.Barrier,
+    seed: int,
+    report: LoadReport,
+    lock: threading.Lock,
+    headers: dict,
+    rate: float,
+) -> None:
+    """One client: a request every 1/rate s on a fixed schedule (rate 0: back to back).
+
+    Its connection is opened before all clients pass ``go`` together, so that setting up twenty
+    clients is not measured as the server's latency. Latency counts from the scheduled send time,
+    so a client held up by a slow reply charges the wait to the requests it delayed (no
+    coordinated omission); each client starts at a random phase of its period.
+    """
     rng = random.Random(seed)
     kinds = list(ACTIONS)
     weights = [ACTIONS[k][0] for k in kinds]
     local: dict[str, list[float]] = defaultdict(list)
+    server: dict[str, list[float]] = defaultdict(list)
+    lags: list[float] = []
     errors: list[str] = []
+    period = 1.0 / rate if rate > 0 else 0.0
     with httpx.Client(base_url=url, timeout=30.0, headers=headers) as client:
+        client.get("/api/health")  # connect
+        go.wait()
+        deadline = time.monotonic() + duration
+        due = time.perf_counter() + rng.uniform(0.0, period)
         while time.monotonic() < deadline:
             kind = rng.choices(kinds, weights)[0]
             _, method, path, body, expected = ACTIONS[kind]
-            t0 = time.perf_counter()
+            wait = due - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            t0 = due if period else time.perf_counter()
+            if period:
+                lags.append(time.perf_counter() - due)
+            due += period
             try:
                 r = client.request(method, path, json=_body(body, rng))
                 ok = r.status_code in expected
@@ -114,29 +163,40 @@ def _client(url: str, deadline: float, seed: int, report: LoadReport, lock: thre
             dt = time.perf_counter() - t0
             if ok:
                 local[kind].append(dt)
+                timing = r.headers.get("server-timing", "")
+                if timing.startswith("app;dur="):
+                    server[kind].append(float(timing[8:]) / 1e3)
             else:
                 errors.append(f"{kind}: HTTP {r.status_code} {r.text[:200]}")
     with lock:
         for k, v in local.items():
             report.latencies[k].extend(v)
+        for k, v in server.items():
+            report.server[k].extend(v)
+        report.lags.extend(lags)
         report.errors.extend(errors)
 
 
-def run_load(url: str, clients: int = 20, duration: float = 60.0, headers: dict | None = None) -> LoadReport:
-    """Start learning, hammer the lab from ``clients`` threads for ``duration`` seconds, report."""
+def run_load(
+    url: str, clients: int = 20, duration: float = 60.0, headers: dict | None = None, rate: float = 0.0
+) -> LoadReport:
+    """Start learning, load the lab from ``clients`` threads for ``duration`` seconds, report.
+
+    ``rate``: requests per second of each client (0: back to back, the server's capacity)."""
     with httpx.Client(base_url=url, timeout=30.0, headers=headers or {}) as c:
         assert c.post("/api/learning/start").status_code == 200
         s0 = c.get("/api/state").json()
-    report = LoadReport(duration, clients)
+    report = LoadReport(duration, clients, rate=rate)
     lock = threading.Lock()
-    t0 = time.monotonic()
-    deadline = t0 + duration
+    go = threading.Barrier(clients + 1)
     threads = [
-        threading.Thread(target=_client, args=(url, deadline, seed, report, lock, headers or {}), daemon=True)
+        threading.Thread(target=_client, args=(url, duration, go, seed, report, lock, headers or {}, rate), daemon=True)
         for seed in range(clients)
     ]
     for t in threads:
         t.start()
+    go.wait(60)
+    t0 = time.monotonic()
     for t in threads:
         t.join(duration + 60)
     report.duration_s = time.monotonic() - t0
@@ -201,6 +261,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=20)
     parser.add_argument("--duration", type=float, default=60.0, help="[s]")
+    parser.add_argument(
+        "--rate", type=float, default=10.0, help="requests per second of each client [1/s]; 0: back to back"
+    )
     parser.add_argument("--browser", action="store_true", help="viewer on, one headless Chromium connected")
     parser.add_argument("--root-browser", action="store_true", help="let Chromium raise its priority as root")
     parser.add_argument("--engine-nice", type=int, default=None, help="the lab's --engine-nice (default: its own)")
@@ -217,7 +280,7 @@ def main() -> int:
         if viewer_port:
             chromium = CHROMIUM if args.root_browser else user_chromium()  # see user_chromium
             close = open_browser(f"http://127.0.0.1:{viewer_port}", chromium)
-        report = run_load(url, args.clients, args.duration)
+        report = run_load(url, args.clients, args.duration, rate=args.rate)
     finally:
         if close:
             close()
