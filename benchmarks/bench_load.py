@@ -11,7 +11,9 @@ Goal (issue 5): 0 errors, p99 <= 50 ms, learning still progressing.
 Each client polls at ``--rate`` requests per second (default 10: 200 requests/s in all, a
 dashboard's or a script's pace) on a fixed schedule, latency counted from the scheduled time.
 ``--rate 0`` sends back to back: that measures the server's capacity, and its latency is then
-just clients / throughput (Little's law), whatever the server does.
+just clients / throughput (Little's law), whatever the server does. History polls ask for what
+is new (``?since=``, as a dashboard polls); ``--full-history`` reads the whole, growing history
+every time (a careless script; on 2 cores the clients' own JSON parsing then dominates).
 
 The same :func:`run_load` runs, short and small, in ``tests/test_load.py``.
 """
@@ -121,13 +123,15 @@ def _client(
     lock: threading.Lock,
     headers: dict,
     rate: float,
+    incremental: bool,
 ) -> None:
     """One client: a request every 1/rate s on a fixed schedule (rate 0: back to back).
 
     Its connection is opened before all clients pass ``go`` together, so that setting up twenty
     clients is not measured as the server's latency. Latency counts from the scheduled send time,
     so a client held up by a slow reply charges the wait to the requests it delayed (no
-    coordinated omission); each client starts at a random phase of its period.
+    coordinated omission); each client starts at a random phase of its period. ``incremental``:
+    history polls ask only for the iterations the client has not seen (``?since=``).
     """
     rng = random.Random(seed)
     kinds = list(ACTIONS)
@@ -137,6 +141,7 @@ def _client(
     lags: list[float] = []
     errors: list[str] = []
     period = 1.0 / rate if rate > 0 else 0.0
+    seen = 0  # iterations of the history this client has read
     with httpx.Client(base_url=url, timeout=30.0, headers=headers) as client:
         client.get("/api/health")  # connect
         go.wait()
@@ -153,10 +158,13 @@ def _client(
                 lags.append(time.perf_counter() - due)
             due += period
             try:
-                r = client.request(method, path, json=_body(body, rng))
+                params = {"since": seen} if kind == "history" and incremental else None
+                r = client.request(method, path, json=_body(body, rng), params=params)
                 ok = r.status_code in expected
                 if ok and r.status_code == 200:
-                    r.json()  # a complete, parseable body
+                    data = r.json()  # a complete, parseable body
+                    if kind == "history":
+                        seen += len(data["iterations"])
             except (httpx.HTTPError, ValueError) as exc:
                 errors.append(f"{kind}: {type(exc).__name__}: {exc}")
                 continue
@@ -178,11 +186,17 @@ def _client(
 
 
 def run_load(
-    url: str, clients: int = 20, duration: float = 60.0, headers: dict | None = None, rate: float = 0.0
+    url: str,
+    clients: int = 20,
+    duration: float = 60.0,
+    headers: dict | None = None,
+    rate: float = 0.0,
+    incremental: bool = False,
 ) -> LoadReport:
     """Start learning, load the lab from ``clients`` threads for ``duration`` seconds, report.
 
-    ``rate``: requests per second of each client (0: back to back, the server's capacity)."""
+    ``rate``: requests per second of each client (0: back to back, the server's capacity).
+    ``incremental``: history polls read only what is new (else the whole history each time)."""
     with httpx.Client(base_url=url, timeout=30.0, headers=headers or {}) as c:
         assert c.post("/api/learning/start").status_code == 200
         s0 = c.get("/api/state").json()
@@ -190,7 +204,11 @@ def run_load(
     lock = threading.Lock()
     go = threading.Barrier(clients + 1)
     threads = [
-        threading.Thread(target=_client, args=(url, duration, go, seed, report, lock, headers or {}, rate), daemon=True)
+        threading.Thread(
+            target=_client,
+            args=(url, duration, go, seed, report, lock, headers or {}, rate, incremental),
+            daemon=True,
+        )
         for seed in range(clients)
     ]
     for t in threads:
@@ -264,6 +282,9 @@ def main() -> int:
     parser.add_argument(
         "--rate", type=float, default=10.0, help="requests per second of each client [1/s]; 0: back to back"
     )
+    parser.add_argument(
+        "--full-history", action="store_true", help="every history poll reads the whole history (not ?since=)"
+    )
     parser.add_argument("--browser", action="store_true", help="viewer on, one headless Chromium connected")
     parser.add_argument("--root-browser", action="store_true", help="let Chromium raise its priority as root")
     parser.add_argument("--engine-nice", type=int, default=None, help="the lab's --engine-nice (default: its own)")
@@ -280,7 +301,7 @@ def main() -> int:
         if viewer_port:
             chromium = CHROMIUM if args.root_browser else user_chromium()  # see user_chromium
             close = open_browser(f"http://127.0.0.1:{viewer_port}", chromium)
-        report = run_load(url, args.clients, args.duration, rate=args.rate)
+        report = run_load(url, args.clients, args.duration, rate=args.rate, incremental=not args.full_history)
     finally:
         if close:
             close()
