@@ -82,13 +82,14 @@ class LoadReport:
 
     def lines(self) -> list[str]:
         p50, p99 = self.percentiles()
+        late = "; clients sent late by p50 {:.1f} ms, p99 {:.1f} ms".format(*self.percentiles(of="lags"))
         out = [
             f"{self.clients} clients ({f'{self.rate:g} requests/s each' if self.rate else 'back to back'}) "
             f"for {self.duration_s:.1f} s: {self.served} requests served "
             f"({self.served / max(self.duration_s, 1e-9):.0f}/s), {len(self.errors)} errors",
             f"latency p50 {p50:.1f} ms, p99 {p99:.1f} ms (all requests, as the clients saw it)",
-            "  of which in the lab (Server-Timing): p50 {:.1f} ms, p99 {:.1f} ms; clients sent late "
-            "by p50 {:.1f} ms, p99 {:.1f} ms".format(*self.percentiles(of="server"), *self.percentiles(of="lags")),
+            "  of which in the lab (Server-Timing): p50 {:.1f} ms, p99 {:.1f} ms".format(*self.percentiles(of="server"))
+            + (late if self.lags else ""),
         ]
         for kind in ACTIONS:
             if self.latencies[kind]:
