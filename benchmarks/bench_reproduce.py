@@ -49,8 +49,9 @@ def main() -> None:
     naive = naive_reaching(args.naive_iterations)
     t_naive = (time.perf_counter() - t0) * 40 / args.naive_iterations
 
-    # the naive loop runs the paper's fixed learning gain: compare against the library with the same
-    sc_fixed = ReachingScenario(cmp=CMPParams(tp=TPParams(adaptive_gain=False)))
+    # the naive loop runs the paper's law with the lead (fixed learning gain, no Q-filter): compare
+    # against the library with the same
+    sc_fixed = ReachingScenario(cmp=CMPParams(tp=TPParams(adaptive_gain=False, learning_bandwidth=None, leakage=0.0)))
     fixed = run_reaching(sc_fixed, args.naive_iterations, 26)
     agree = float(np.abs(fixed.rms_error - naive).max())
     rows = [
@@ -67,7 +68,7 @@ def main() -> None:
             f"{t_single / t_batch:.2f}x",
         ),
         ("batched and one-at-a-time metrics identical to the printed digits", str(same), "-", "-"),
-        ("library vs naive RMS errors (fixed gain), max difference", f"{agree * 1e3:.2e} mm", "-", "-"),
+        ("library vs naive RMS errors (fixed gain, no Q-filter), max difference", f"{agree * 1e3:.2e} mm", "-", "-"),
     ]
     print(table(rows, f"Reproduction compute on {machine()}"))
 

@@ -1,7 +1,7 @@
 """The naive baseline: the paper's learning loop written straightforwardly, one step at a time.
 
 The same mathematics as the library (Eq. 8 controller, 1 ms Pinocchio ABA substeps under a
-0.01 s control step, Eq. 10 error, phase-led Eqs. 5-6 update, fixed learning gain) but the
+0.01 s control step, Eq. 10 error, phase-led Eqs. 5-6 update, fixed learning gain, no Q-filter) but the
 way one first writes it: ``np.linalg.pinv`` and kernel activations at every step,
 ``pinocchio.aba`` one configuration at a time, the recursive regression sample by sample.
 Kept only as the speed baseline of the benchmarks; the library never imports it.
