@@ -25,8 +25,8 @@ from app.access import TOKEN_ENV
 
 ORDER = -1.0  # the Access folder comes before every shared widget
 NOTICE_INTERVAL = 3.0  # [s], at most one "locked" notification per tab in this time
-LOCKED = "🔒 **Locked.** This lab listens beyond localhost: enter its token to change it."
-UNLOCKED = "🔓 **Unlocked**: this tab may change the lab."
+LOCKED = "**Locked.** This lab listens beyond localhost: enter its token to change it."
+UNLOCKED = "**Unlocked**: this tab may change the lab."
 HOW_TO_UNLOCK = (
     f"This lab listens beyond localhost. Enter the token printed at its start (or ${TOKEN_ENV}) "
     "in the Access folder at the top of the panel and press Unlock."
