@@ -64,6 +64,7 @@ def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
                 "lead": tp.params.lead,
                 "learning_bandwidth": tp.params.learning_bandwidth,
                 "leakage": tp.params.leakage,
+                "dc_leakage": tp.params.dc_leakage,
                 **_basis(tp.params.basis),
                 **_regression(tp.params.regression),
             },
@@ -127,6 +128,7 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
         # Q-filter: absent in CMPs saved before it existed, which then get today's default
         learning_bandwidth=tpp.get("learning_bandwidth", TPParams.learning_bandwidth),
         leakage=tpp.get("leakage", TPParams.leakage),
+        dc_leakage=tpp.get("dc_leakage", TPParams.dc_leakage),
     )
     g = data["gains"]
     return LoadedCMP(

@@ -122,6 +122,9 @@ class TPParamsModel(Strict):
         TPParams.learning_bandwidth, gt=0, le=1e3, description="Q-filter band [Hz]; null: none (the paper's law)"
     )
     leakage: Finite = Field(TPParams.leakage, ge=0, le=0.1, description="Q-filter leakage per update [-]")
+    dc_leakage: Finite = Field(
+        TPParams.dc_leakage, ge=0, le=0.1, description="Q-filter extra leakage of the constant torque [-]"
+    )
     n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
     h: Finite
     lam: Finite

@@ -50,6 +50,7 @@ class TPParams:
     gain_bounds: tuple[float, float] = (0.2, 10.0)  # [-], limits of the adapted learning gain
     learning_bandwidth: float | None = 5.0  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
     leakage: float = 1e-3  # [-], Q-filter leakage per update (departure, see q_filter)
+    dc_leakage: float = 0.0  # [-], extra leakage of the constant torque, with a band only (see q_filter)
 
     def __post_init__(self) -> None:
         lo, hi = self.gain_bounds
@@ -66,6 +67,8 @@ class TPParams:
             raise ParameterError(f"learning_bandwidth must be None or in (0, 1000] Hz, got {f!r}")
         if not (np.isfinite(self.leakage) and 0.0 <= self.leakage <= 0.1):
             raise ParameterError(f"leakage must be in [0, 0.1], got {self.leakage!r}")
+        if not (np.isfinite(self.dc_leakage) and 0.0 <= self.dc_leakage <= 0.1):
+            raise ParameterError(f"dc_leakage must be in [0, 0.1], got {self.dc_leakage!r}")
 
 
 def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
@@ -103,35 +106,45 @@ def secant_gain(
     return float(np.sqrt(gain * min(max(g_star, lo), hi)))
 
 
-def q_filter(w: np.ndarray, omega: float, bandwidth: float | None, leakage: float) -> np.ndarray:
+def q_filter(
+    w: np.ndarray, omega: float, bandwidth: float | None, leakage: float, dc_leakage: float = 0.0
+) -> np.ndarray:
     """The Q-filter of robust iterative learning control on the TP weights (departure).
 
     The kernels are equally spaced on the phase circle, so the discrete Fourier transform F of
     the weights over the kernel index is the TP's spectrum: harmonic m is m Omega / (2 pi) [Hz].
     After each update the weights are filtered by
 
-        w <- F^-1 diag(q_m) F w,   q_m = (1 - leakage) 1[m Omega / (2 pi) <= f_Q]     (Q-filter)
+        w <- F^-1 diag(q_m) F w,   q_m = (1 - leakage) 1[m Omega / (2 pi) <= f_Q],
+                                   q_0 = (1 - leakage) (1 - dc_leakage)               (Q-filter)
 
     the Q of robust iterative learning control, w_(j+1) = Q (w_j + dw_j), with |q_m| < 1: it
     keeps the learning loop contractive where the update alone is not. Above f_Q the update's
     80 ms phase lead overshoots the plant's phase lag past 90 degrees, so the update makes the
     error grow at any gain; the band limit removes those harmonics. Torques in the arm's null
     space do not show in the error of Eq. (10), so learning leaves them undamped and residual
-    errors drift them; the leakage bounds them. Both are departures from the paper (measured
-    reasons in the module docstring); ``bandwidth=None, leakage=0`` is the identity.
+    errors drift them; the leakage bounds them. ``dc_leakage`` (off by default) makes the constant
+    torque (m = 0) leak faster: in the paper's scenario a slow mode led by it and the band's top
+    harmonics (4.5-5 Hz) still grows under the uniform leakage alone, past about 1200 iterations;
+    dc_leakage = 1e-3 holds the 8-target scenario below 0.93 mm for 2000 iterations (7.7 mm
+    without). It is off by default because a constant load needs a constant torque: under
+    gravity it costs 26 / 61 mm mean / worst tracking (11 / 24 mm without). It belongs to the
+    band-limited filter: with ``bandwidth=None`` it is ignored, so ``bandwidth=None, leakage=0``
+    is the identity, the paper's law.
 
     Args:
         w: weights, shape (N, n). omega: phase velocity Omega [rad/s].
         bandwidth: f_Q [Hz], or None for no band limit. leakage: [-], in [0, 1).
+        dc_leakage: extra leakage of harmonic 0 [-], in [0, 1); used only with a bandwidth.
     """
-    N = len(w)
-    m = np.arange(N // 2 + 1)
-    keep = m * omega / (2.0 * np.pi) <= (np.inf if bandwidth is None else bandwidth)
-    if keep.all():
+    if bandwidth is None:
         return (1.0 - leakage) * w if leakage else w
+    N = len(w)
+    f = np.arange(N // 2 + 1) * omega / (2.0 * np.pi)
+    q = (1.0 - leakage) * (f <= bandwidth)
+    q[0] *= 1.0 - dc_leakage
     W = np.fft.rfft(w, axis=0)
-    W[~keep] = 0.0
-    return (1.0 - leakage) * np.fft.irfft(W, n=N, axis=0)  # Q-filter
+    return np.fft.irfft(q[:, None] * W, n=N, axis=0)  # Q-filter
 
 
 class TorquePrimitive:
@@ -180,4 +193,4 @@ class TorquePrimitive:
         the Q-filter of :func:`q_filter`."""
         self.regression.update_many(psi_seq, e, gain)  # Eqs. (5)-(6)
         p = self.params
-        self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, p.leakage)
+        self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, p.leakage, p.dc_leakage)

@@ -158,6 +158,8 @@ def test_set_state_rejects_bad_shapes_and_values(w, P):
         {"learning_bandwidth": float("nan")},
         {"leakage": -1e-3},
         {"leakage": 0.5},
+        {"dc_leakage": -1e-3},
+        {"dc_leakage": float("inf")},
     ],
 )
 def test_invalid_tp_parameters_raise_parameter_error(kwargs):
@@ -175,6 +177,16 @@ def test_q_filter_keeps_the_harmonics_up_to_the_bandwidth_and_leaks_them():
     np.testing.assert_array_equal(q_filter(low + high, OMEGA, None, 0.0), low + high)
 
 
+def test_q_filter_leaks_the_constant_torque_by_dc_leakage_on_top_and_only_with_a_band():
+    """Known answer: a constant plus harmonic 2 (1 Hz) with leakage 1e-3 and dc_leakage 1e-2 keeps
+    0.999 of the harmonic and 0.999 * 0.99 of the constant; without a band dc_leakage is ignored."""
+    c = VonMisesBasis(50).centers[:, None]
+    const, low = np.array([[2.0, -1.0, 0.5]]) + 0 * c, np.cos(2 * c) * [1.0, -2.0, 0.5]
+    out = q_filter(const + low, OMEGA, 5.0, 1e-3, 1e-2)
+    np.testing.assert_allclose(out, 0.999 * 0.99 * const + 0.999 * low, atol=1e-12)
+    np.testing.assert_array_equal(q_filter(const + low, OMEGA, None, 0.0, 1e-2), const + low)
+
+
 def test_learn_applies_the_q_filter_after_the_regression():
     """With the default Q-filter, learn() equals Eqs. (5)-(6) followed by q_filter of the weights."""
     params = TPParams(basis=VonMisesBasis(50))
@@ -186,7 +198,7 @@ def test_learn_applies_the_q_filter_after_the_regression():
     reg = RecursiveRegression(50, 3, params.regression)
     reg.w = w0.copy()
     reg.update_many(params.basis.activations(PHI - OMEGA * params.lead), e)
-    expected = q_filter(reg.w, OMEGA, params.learning_bandwidth, params.leakage)
+    expected = q_filter(reg.w, OMEGA, params.learning_bandwidth, params.leakage, params.dc_leakage)
     np.testing.assert_allclose(tp.w, expected, rtol=1e-12, atol=1e-12)
     spectrum = np.abs(np.fft.rfft(tp.w, axis=0))
     assert np.all(spectrum[11:] < 1e-12) and np.all(spectrum[1:11].max(axis=0) > 0.1)  # 11/2 Hz > 5 Hz

@@ -219,6 +219,7 @@ def test_exported_cmp_carries_its_format_version(cmp_json):
         (lambda d: d.update(sim={"dt": -1.0, "substeps": 1}), "sim.dt"),
         (lambda d: d["tp"]["params"].update(learning_bandwidth=0.0), "learning_bandwidth"),
         (lambda d: d["tp"]["params"].update(leakage=0.5), "leakage"),
+        (lambda d: d["tp"]["params"].update(dc_leakage=-1.0), "dc_leakage"),
     ],
 )
 def test_put_cmp_refuses_other_versions_wrong_shapes_and_missing_keys(client, cmp_json, edit, words):
@@ -235,21 +236,26 @@ def test_put_cmp_refuses_nan_weights(client, cmp_json):
 
 
 def test_a_cmp_carries_its_q_filter_and_one_saved_before_it_gets_the_default(client, cmp_json):
-    """The Q-filter's band and leakage go out and come back (null: the paper's law); a CMP without
+    """The Q-filter's band and leakages go out and come back (null: the paper's law); a CMP without
     them (saved before they existed) loads with today's defaults."""
     from cmp.torque_primitive import TPParams
 
     params = cmp_json["tp"]["params"]
-    assert (params["learning_bandwidth"], params["leakage"]) == (TPParams.learning_bandwidth, TPParams.leakage)
+    assert (params["learning_bandwidth"], params["leakage"], params["dc_leakage"]) == (
+        TPParams.learning_bandwidth,
+        TPParams.leakage,
+        TPParams.dc_leakage,
+    )
     papers = json.loads(json.dumps(cmp_json))
     papers["tp"]["params"].update(learning_bandwidth=None, leakage=0.0)
     assert client.put("/api/cmp", json=papers).status_code == 200
     back = client.get("/api/cmp").json()["tp"]["params"]
     assert back["learning_bandwidth"] is None and back["leakage"] == 0.0
     old = json.loads(json.dumps(cmp_json))
-    del old["tp"]["params"]["learning_bandwidth"], old["tp"]["params"]["leakage"]
+    del old["tp"]["params"]["learning_bandwidth"], old["tp"]["params"]["leakage"], old["tp"]["params"]["dc_leakage"]
     assert client.put("/api/cmp", json=old).status_code == 200
-    assert client.get("/api/cmp").json()["tp"]["params"]["learning_bandwidth"] == TPParams.learning_bandwidth
+    loaded = client.get("/api/cmp").json()["tp"]["params"]
+    assert (loaded["learning_bandwidth"], loaded["dc_leakage"]) == (TPParams.learning_bandwidth, TPParams.dc_leakage)
 
 
 def test_the_round_trip_still_works_after_all_the_refusals(client, cmp_json):
