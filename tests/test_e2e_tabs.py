@@ -107,8 +107,8 @@ def page_shows_targets(page, targets) -> bool:
 
 
 def learn(lab) -> None:
-    """Learning from zeroed TPs: the default preset diverges (by design it then pauses) after some
-    500 fast iterations, which a long module would otherwise reach."""
+    """Learning from zeroed TPs, so that every test starts from the same state however many fast
+    iterations the tests before it ran (without the Q-filter, some 500 made this preset diverge)."""
     assert lab["api"].post("/api/learning/reset", json={"scope": "tp"}).status_code == 200
     assert lab["api"].post("/api/learning/start").status_code == 200
 
