@@ -1,4 +1,7 @@
-"""Shared helpers of the benchmarks: a median timer and a table printer. Run by hand, never in CI."""
+"""Shared helpers of the benchmarks: a median timer, a table printer and how to start Chromium.
+
+The benchmarks run by hand, never in CI; the browser tests take their Chromium flags from here.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +14,7 @@ import time
 from collections.abc import Callable
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's, as the browser tests use
-CHROMIUM_FLAGS = [  # headless on a machine without GPU or internet (../shared/BROWSER.md)
+CHROMIUM_FLAGS = [  # headless, no GPU; without the networking flags it keeps dialling out (../shared/BROWSER.md)
     "--headless",
     "--no-sandbox",
     "--disable-gpu",

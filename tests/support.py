@@ -14,17 +14,10 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.common import CHROMIUM_FLAGS
+
 CHROMIUM = os.environ.get("CMP_LAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [  # ../shared/BROWSER.md: without the networking flags Chromium keeps dialling out
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+FLAGS = CHROMIUM_FLAGS  # one copy, in benchmarks/common.py (../shared/BROWSER.md says why each)
 
 
 def require_chromium() -> None:
@@ -179,3 +172,25 @@ class ViserTab:
     def close(self) -> None:
         self._ws.close()
         self._reader.join(5)
+
+
+def poll(fn, timeout: float = 30.0, every: float = 0.05):
+    """fn() until it returns something truthy (returned); fail at the deadline."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = fn()
+        if value:
+            return value
+        time.sleep(every)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
+def poll_state(client, predicate, timeout: float = 60.0) -> dict:
+    """GET /api/state until predicate(state) holds; fail at the deadline with the last state."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        state = client.get("/api/state").json()
+        if predicate(state):
+            return state
+        time.sleep(0.05)
+    raise AssertionError(f"condition not met within {timeout} s: {client.get('/api/state').json()}")

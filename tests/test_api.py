@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from support import poll_state
 
 from app.api import create_app
 from app.settings import Settings
@@ -18,17 +17,6 @@ FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 def client():
     with TestClient(create_app(FAST)) as c:
         yield c
-
-
-def poll(client, predicate, timeout: float = 60.0) -> dict:
-    """GET /api/state until predicate(state) holds; fail at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        state = client.get("/api/state").json()
-        if predicate(state):
-            return state
-        time.sleep(0.05)
-    raise AssertionError(f"condition not met within {timeout} s: {client.get('/api/state').json()}")
 
 
 def test_health_is_ok(client):
@@ -53,10 +41,10 @@ def test_state_has_the_documented_fields(client):
 def test_learning_converges_through_rest(client):
     """Start, poll until 12 iterations, pause: the mean RMS error falls below 1 cm and 1/10 of the first."""
     assert client.post("/api/learning/start").status_code == 200
-    poll(client, lambda s: s["iteration"] >= 12)
+    poll_state(client, lambda s: s["iteration"] >= 12)
     r = client.post("/api/learning/pause")
     assert r.status_code == 200
-    poll(client, lambda s: s["status"] == "paused")
+    poll_state(client, lambda s: s["status"] == "paused")
     h = client.get("/api/history").json()["iterations"]
     errs = [e["mean_rms_error_m"] for e in h]
     assert errs[-1] < 0.01 and errs[-1] < errs[0] / 10
@@ -232,7 +220,7 @@ def test_divergence_is_reported_in_state(client):
     """Gains that make the arm explode give status 'diverged' with a message, and reset recovers."""
     client.patch("/api/config", json={"gains": {"kp": 1e7, "kd": 0}})
     client.post("/api/learning/start")
-    s = poll(client, lambda s: s["status"] == "diverged")
+    s = poll_state(client, lambda s: s["status"] == "diverged")
     assert "diverged" in s["error"]
     client.post("/api/learning/reset")
     assert client.get("/api/state").json()["error"] is None

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
 
 SCREENSHOT = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 TIMEOUT_MS = 30_000
@@ -50,17 +50,6 @@ def page(browser, lab):
 
 def state(lab) -> dict:
     return httpx.get(lab["api"] + "/api/state", timeout=10).json()
-
-
-def poll(fn, timeout: float = 30.0, every: float = 0.1):
-    """fn() until it returns something truthy; fail at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 def scene_node(page, name: str, attribute: str = "position"):

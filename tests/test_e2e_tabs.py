@@ -10,11 +10,10 @@ from __future__ import annotations
 import math
 import os
 import threading
-import time
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
 
 TIMEOUT_MS = 30_000
 # Issue 5 asks for ten tabs. Ten software-WebGL tabs at once take 60-80 s to connect on 2 shared
@@ -55,17 +54,6 @@ def browser(lab):
         poll(lambda: clients(lab) == 0)
         yield b
         b.close()
-
-
-def poll(fn, timeout: float = 30.0, every: float = 0.1):
-    """fn() until it returns something truthy; fail at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(every)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 def state(lab) -> dict:

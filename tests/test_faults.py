@@ -3,12 +3,10 @@ an exception anywhere in the engine is visible state that reset recovers; the th
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from support import wait_for
+from support import poll_state, wait_for
 
 from app import checkpoint, serialize
 from app import commands as c
@@ -142,23 +140,13 @@ def test_exception_in_a_command_handler_is_error_state_not_a_dead_thread(engine,
 
 
 # --- the same through REST: never a 500 ------------------------------------------------------------
-def poll(client, predicate, timeout: float = 30.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        s = client.get("/api/state").json()
-        if predicate(s):
-            return s
-        time.sleep(0.05)
-    raise AssertionError(client.get("/api/state").json())
-
-
 def test_divergence_through_rest_is_a_clear_status_and_never_a_500():
     """REST: wild gains -> status 'diverged', history marks it with the reason; every reply < 500."""
     with TestClient(create_app(FAST), raise_server_exceptions=False) as client:
         codes = [client.post("/api/learning/step").status_code]
         codes.append(client.patch("/api/config", json={"gains": WILD}).status_code)
         codes.append(client.post("/api/learning/start").status_code)
-        s = poll(client, lambda s: s["status"] == "diverged")
+        s = poll_state(client, lambda s: s["status"] == "diverged")
         assert "diverged" in s["error"]
         h = client.get("/api/history").json()["iterations"]
         assert h[-1]["diverged"] and any(t["diverged"] for t in h[-1]["targets"])
@@ -166,6 +154,6 @@ def test_divergence_through_rest_is_a_clear_status_and_never_a_500():
         codes.append(client.post("/api/learning/step").status_code)  # diverges again: still a 200
         codes.append(client.patch("/api/config", json={"gains": {"kp": 100.0, "kd": 20.0}}).status_code)
         codes.append(client.post("/api/learning/start").status_code)
-        poll(client, lambda s: s["status"] == "learning" and s["iteration"] >= 5)
+        poll_state(client, lambda s: s["status"] == "learning" and s["iteration"] >= 5)
         assert all(code < 500 for code in codes), codes
         assert client.get("/api/health").json() == {"status": "ok"}

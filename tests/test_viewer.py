@@ -3,10 +3,9 @@ and turns widget changes and drags into engine commands."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
+from support import poll
 
 from app import commands as c
 from app.engine import Engine
@@ -26,15 +25,6 @@ def lab():
     yield engine, viewer
     viewer.stop()
     engine.stop()
-
-
-def poll(fn, timeout: float = 20.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if fn():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 def test_viewer_binds_to_localhost_on_a_free_port(lab):
