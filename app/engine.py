@@ -29,8 +29,9 @@ from dataclasses import replace
 
 from app import commands as c
 from app import serialize
+from app.batch import BatchInFlight
 from app.cmp_io import export_cmp
-from app.lab import BatchInFlight, Lab
+from app.lab import Lab
 from app.settings import Settings
 from app.snapshot import Playback, Snapshot
 from cmp.errors import CMPError
@@ -269,8 +270,10 @@ class Engine:
         Fast pace: a slice (:data:`SLICE`) of the batch that executes the rest of the iteration;
         ``_run`` applies the queued commands between two slices."""
         live = self._pace == "live" and self.settings.realtime
-        if live or self._batch is None:
-            self._batch = None if live else self._lab.begin_rest()
+        if live:
+            self._batch = None  # a batch left from fast pace is dropped
+        elif self._batch is None:
+            self._batch = self._lab.begin_rest()
         if self._batch is not None:
             if not self._batch.advance(time.perf_counter() + SLICE):
                 return

@@ -8,16 +8,15 @@ One iteration executes every target once (and learns from each execution).
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
-from collections.abc import Generator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from app import presets
+from app.batch import BatchInFlight
 from app.checkpoint import Checkpoint, learning_diverged
 from app.demonstration import demonstration_trajectory
 from app.progress import Progress, check_progress
@@ -36,30 +35,6 @@ from cmp.torque_primitive import TorquePrimitive
 from cmp.trajectory import reach_and_return
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
-
-
-@dataclass(eq=False)
-class BatchInFlight:
-    """The rest of an iteration executing as one batch, advanced a control step at a time."""
-
-    targets: tuple[int, ...]
-    primitives: tuple[CompliantMovementPrimitive, ...]  # the CMPs it executes, to learn into
-    arm: PlanarArm  # the arm it executes on (the lab's may change meanwhile)
-    generation: int  # the lab's generation when it began
-    steps: Generator[int, None, list[Execution]]
-    executions: list[Execution] | None = None  # set once every step ran
-
-    def advance(self, until: float) -> bool:
-        """Run control steps until ``time.perf_counter()`` passes ``until``; True once finished."""
-        while self.executions is None:
-            try:
-                next(self.steps)
-            except StopIteration as finished:
-                self.executions = finished.value
-                break
-            if time.perf_counter() >= until:
-                break
-        return self.executions is not None
 
 
 class Lab:
