@@ -1,6 +1,6 @@
 """Starting the lab from the command line: uvicorn (REST + landing page) and viser together.
 
-The viser server is started by the FastAPI lifespan (see :mod:`app.api`), so one process, two
+The viser server is started by the FastAPI lifespan (see :mod:`app.main`), so one process, two
 ports. Ctrl-C makes uvicorn leave the lifespan: the viewer and engine threads are joined and
 both ports released.
 """
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import uvicorn
 
-from app.access import TOKEN_ENV
-from app.api import create_app
+from app.api.access import TOKEN_ENV
+from app.main import create_app
 from app.settings import Settings
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything :func:`app.api.create_app` needs to know."""
+    """Everything :func:`app.main.create_app` needs to know."""
 
     host: str = "127.0.0.1"  # bind address of both servers (viser's own default is 0.0.0.0)
     port: int = 8000  # REST API and landing page
@@ -25,7 +25,7 @@ class Settings:
     speed: float = 4.0  # [-], playback speed factor of the live pace
     max_stored_iterations: int = 200  # [-], iterations whose time series stay available
     announce: bool = False  # print the URLs once both servers listen (the command line does)
-    switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.api)
+    switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.main)
     engine_nice: int = 10  # [-], Linux: how much lower the engine thread's CPU priority is (0: same)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
     library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library

@@ -29,7 +29,7 @@ import time
 import httpx
 import uvicorn
 
-from app.api import create_app
+from app.main import create_app
 from app.settings import Settings
 from benchmarks.common import CHROMIUM, user_chromium
 from benchmarks.common import CHROMIUM_FLAGS as FLAGS

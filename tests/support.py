@@ -41,7 +41,7 @@ def running_lab(**settings) -> Iterator[tuple[object, int]]:
     """The whole lab (uvicorn + engine + viser) on free ports in a background thread: (app, REST port)."""
     import uvicorn
 
-    from app.api import create_app
+    from app.main import create_app
     from app.settings import Settings
 
     port = free_port()

@@ -10,9 +10,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app import server
-from app.access import TOKEN_ENV, is_loopback
-from app.api import announce, create_app
+from app.api.access import TOKEN_ENV, is_loopback
 from app.background import BackgroundServer
+from app.main import announce, create_app
 from app.settings import Settings
 
 FAST = dict(viewer=False, realtime=False, n_targets=1, pace="fast")
@@ -27,10 +27,10 @@ def test_both_servers_bind_loopback_by_default():
     parser = argparse.ArgumentParser()
     server.add_arguments(parser)
     assert parser.parse_args([]).host == "127.0.0.1"
-    from app.viewer import Viewer
+    from app.viewer.viewer import Viewer
 
     engine_settings = Settings(**{**FAST, "viewer": True}, viewer_port=0)
-    from app.engine import Engine
+    from app.engine.engine import Engine
 
     engine = Engine(engine_settings)
     viewer = Viewer(engine, engine_settings)

@@ -7,7 +7,7 @@ import pytest
 from fastapi.testclient import TestClient
 from support import poll_state
 
-from app.api import create_app
+from app.main import create_app
 from app.settings import Settings
 
 FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from support import wait_for
 
-from app import commands as c
-from app.engine import Engine, EngineStopped
+from app.engine import commands as c
+from app.engine.engine import Engine, EngineStopped
 from app.settings import Settings
 
 FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
@@ -153,7 +153,7 @@ def test_published_bodies_are_the_snapshot_as_json(engine):
     """The engine's pre-serialized state and history bodies equal the snapshot serialized now."""
     import json
 
-    from app import serialize
+    from app.engine import serialize
 
     engine.call(c.Step())
     engine.call(c.Step())
@@ -169,7 +169,7 @@ def test_published_bodies_are_the_snapshot_as_json(engine):
 
 def test_speed_change_retimes_the_live_playback_from_its_current_step():
     """In live pace a new speed applies to the execution playing: same step now, new speed."""
-    from app.viewer import playback_step
+    from app.viewer.viewer import playback_step
 
     e = Engine(Settings(viewer=False, n_targets=1, pace="live", speed=0.25))
     e.start()
@@ -189,7 +189,7 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
 
 def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
     """Lab.run_rest (one batch) and repeated Lab.run_next learn the same TPs and errors."""
-    from app.lab import Lab
+    from app.engine.lab import Lab
 
     batched, single = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
     for _ in range(2):
@@ -208,7 +208,7 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
 
 def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
     """begin_rest + advance in slices of one control step + finish_rest equals run_rest."""
-    from app.lab import Lab
+    from app.engine.lab import Lab
 
     sliced, whole = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
     batch = sliced.begin_rest()
@@ -235,7 +235,7 @@ def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
 )
 def test_a_batch_is_dropped_unlearned_when_its_cmps_change_under_way(change):
     """A reset or new targets/DMPs between two slices: finish_rest learns nothing and returns None."""
-    from app.lab import Lab
+    from app.engine.lab import Lab
 
     lab = Lab("paper", n_targets=2)
     batch = lab.begin_rest()
@@ -250,7 +250,7 @@ def test_a_batch_is_dropped_unlearned_when_its_cmps_change_under_way(change):
 
 def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch():
     """Gains changed between two slices: the batch finishes with its old gains and is learned from."""
-    from app.lab import Lab
+    from app.engine.lab import Lab
 
     changed, plain = Lab("paper", n_targets=2), Lab("paper", n_targets=2)
     batch = changed.begin_rest()

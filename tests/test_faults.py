@@ -8,10 +8,10 @@ import pytest
 from fastapi.testclient import TestClient
 from support import poll_state, wait_for
 
-from app import checkpoint, serialize
-from app import commands as c
-from app.api import create_app
-from app.engine import Engine, EngineFault
+from app.engine import checkpoint, serialize
+from app.engine import commands as c
+from app.engine.engine import Engine, EngineFault
+from app.main import create_app
 from app.settings import Settings
 
 FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")

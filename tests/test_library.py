@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from app.atomic import atomic_write, stray_temporaries
-from app.library import FORMAT_VERSION, Library, LibraryError, NotInLibrary, check_name, default_folder
+from app.store.atomic import atomic_write, stray_temporaries
+from app.store.library import FORMAT_VERSION, Library, LibraryError, NotInLibrary, check_name, default_folder
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -93,7 +93,7 @@ WRITER = textwrap.dedent(
     """
     import sys, time
     sys.path.insert(0, {root!r})
-    from app.library import Library
+    from app.store.library import Library
     lib = Library({folder!r})
     mode = sys.argv[1]
     def big(v):

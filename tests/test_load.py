@@ -7,8 +7,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from app.api import create_app
 from app.background import BackgroundServer
+from app.main import create_app
 from app.settings import Settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))

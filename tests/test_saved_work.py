@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app import commands as c
-from app import lab_state, progress
-from app.api import create_app
-from app.engine import Engine
+from app.engine import commands as c
+from app.engine import progress
+from app.engine.engine import Engine
+from app.main import create_app
 from app.settings import Settings
+from app.store import lab_state
 
 FAST = dict(viewer=False, realtime=False, n_targets=2, pace="fast")
 
@@ -79,8 +80,8 @@ def test_a_corrupt_library_file_is_a_clear_422(lib_client, tmp_path):
 
 def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path):
     """The viewer's Library folder: a bad name is refused with a visible message; save/load/delete work."""
-    from app.library import Library
-    from app.viewer import Viewer
+    from app.store.library import Library
+    from app.viewer.viewer import Viewer
 
     settings = Settings(**{**FAST, "viewer": True}, viewer_port=0, library=tmp_path / "lib")
     engine = Engine(settings)
@@ -105,7 +106,7 @@ def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path
 
 def test_viewer_refuses_a_wall_through_the_base_with_a_notification():
     """A GUI change the lab refuses (a wall through the base, or 1e9 m away) pops up 'Not applied' with the reason."""
-    from app.viewer import Viewer
+    from app.viewer.viewer import Viewer
 
     engine = Engine(Settings(**{**FAST, "viewer": True}, viewer_port=0))
     engine.start()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.api import create_app
+from app.main import create_app
 from app.settings import Settings
 
 FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from support import poll
 
-from app import commands as c
-from app.engine import Engine
+from app.engine import commands as c
+from app.engine.engine import Engine
 from app.settings import Settings
-from app.viewer import Viewer, playback_step
+from app.viewer.viewer import Viewer, playback_step
 
 SETTINGS = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast")
 
@@ -81,7 +81,7 @@ def test_a_taught_path_becomes_the_dmp(lab):
 
 def test_playback_step_follows_real_time_and_loops_in_fast_pace():
     """Live: the step grows with time x speed and stops at the end; fast: it wraps around."""
-    from app.snapshot import Playback
+    from app.engine.snapshot import Playback
 
     class Ex:
         t = np.arange(100) * 0.01

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from support import ViserTab
 
-from app import commands as c
-from app.engine import Engine
+from app.engine import commands as c
+from app.engine.engine import Engine
 from app.settings import Settings
-from app.viewer import Viewer
+from app.viewer.viewer import Viewer
 
 TOKEN = "s3cret-token"
 SLIDER, TEXT = "GuiSliderMessage", "GuiTextMessage"

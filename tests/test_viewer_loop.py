@@ -1,4 +1,4 @@
-"""One thread changes the viewer: viser's event loop (see app/viewer_loop.py).
+"""One thread changes the viewer: viser's event loop (see app/viewer/loop.py).
 
 viser 1.1.1's ``AsyncMessageBuffer.push`` sets an ``asyncio.Event`` directly from the pushing
 thread; with tabs connected, a push from any thread but the loop races the loop's own changes to
@@ -18,9 +18,9 @@ import numpy as np
 from support import ViserTab
 from viser.infra._async_message_buffer import AsyncMessageBuffer
 
-from app.engine import Engine
+from app.engine.engine import Engine
 from app.settings import Settings
-from app.viewer import Viewer
+from app.viewer.viewer import Viewer
 
 
 async def _thread_id() -> int:

@@ -19,14 +19,14 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app import lab_state
-from app.access import BodyLimit, TokenGuard, cors_origins, resolve_token
-from app.engine import Engine, EngineFault, EngineStopped
-from app.library import Library
-from app.routes import router
-from app.routes_library import router as library_router
+from app.api.access import BodyLimit, TokenGuard, cors_origins, resolve_token
+from app.api.library_routes import router as library_router
+from app.api.routes import router
+from app.api.timing import ServerTiming
+from app.engine.engine import Engine, EngineFault, EngineStopped
 from app.settings import Settings
-from app.timing import ServerTiming
+from app.store import lab_state
+from app.store.library import Library
 from cmp.errors import CMPError
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
@@ -58,7 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if settings.state_file is not None:
                 keeper = start_keeper(engine, settings)
             if settings.viewer:
-                from app.viewer import Viewer
+                from app.viewer.viewer import Viewer
 
                 viewer = Viewer(engine, settings, app.state.token)
                 viewer.start()

@@ -1,4 +1,4 @@
-"""Constrained field types and the error body shared by every REST model (see :mod:`app.schemas`).
+"""Constrained field types and the error body shared by every REST model (see :mod:`app.api.schemas`).
 
 Numbers are strict (a JSON ``true`` is not a gain) and finite (``NaN`` and ``Infinity``, which
 Python's JSON parser accepts, are refused with "Input should be a finite number"). Coordinates
@@ -12,7 +12,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic import Strict as StrictType
 
-from app.workspace import MAX_COORDINATE  # [m], |x| and |y| of targets, wall points, paths
+from app.engine.workspace import MAX_COORDINATE  # [m], |x| and |y| of targets, wall points, paths
 
 MAX_ARRAY = 20000  # [-], longest array accepted anywhere (a demonstration's points, a DMP's rows)
 MAX_KERNELS = 2000  # [-], the library's limit on kernels of a basis

@@ -1,7 +1,7 @@
 """Learning progress: the completed iterations, their history and each target's learning state.
 
-This is what a restart must keep of learning besides the CMPs themselves (:mod:`app.lab_state`):
-the iteration count, every :class:`~app.snapshot.HistoryEntry` with its per-target errors and
+This is what a restart must keep of learning besides the CMPs themselves (:mod:`app.store.lab_state`):
+the iteration count, every :class:`~app.engine.snapshot.HistoryEntry` with its per-target errors and
 divergence marks, and each target's :class:`cmp.learning.LearningState` (adapted gain and last
 errors of Eq. 10), so that the restarted lab continues at iteration N + 1 with the update the
 stopped one would have made.
@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from app import serialize
-from app.snapshot import HistoryEntry, TargetResult
+from app.engine import serialize
+from app.engine.snapshot import HistoryEntry, TargetResult
 from cmp.errors import ParameterError
 from cmp.learning import LearningState
 

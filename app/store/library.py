@@ -4,7 +4,7 @@ A name is 1-64 characters of letters, digits, ``_``, ``-`` and ``.`` that starts
 digit, so it cannot leave the folder (no ``/``, no ``..``, no hidden files). The folder defaults
 to ``$XDG_DATA_HOME/cmp-lab/library`` (``~/.local/share/cmp-lab/library``) and is set with
 ``--library DIR``. Files hold what ``GET /api/cmp`` returns plus the format version and a time
-stamp; loading checks the version and hands the rest to :func:`app.cmp_io.build_cmp`.
+stamp; loading checks the version and hands the rest to :func:`app.engine.cmp_io.build_cmp`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.atomic import atomic_delete, atomic_write
+from app.store.atomic import atomic_delete, atomic_write
 from cmp.errors import CMPError
 
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"

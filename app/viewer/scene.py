@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from app.snapshot import Playback, Snapshot
+from app.engine.snapshot import Playback, Snapshot
 
 LINK_COLOR = (52, 101, 164)
 JOINT_COLOR = (46, 52, 64)

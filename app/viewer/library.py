@@ -1,6 +1,6 @@
 """The viewer's Library folder: save the active target's CMP by name, load it back, delete it.
 
-The buttons (for a tab that may change the lab, see :mod:`app.viewer_actions`) run on viser's
+The buttons (for a tab that may change the lab, see :mod:`app.viewer.actions`) run on viser's
 event loop and hand the blocking part to the viewer's worker thread: asking the engine for a CMP
 copy (or handing it a validated one) and the file I/O, so that neither the engine nor the loop
 waits for the disk. Back on the loop every outcome is written into the folder's status line;
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import viser
 
-from app import commands as c
-from app.cmp_io import build_cmp
-from app.library import NAME_RULE, Entry, Library, check_name
-from app.viewer_actions import Actions
+from app.engine import commands as c
+from app.engine.cmp_io import build_cmp
+from app.store.library import NAME_RULE, Entry, Library, check_name
+from app.viewer.actions import Actions
 from cmp.errors import CMPError
 
 NONE = "(none saved)"

@@ -1,6 +1,6 @@
 """Who may change the lab from the viewer: the REST token, unlocked once per browser tab.
 
-When the lab listens beyond localhost (see :mod:`app.access`) every tab gets its own *Access*
+When the lab listens beyond localhost (see :mod:`app.api.access`) every tab gets its own *Access*
 folder at the top of the panel (viser's per-client GUI, seen by that tab only): a *Token* field
 and an *Unlock* button. A tab that presented the right token (``hmac.compare_digest``) is
 unlocked until it disconnects; a reload is a new client and starts locked. An action from a
@@ -21,7 +21,7 @@ from typing import Any
 
 import viser
 
-from app.access import TOKEN_ENV
+from app.api.access import TOKEN_ENV
 
 ORDER = -1.0  # the Access folder comes before every shared widget
 NOTICE_INTERVAL = 3.0  # [s], at most one "locked" notification per tab in this time

@@ -7,7 +7,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from app.snapshot import HistoryEntry, Snapshot
+from app.engine.snapshot import HistoryEntry, Snapshot
 from cmp.simulation import Execution
 
 

@@ -1,7 +1,7 @@
 """Pydantic models of the REST API: request bodies are validated here, then turned into commands.
 
 Ranges match the library's own checks so that most invalid input is a 422 before it reaches the
-engine; whatever the library still rejects becomes a 422 too (see :mod:`app.api`). Units are SI.
+engine; whatever the library still rejects becomes a 422 too (see :mod:`app.main`). Units are SI.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field
 from pydantic import Strict as StrictType
 
-from app import wall_experiment
-from app.checkpoint import MAX_WEIGHT
-from app.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
+from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
+from app.engine import wall_experiment
+from app.engine.checkpoint import MAX_WEIGHT
 from cmp.torque_primitive import TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration

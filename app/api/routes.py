@@ -11,12 +11,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 
-from app import commands as c
-from app import serialize
-from app.cmp_io import build_cmp
-from app.engine import Engine
-from app.schema_types import ERROR_RESPONSES
-from app.schemas import (
+from app.api.schema_types import ERROR_RESPONSES
+from app.api.schemas import (
     Accepted,
     CMPModel,
     ConfigPatch,
@@ -27,7 +23,11 @@ from app.schemas import (
     TargetsPut,
     WallExperimentIn,
 )
-from app.wall_experiment import run_wall_experiment
+from app.engine import commands as c
+from app.engine import serialize
+from app.engine.cmp_io import build_cmp
+from app.engine.engine import Engine
+from app.engine.wall_experiment import run_wall_experiment
 
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
 JSON = "application/json"

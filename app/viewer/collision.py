@@ -14,9 +14,9 @@ import numpy as np
 import viser
 import viser.uplot as up
 
-from app import commands as c
-from app.viewer_actions import Actions
-from app.wall_experiment import DAMPING, FRACTION, STIFFNESS, run_wall_experiment
+from app.engine import commands as c
+from app.engine.wall_experiment import DAMPING, FRACTION, STIFFNESS, run_wall_experiment
+from app.viewer.actions import Actions
 
 PLOT_POINTS = 1000  # force samples drawn per curve
 

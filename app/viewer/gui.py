@@ -1,7 +1,7 @@
 """The viewer's control panels: every widget sends an engine command, and follows the snapshot.
 
-Callbacks come from :class:`app.viewer_actions.Actions`: they run on viser's event loop, refuse
-a locked tab (see :mod:`app.viewer_access`) and ignore programmatic updates
+Callbacks come from :class:`app.viewer.actions.Actions`: they run on viser's event loop, refuse
+a locked tab (see :mod:`app.viewer.access`) and ignore programmatic updates
 (``event.client is None``), so that writing a snapshot's value into a widget never sends a
 command back.
 """
@@ -13,11 +13,11 @@ from typing import Any
 
 import viser
 
-from app import commands as c
-from app.presets import PRESETS
-from app.snapshot import Snapshot
-from app.viewer_actions import Actions
-from app.viewer_collision import CollisionTest
+from app.engine import commands as c
+from app.engine.presets import PRESETS
+from app.engine.snapshot import Snapshot
+from app.viewer.actions import Actions
+from app.viewer.collision import CollisionTest
 
 GAIN_SLIDERS = {  # name: (label, min, max, step)
     "kp": ("Kp [N/m]", 0.0, 1000.0, 5.0),
@@ -35,7 +35,7 @@ def _set_gain(name: str) -> Callable[[Any], c.Command]:
 
 
 class Panels:
-    """Folders: learning, gains, robot, wall, teach, presets (plots live in :mod:`app.viewer_plots`)."""
+    """Folders: learning, gains, robot, wall, teach, presets (plots live in :mod:`app.viewer.plots`)."""
 
     def __init__(
         self,

@@ -27,13 +27,13 @@ from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import replace
 
-from app import commands as c
-from app import serialize
-from app.batch import BatchInFlight
-from app.cmp_io import export_cmp
-from app.lab import Lab
+from app.engine import commands as c
+from app.engine import serialize
+from app.engine.batch import BatchInFlight
+from app.engine.cmp_io import export_cmp
+from app.engine.lab import Lab
+from app.engine.snapshot import Playback, Snapshot
 from app.settings import Settings
-from app.snapshot import Playback, Snapshot
 from cmp.errors import CMPError
 
 

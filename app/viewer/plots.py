@@ -10,7 +10,7 @@ import numpy as np
 import viser
 import viser.uplot as up
 
-from app.snapshot import Playback, Snapshot, TorqueCurves
+from app.engine.snapshot import Playback, Snapshot, TorqueCurves
 from cmp.simulation import Execution
 
 JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085")

@@ -1,6 +1,6 @@
 """The lab's mutable learning state: arm, one CMP per target, history. Owned by the engine thread.
 
-Nothing here is thread-safe and nothing needs to be: only :class:`app.engine.Engine`'s thread
+Nothing here is thread-safe and nothing needs to be: only :class:`app.engine.engine.Engine`'s thread
 calls it. It turns commands into library calls and describes itself as a :class:`Snapshot`.
 One iteration executes every target once (and learns from each execution).
 """
@@ -15,14 +15,23 @@ from typing import Any
 
 import numpy as np
 
-from app import presets
-from app.batch import BatchInFlight
-from app.checkpoint import Checkpoint, learning_diverged
-from app.demonstration import demonstration_trajectory
-from app.progress import Progress, check_progress
-from app.snapshot import GainsState, HistoryEntry, Playback, RobotState, TargetResult, TorqueCurves, WallState, frozen
-from app.wall_experiment import WallSetup
-from app.workspace import check_wall_clear_of_base
+from app.engine import presets
+from app.engine.batch import BatchInFlight
+from app.engine.checkpoint import Checkpoint, learning_diverged
+from app.engine.demonstration import demonstration_trajectory
+from app.engine.progress import Progress, check_progress
+from app.engine.snapshot import (
+    GainsState,
+    HistoryEntry,
+    Playback,
+    RobotState,
+    TargetResult,
+    TorqueCurves,
+    WallState,
+    frozen,
+)
+from app.engine.wall_experiment import WallSetup
+from app.engine.workspace import check_wall_clear_of_base
 from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.errors import ParameterError

@@ -2,7 +2,7 @@
 
 What is saved is what a user set up and what the arm learned: the preset, gains, robot, wall,
 pace, speed, the targets and the active one, each target's CMP (as ``GET /api/cmp`` returns it),
-and the learning progress (:mod:`app.progress`): the iteration count, every history entry (as
+and the learning progress (:mod:`app.engine.progress`): the iteration count, every history entry (as
 ``GET /api/history`` returns it, divergence marks included) and each target's learning state (the
 adapted gain and the last errors of Eq. 10). After a restart ``GET /api/state`` shows the same
 iteration, ``GET /api/history`` the same entries, and learning continues at iteration N + 1 with
@@ -34,11 +34,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from app import commands as c
-from app import progress
-from app.atomic import atomic_write
-from app.cmp_io import LoadedCMP, build_cmp
-from app.engine import Engine
+from app.engine import commands as c
+from app.engine import progress
+from app.engine.cmp_io import LoadedCMP, build_cmp
+from app.engine.engine import Engine
+from app.store.atomic import atomic_write
 from cmp.errors import CMPError
 
 FORMAT = "cmp-lab/state"
@@ -114,7 +114,7 @@ class Plan:
 
 def plan(state: dict[str, Any]) -> Plan:
     """Check the whole file (CMPs by the library's constructors, the progress by
-    :func:`app.progress.from_json`); StateFileError says what is wrong."""
+    :func:`app.engine.progress.from_json`); StateFileError says what is wrong."""
     try:
         targets = tuple((float(x), float(y)) for x, y in state["targets"])
         wall = {k: tuple(v) if isinstance(v, list) else v for k, v in state["wall"].items()}

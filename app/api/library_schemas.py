@@ -1,4 +1,4 @@
-"""Pydantic models of the library routes (:mod:`app.routes_library`)."""
+"""Pydantic models of the library routes (:mod:`app.api.library_routes`)."""
 
 from __future__ import annotations
 

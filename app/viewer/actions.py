@@ -2,8 +2,8 @@
 
 Every callback made here is ``async``: viser awaits it on its event loop, in the order the
 browser sent its events (plain ``def`` callbacks run on a thread pool, possibly reordered, and
-would change widgets from a foreign thread, see :mod:`app.viewer_loop`). A callback first asks
-:class:`~app.viewer_access.ViewerAccess` whether the event's tab may act, then only queues a
+would change widgets from a foreign thread, see :mod:`app.viewer.loop`). A callback first asks
+:class:`~app.viewer.access.ViewerAccess` whether the event's tab may act, then only queues a
 frozen command for the engine (or awaits blocking work on a worker). Refusals of the engine come
 back on the engine thread and are posted to the loop as notifications.
 """
@@ -17,10 +17,10 @@ from typing import Any
 
 import viser
 
-from app import commands as c
-from app.engine import Engine, EngineStopped
-from app.viewer_access import ViewerAccess
-from app.viewer_loop import ViewerLoop
+from app.engine import commands as c
+from app.engine.engine import Engine, EngineStopped
+from app.viewer.access import ViewerAccess
+from app.viewer.loop import ViewerLoop
 
 Callback = Callable[[Any], Coroutine[Any, Any, None]]
 

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Path, Request, Response
 
-from app import commands as c
-from app.cmp_io import build_cmp
-from app.engine import Engine
-from app.library import NAME_PATTERN, NAME_RULE, Library, NotInLibrary
-from app.library_schemas import LibraryEntry, LibraryList, LibraryLoad, LibrarySave
-from app.schema_types import ERROR_RESPONSES
+from app.api.library_schemas import LibraryEntry, LibraryList, LibraryLoad, LibrarySave
+from app.api.schema_types import ERROR_RESPONSES
+from app.engine import commands as c
+from app.engine.cmp_io import build_cmp
+from app.engine.engine import Engine
+from app.store.library import NAME_PATTERN, NAME_RULE, Library, NotInLibrary
 
 router = APIRouter(prefix="/api/library", tags=["library"], responses=ERROR_RESPONSES)
 Name = Path(..., pattern=NAME_PATTERN, max_length=64, description=f"library name: {NAME_RULE}")

@@ -99,7 +99,7 @@ class ExportCMP(Command):
 
 @dataclass(frozen=True)
 class LoadCMP(Command):
-    """Load a CMP into one target (None: the active one); ``loaded`` is an :class:`app.cmp_io.LoadedCMP`
+    """Load a CMP into one target (None: the active one); ``loaded`` is an :class:`app.engine.cmp_io.LoadedCMP`
     of validated library objects, handed over by the route, which keeps no reference."""
 
     target: int | None
@@ -108,21 +108,21 @@ class LoadCMP(Command):
 
 @dataclass(frozen=True)
 class PrepareWallExperiment(Command):
-    """Reply with an :class:`app.wall_experiment.WallSetup` (copies) for one target (None: active)."""
+    """Reply with an :class:`app.engine.wall_experiment.WallSetup` (copies) for one target (None: active)."""
 
     target: int | None = None
 
 
 @dataclass(frozen=True)
 class ApplyPreset(Command):
-    """Load a named preset (see :mod:`app.presets`) and reset learning."""
+    """Load a named preset (see :mod:`app.engine.presets`) and reset learning."""
 
     name: str
 
 
 @dataclass(frozen=True)
 class ExportState(Command):
-    """Reply with every target's CMP (as :class:`ExportCMP`) and the :class:`app.progress.Progress`,
+    """Reply with every target's CMP (as :class:`ExportCMP`) and the :class:`app.engine.progress.Progress`,
     all from one instant between two executions: what the state file saves."""
 
 

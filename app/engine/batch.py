@@ -1,7 +1,7 @@
 """The rest of an iteration under way as one batch (fast pace), advanced a slice at a time.
 
-:meth:`app.lab.Lab.begin_rest` makes one, the engine advances it between two looks at its
-command queue, and :meth:`app.lab.Lab.finish_rest` learns from its executions, or drops them if
+:meth:`app.engine.lab.Lab.begin_rest` makes one, the engine advances it between two looks at its
+command queue, and :meth:`app.engine.lab.Lab.finish_rest` learns from its executions, or drops them if
 the lab's learning state changed meanwhile (which ``generation`` and ``primitives`` tell).
 """
 

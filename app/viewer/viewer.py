@@ -1,14 +1,14 @@
 """The viser viewer: one server, one render loop reading engine snapshots at 20-30 Hz.
 
-Scene handles and GUI widgets are created once (:mod:`app.viewer_scene`, :mod:`app.viewer_gui`,
-:mod:`app.viewer_plots`); the render loop only updates them, inside ``server.atomic()`` so that
+Scene handles and GUI widgets are created once (:mod:`app.viewer.scene`, :mod:`app.viewer.gui`,
+:mod:`app.viewer.plots`); the render loop only updates them, inside ``server.atomic()`` so that
 each frame arrives whole. User actions (widgets, dragged targets, a taught path) become engine
-commands (:mod:`app.viewer_actions`), refused for a tab that has not unlocked the lab when a
-token is in force (:mod:`app.viewer_access`); the viewer holds no learning state. Every browser
+commands (:mod:`app.viewer.actions`), refused for a tab that has not unlocked the lab when a
+token is in force (:mod:`app.viewer.access`); the viewer holds no learning state. Every browser
 tab sees the same shared scene.
 
 After construction everything here runs on viser's event loop, the one thread that changes
-the scene and the widgets (:mod:`app.viewer_loop` says why): the render loop is a task on it and
+the scene and the widgets (:mod:`app.viewer.loop` says why): the render loop is a task on it and
 the callbacks are ``async``.
 """
 
@@ -25,19 +25,19 @@ from typing import Any
 import numpy as np
 import viser
 
-from app import commands as c
-from app.access import resolve_token
-from app.engine import Engine
-from app.library import Library
+from app.api.access import resolve_token
+from app.engine import commands as c
+from app.engine.engine import Engine
+from app.engine.snapshot import Playback
 from app.settings import Settings
-from app.snapshot import Playback
-from app.viewer_access import ViewerAccess
-from app.viewer_actions import Actions
-from app.viewer_gui import Panels
-from app.viewer_library import LibraryPanel
-from app.viewer_loop import ViewerLoop
-from app.viewer_plots import Plots
-from app.viewer_scene import Scene
+from app.store.library import Library
+from app.viewer.access import ViewerAccess
+from app.viewer.actions import Actions
+from app.viewer.gui import Panels
+from app.viewer.library import LibraryPanel
+from app.viewer.loop import ViewerLoop
+from app.viewer.plots import Plots
+from app.viewer.scene import Scene
 
 log = logging.getLogger(__name__)
 TEACH_DT = 0.01  # [s], resampling step of a dragged demonstration

@@ -1,0 +1,1 @@
+"""The REST API: FastAPI routes, pydantic schemas, access and timing middlewares."""

@@ -1,0 +1,1 @@
+"""Files: the lab's state file, the CMP library, atomic writes."""
