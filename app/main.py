@@ -19,12 +19,12 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.api.access import BodyLimit, TokenGuard, cors_origins, resolve_token
+from app.api.access import BodyLimit, TokenGuard, cors_origins
 from app.api.library_routes import router as library_router
 from app.api.routes import router
 from app.api.timing import ServerTiming
 from app.engine.engine import Engine, EngineFault, EngineStopped
-from app.settings import Settings
+from app.settings import Settings, resolve_token
 from app.store import lab_state
 from app.store.library import Library
 from cmp.errors import CMPError

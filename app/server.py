@@ -13,9 +13,8 @@ from pathlib import Path
 
 import uvicorn
 
-from app.api.access import TOKEN_ENV
 from app.main import create_app
-from app.settings import Settings
+from app.settings import TOKEN_ENV, Settings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

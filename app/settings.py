@@ -1,13 +1,20 @@
-"""Settings of one lab instance: where it listens and how the engine paces itself.
+"""Settings of one lab instance: where it listens, how the engine paces itself, who may change it.
 
 A frozen dataclass so that tests can build an app with fast settings
 (``Settings(realtime=False, viewer=False, n_targets=2)``) and the command line with real ones.
+The write token (:func:`resolve_token`) is decided here because both the REST API
+(:mod:`app.api.access`) and the viewer (:mod:`app.viewer.access`) enforce it.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import os
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
+
+TOKEN_ENV = "CMP_LAB_TOKEN"  # the write token when --token is not given
 
 
 @dataclass(frozen=True)
@@ -51,3 +58,20 @@ class Settings:
     @property
     def viewer_url(self) -> str:
         return f"http://{self.host}:{self.viewer_port}"
+
+
+def is_loopback(host: str) -> bool:
+    """True for 127.0.0.0/8, ::1 and ``localhost``; False for 0.0.0.0 and any other address."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def resolve_token(host: str, token: str | None) -> str | None:
+    """The write token: None on loopback (no token needed), else --token, the env var or a new one."""
+    if is_loopback(host):
+        return None
+    return token or os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(24)

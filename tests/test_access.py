@@ -10,10 +10,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app import server
-from app.api.access import TOKEN_ENV, is_loopback
 from app.background import BackgroundServer
 from app.main import announce, create_app
-from app.settings import Settings
+from app.settings import TOKEN_ENV, Settings, is_loopback
 
 FAST = dict(viewer=False, realtime=False, n_targets=1, pace="fast")
 PATCH = {"gains": {"kp": 150.0}}

@@ -13,35 +13,16 @@
 from __future__ import annotations
 
 import hmac
-import ipaddress
 import json
-import os
-import secrets
 from collections.abc import Awaitable, Callable
 from typing import Any
+
+from app.settings import TOKEN_ENV
 
 Scope = dict[str, Any]
 ASGIApp = Callable[[Scope, Callable, Callable], Awaitable[None]]
 READS = frozenset({"GET", "HEAD", "OPTIONS"})
-TOKEN_ENV = "CMP_LAB_TOKEN"
 MAX_BODY_BYTES = 2 * 1024 * 1024  # [B], default request body limit
-
-
-def is_loopback(host: str) -> bool:
-    """True for 127.0.0.0/8, ::1 and ``localhost``; False for 0.0.0.0 and any other address."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def resolve_token(host: str, token: str | None) -> str | None:
-    """The write token: None on loopback (no token needed), else --token, the env var or a new one."""
-    if is_loopback(host):
-        return None
-    return token or os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(24)
 
 
 def cors_origins(host: str, port: int, viewer_port: int | None) -> list[str]:

@@ -21,7 +21,7 @@ from typing import Any
 
 import viser
 
-from app.api.access import TOKEN_ENV
+from app.settings import TOKEN_ENV
 
 ORDER = -1.0  # the Access folder comes before every shared widget
 NOTICE_INTERVAL = 3.0  # [s], at most one "locked" notification per tab in this time

@@ -25,11 +25,10 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.api.access import resolve_token
 from app.engine import commands as c
 from app.engine.engine import Engine
 from app.engine.snapshot import Playback
-from app.settings import Settings
+from app.settings import Settings, resolve_token
 from app.store.library import Library
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
