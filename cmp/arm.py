@@ -16,6 +16,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -30,30 +31,20 @@ class ArmParams:
     rotational inertia.
     """
 
-    n_links: int = 3  # [-]
-    link_length: float = 1.0  # [m], Sec. 3
-    link_mass: float = 1.0  # [kg]
-    com_ratio: float = 0.5  # [-], centre of mass at com_ratio * link_length along the link
+    n_links: int = bounded(3, 2, 12, "", "number of links", integer=True)
+    link_length: float = bounded(1.0, 0.05, 10.0, "m", "length of each link, Sec. 3")
+    link_mass: float = bounded(1.0, 1e-3, 1e3, "kg", "mass of each link")
+    com_ratio: float = bounded(0.5, 0.0, 1.0, "", "centre of mass at com_ratio x link_length along the link")
     link_inertia: float | None = None  # [kg m^2] about the CoM; None: slender rod m l^2 / 12
-    inertia_scale: float = 1.0  # [-], Sec. 3: x5 at iteration 26
-    mass_scale: float = 1.0  # [-]
+    inertia_scale: float = bounded(
+        1.0, 1e-3, 1e3, "", "rotational inertia about the CoM x this (Sec. 3: x5)", slider=(0.1, 50.0)
+    )
+    mass_scale: float = bounded(1.0, 1e-3, 1e3, "", "mass and rotational inertia x this", slider=(0.1, 10.0))
     gravity: bool = False  # gravity -g * y_hat in the plane of motion (a vertical arm)
-    g: float = 9.81  # [m/s^2]
+    g: float = bounded(9.81, 0.0, 100.0, "m/s^2", "gravitational acceleration")
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_links, int | np.integer) or not 2 <= self.n_links <= 12:
-            raise ParameterError(f"n_links must be an integer in [2, 12], got {self.n_links!r}")
-        for name, lo, hi in (
-            ("link_length", 0.05, 10.0),
-            ("link_mass", 1e-3, 1e3),
-            ("com_ratio", 0.0, 1.0),
-            ("inertia_scale", 1e-3, 1e3),
-            ("mass_scale", 1e-3, 1e3),
-            ("g", 0.0, 100.0),
-        ):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and lo <= v <= hi):
-                raise ParameterError(f"{name} must be in [{lo}, {hi}], got {v!r}")
+        check_bounds(self)
         if self.link_inertia is not None and not (np.isfinite(self.link_inertia) and 0 < self.link_inertia < 1e3):
             raise ParameterError(f"link_inertia must be in (0, 1000) kg m^2, got {self.link_inertia!r}")
 

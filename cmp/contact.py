@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 
 
 @dataclass(frozen=True)
@@ -24,8 +25,8 @@ class Wall:
 
     point: tuple[float, float] = (1.5, 1.5)  # [m]
     normal: tuple[float, float] = (-1.0, 0.0)  # [-], normalised on construction
-    stiffness: float = 1e5  # [N/m]
-    damping: float = 200.0  # [N s/m]
+    stiffness: float = bounded(1e5, 0.0, 1e7, "N/m", "contact stiffness", lo_open=True, slider=(1e3, 5e5))
+    damping: float = bounded(200.0, 0.0, 1e5, "N s/m", "contact damping", slider=(0.0, 2000.0))
 
     def __post_init__(self) -> None:
         p, n = np.asarray(self.point, float), np.asarray(self.normal, float)
@@ -34,10 +35,7 @@ class Wall:
         norm = float(np.hypot(*n))
         if norm < 1e-9:
             raise ParameterError("wall normal must not be zero")
-        if not (np.isfinite(self.stiffness) and 0 < self.stiffness <= 1e7):
-            raise ParameterError(f"wall stiffness must be in (0, 1e7] N/m, got {self.stiffness!r}")
-        if not (np.isfinite(self.damping) and 0 <= self.damping <= 1e5):
-            raise ParameterError(f"wall damping must be in [0, 1e5] N s/m, got {self.damping!r}")
+        check_bounds(self, "wall ")
         object.__setattr__(self, "point", (float(p[0]), float(p[1])))
         object.__setattr__(self, "normal", (float(n[0] / norm), float(n[1] / norm)))
 

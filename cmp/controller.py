@@ -17,23 +17,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 
 
 @dataclass(frozen=True)
 class Gains:
     """Feedback gains of Eq. (8); the defaults are the lab's low, compliant gains."""
 
-    kp: float = 100.0  # [N/m] (through J#: [N m / m]), Eq. (8)
-    kd: float = 20.0  # [N s/m], Eq. (8)
-    ki: float = 0.0  # [N s^2/m], Eq. (8); on the measured acceleration, off by default
-    kn: float = 0.5  # [N m s/rad], null-space damping, Eq. (8)
+    kp: float = bounded(100.0, 0.0, 1e7, "N/m", "task stiffness, Eq. (8)", slider=(0.0, 1000.0))
+    kd: float = bounded(20.0, 0.0, 1e7, "N s/m", "task damping, Eq. (8)", slider=(0.0, 200.0))
+    ki: float = bounded(0.0, 0.0, 1e7, "N s^2/m", "task acceleration gain, Eq. (8); off by default", slider=(0.0, 5.0))
+    kn: float = bounded(0.5, 0.0, 1e7, "N m s/rad", "null-space damping, Eq. (8)", slider=(0.0, 50.0))
+    kq: float = bounded(0.0, 0.0, 1e7, "N m/rad", "null-space stiffness towards the joint path", slider=(0.0, 500.0))
 
     def __post_init__(self) -> None:
-        for name in ("kp", "kd", "ki", "kn"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float | np.floating) and np.isfinite(v) and 0.0 <= v <= 1e7):
-                raise ParameterError(f"gain {name} must be finite and in [0, 1e7], got {v!r}")
+        check_bounds(self, "gain ")
 
     def scaled(self, factor: float) -> Gains:
         """Gains with kp x factor^2 and kd x factor: the same damping ratio, a stiffer loop."""

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 
 
 @dataclass(frozen=True)
@@ -25,12 +26,11 @@ class VonMisesBasis:
             (neighbouring kernels then overlap at about exp(-1.2) of their peak).
     """
 
-    n: int = 40  # [-], Eq. 3
+    n: int = bounded(40, 2, 2000, "", "number of kernels N, Eq. (3)", integer=True, slider=(5, 200))
     h: float | None = None  # [-], Eq. 3
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n, int | np.integer) or not 2 <= self.n <= 2000:
-            raise ParameterError(f"number of kernels must be an integer in [2, 2000], got {self.n!r}")
+        check_bounds(self, "kernels: ")
         if self.h is not None and not (np.isfinite(self.h) and self.h > 0.0):
             raise ParameterError(f"kernel width h must be positive and finite, got {self.h!r}")
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis, weighted_sum
+from cmp.params import bounded, check_bounds
 from cmp.regression import RecursiveRegression, RegressionParams
 from cmp.trajectory import Trajectory
 
@@ -28,23 +29,18 @@ from cmp.trajectory import Trajectory
 class DMPParams:
     """Parameters of the periodic DMP."""
 
-    alpha_z: float = 8.0  # [-], Eq. (2)
-    beta_z: float = 2.0  # [-], Eq. (2); alpha_z = 4 beta_z is critical damping
+    alpha_z: float = bounded(8.0, 0.0, 1e4, "", "Eq. (2)", lo_open=True)
+    beta_z: float = bounded(2.0, 0.0, 1e4, "", "Eq. (2); alpha_z = 4 beta_z is critical damping", lo_open=True)
     basis: VonMisesBasis = field(default_factory=lambda: VonMisesBasis(50))  # Eq. (3)
     regression: RegressionParams = field(default_factory=RegressionParams)  # Eqs. (5)-(7)
-    passes: int = 5  # [-], periods of the demonstration fed to the recursive regression
+    passes: int = bounded(5, 1, 1000, "", "periods of the demonstration fed to the recursive regression", integer=True)
     method: str = "recursive"  # "recursive" (Eqs. 5-7, the paper) or "least_squares" (global fit)
-    ridge: float = 1e-8  # [-], regularisation of the least-squares fit
+    ridge: float = bounded(1e-8, 0.0, 1.0, "", "regularisation of the least-squares fit")
 
     def __post_init__(self) -> None:
         if self.method not in ("recursive", "least_squares"):
             raise ParameterError(f"method must be 'recursive' or 'least_squares', got {self.method!r}")
-        if not (np.isfinite(self.ridge) and 0.0 <= self.ridge <= 1.0):
-            raise ParameterError(f"ridge must be in [0, 1], got {self.ridge!r}")
-        if not (self.alpha_z > 0 and self.beta_z > 0 and np.isfinite(self.alpha_z * self.beta_z)):
-            raise ParameterError("alpha_z and beta_z must be positive and finite")
-        if not 1 <= self.passes <= 1000:
-            raise ParameterError(f"passes must be in [1, 1000], got {self.passes!r}")
+        check_bounds(self, "DMP ")
 
 
 def forcing_target(traj: Trajectory, g: np.ndarray, omega: float, params: DMPParams) -> np.ndarray:

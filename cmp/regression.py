@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 
 
 def covariance_update(P: np.ndarray, psi: np.ndarray, lam: float) -> np.ndarray:
@@ -92,17 +92,12 @@ def accumulate_errors(psi_seq: np.ndarray, P_seq: np.ndarray, e_seq: np.ndarray)
 class RegressionParams:
     """Initial state and forgetting factor of the recursive regression."""
 
-    lam: float = 0.995  # [-], forgetting factor lambda, Eq. (6)
-    P0: float = 1.0  # [-], initial covariance P_i, Sec. 2
-    w0: float = 0.0  # initial weight w_i, Sec. 2
+    lam: float = bounded(0.995, 0.5, 1.0, "", "forgetting factor lambda, Eq. (6)")
+    P0: float = bounded(1.0, 0.0, 1e6, "", "initial covariance P_i, Sec. 2", lo_open=True)
+    w0: float = bounded(0.0, -1e6, 1e6, "", "initial weight w_i, Sec. 2")
 
     def __post_init__(self) -> None:
-        if not 0.5 <= self.lam <= 1.0:
-            raise ParameterError(f"forgetting factor lambda must be in [0.5, 1], got {self.lam!r}")
-        if not (np.isfinite(self.P0) and self.P0 > 0.0):
-            raise ParameterError(f"initial covariance P0 must be positive, got {self.P0!r}")
-        if not np.isfinite(self.w0):
-            raise ParameterError(f"initial weight must be finite, got {self.w0!r}")
+        check_bounds(self)
 
 
 class RecursiveRegression:

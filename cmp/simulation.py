@@ -19,6 +19,7 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import BatchGains, Gains, control_and_learning_errors
 from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
 from cmp.torque_primitive import learning_error
 from cmp.trajectory import Trajectory
 
@@ -29,16 +30,15 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 class SimParams:
     """Time steps and divergence limits of an execution."""
 
-    dt: float = 0.01  # [s], control step, Sec. 3
-    substeps: int = 10  # [-], physics steps per control step (1 ms)
-    max_joint_speed: float = 50.0  # [rad/s], beyond this the execution counts as diverged
-    max_torque: float = 1e5  # [N m], beyond this the execution counts as diverged
+    dt: float = bounded(0.01, 1e-4, 0.1, "s", "control step, Sec. 3")
+    substeps: int = bounded(10, 1, 100, "", "physics steps per control step (1 ms)", integer=True)
+    max_joint_speed: float = bounded(
+        50.0, 0.0, 1e4, "rad/s", "beyond this an execution counts as diverged", lo_open=True
+    )
+    max_torque: float = bounded(1e5, 0.0, 1e9, "N m", "beyond this an execution counts as diverged", lo_open=True)
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
-            raise ParameterError(f"control step dt must be in [1e-4, 0.1] s, got {self.dt!r}")
-        if not 1 <= self.substeps <= 100:
-            raise ParameterError(f"substeps must be in [1, 100], got {self.substeps!r}")
+        check_bounds(self)
 
     @property
     def h(self) -> float:

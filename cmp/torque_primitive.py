@@ -34,6 +34,7 @@ import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis, weighted_sum
+from cmp.params import Bounds, bounded, check_bounds
 from cmp.regression import RecursiveRegression, RegressionParams
 
 
@@ -43,32 +44,29 @@ class TPParams:
 
     basis: VonMisesBasis = field(default_factory=lambda: VonMisesBasis(50))  # Eq. (9)
     regression: RegressionParams = field(default_factory=lambda: RegressionParams(lam=0.99))  # Eqs. (5)-(6)
-    alpha_t: float = 20.0  # [1/s^2]-like learning gain on position error, Eq. (10)
-    beta_t: float = 10.0  # [1/s]-like learning gain on velocity error, Eq. (10)
-    lead: float = 0.08  # [s], phase lead of the update (departure, see module docstring)
+    alpha_t: float = bounded(
+        20.0, 0.0, 1e4, "1/s^2", "learning gain on the position error, Eq. (10)", slider=(0.0, 100.0)
+    )
+    beta_t: float = bounded(10.0, 0.0, 1e4, "1/s", "learning gain on the velocity error, Eq. (10)", slider=(0.0, 50.0))
+    lead: float = bounded(0.08, 0.0, 1.0, "s", "phase lead of the update (departure, see module docstring)")
     adaptive_gain: bool = True  # [-], secant adaptation of the learning gain (departure, see secant_gain)
     gain_bounds: tuple[float, float] = (0.2, 10.0)  # [-], limits of the adapted learning gain
     learning_bandwidth: float | None = 5.0  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
-    leakage: float = 1e-3  # [-], Q-filter leakage per update (departure, see q_filter)
-    dc_leakage: float = 0.0  # [-], extra leakage of the constant torque, with a band only (see q_filter)
+    leakage: float = bounded(1e-3, 0.0, 0.1, "", "Q-filter leakage per update (departure, see q_filter)")
+    dc_leakage: float = bounded(0.0, 0.0, 0.1, "", "extra leakage of the constant torque, with a band only")
 
     def __post_init__(self) -> None:
         lo, hi = self.gain_bounds
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= 1.0 <= hi <= 100.0):
             raise ParameterError(f"gain_bounds must satisfy 0 < low <= 1 <= high <= 100, got {self.gain_bounds!r}")
-        for name in ("alpha_t", "beta_t"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and 0.0 <= v <= 1e4):
-                raise ParameterError(f"{name} must be in [0, 1e4], got {v!r}")
-        if not (np.isfinite(self.lead) and 0.0 <= self.lead <= 1.0):
-            raise ParameterError(f"lead must be in [0, 1] s, got {self.lead!r}")
+        check_bounds(self, "TP ")
         f = self.learning_bandwidth
-        if f is not None and not (isinstance(f, int | float | np.floating) and np.isfinite(f) and 0.0 < f <= 1e3):
-            raise ParameterError(f"learning_bandwidth must be None or in (0, 1000] Hz, got {f!r}")
-        if not (np.isfinite(self.leakage) and 0.0 <= self.leakage <= 0.1):
-            raise ParameterError(f"leakage must be in [0, 0.1], got {self.leakage!r}")
-        if not (np.isfinite(self.dc_leakage) and 0.0 <= self.dc_leakage <= 0.1):
-            raise ParameterError(f"dc_leakage must be in [0, 0.1], got {self.dc_leakage!r}")
+        if f is not None and not BANDWIDTH.contains(f):
+            raise ParameterError(f"learning_bandwidth must be None or in {BANDWIDTH.describe()}, got {f!r}")
+
+
+BANDWIDTH = Bounds(0.0, 1e3, "Hz", "Q-filter band; None: all harmonics", lo_open=True)
+"""The range of :attr:`TPParams.learning_bandwidth` when it is not None."""
 
 
 def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
