@@ -198,7 +198,7 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
         done = False
         while not done:
             _, done = single.run_next()
-    for a, b in zip(batched.cmps, single.cmps):
+    for a, b in zip(batched.setup.cmps, single.setup.cmps):
         np.testing.assert_allclose(a.tp.w, b.tp.w, rtol=0, atol=1e-12)
     assert batched.iteration == single.iteration == 2
     rms = [[t.rms_error_m for t in h.targets] for h in batched.history]
@@ -215,10 +215,10 @@ def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
     slices = 1
     while not batch.advance(until=0.0):  # a deadline already passed: one control step per call
         slices += 1
-    assert slices == len(sliced.cmps[0].phi) + 1  # one per control step, and one to collect the executions
+    assert slices == len(sliced.setup.cmps[0].phi) + 1  # one per control step, and one to collect the executions
     sliced.finish_rest(batch)
     whole.run_rest()
-    for a, b in zip(sliced.cmps, whole.cmps):
+    for a, b in zip(sliced.setup.cmps, whole.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)
     assert sliced.history[0].mean_rms_error_m == whole.history[0].mean_rms_error_m
 
@@ -241,11 +241,11 @@ def test_a_batch_is_dropped_unlearned_when_its_cmps_change_under_way(change):
     batch = lab.begin_rest()
     batch.advance(until=0.0)
     change(lab)
-    w = [c.tp.w.copy() for c in lab.cmps]
+    w = [c.tp.w.copy() for c in lab.setup.cmps]
     batch.advance(until=float("inf"))
     assert lab.finish_rest(batch) is None
     assert lab.iteration == 0 and lab.cursor == 0 and lab.history == []
-    assert all(np.array_equal(c.tp.w, wc) for c, wc in zip(lab.cmps, w))
+    assert all(np.array_equal(c.tp.w, wc) for c, wc in zip(lab.setup.cmps, w))
 
 
 def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch():
@@ -260,9 +260,9 @@ def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch()
     assert changed.finish_rest(batch) is not None
     plain.run_rest()
     assert changed.iteration == plain.iteration == 1
-    for a, b in zip(changed.cmps, plain.cmps):
+    for a, b in zip(changed.setup.cmps, plain.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)  # the executions ran with the old Kd
-    assert changed.gains.kd == 35.0 and next(iter(changed.cmps)).params.gains.kd == 35.0
+    assert changed.setup.gains.kd == 35.0 and next(iter(changed.setup.cmps)).params.gains.kd == 35.0
 
 
 def _gated_batches(engine, monkeypatch):

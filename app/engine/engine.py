@@ -222,7 +222,7 @@ class Engine:
                 lab.reset_learning()
                 self._running, self._error, self._notice = False, None, None
             case c.Reset(scope="all"):
-                lab.load_preset(lab.preset)
+                lab.load_preset(lab.setup.preset)
                 self._running, self._error, self._notice = False, None, None
                 self._pace, self._speed = self.settings.pace, self.settings.speed
             case c.Reset():
@@ -248,16 +248,16 @@ class Engine:
             case c.LearnDemonstration():
                 return lab.learn_demonstration(cmd.dt, cmd.positions)
             case c.ExportCMP():
-                j = lab.active if cmd.target is None else cmd.target
-                if not 0 <= j < len(lab.cmps):
-                    raise ValueError(f"target must be in [0, {len(lab.cmps) - 1}], got {j}")
-                return export_cmp(lab.cmps[j], j)
+                j = lab.setup.active if cmd.target is None else cmd.target
+                if not 0 <= j < len(lab.setup.cmps):
+                    raise ValueError(f"target must be in [0, {len(lab.setup.cmps) - 1}], got {j}")
+                return export_cmp(lab.setup.cmps[j], j)
             case c.PrepareWallExperiment():
                 return lab.wall_setup(cmd.target)
             case c.LoadCMP():
                 lab.load_cmp(cmd.target, cmd.loaded)
             case c.ExportState():
-                return [export_cmp(cm, j) for j, cm in enumerate(lab.cmps)], lab.progress()
+                return [export_cmp(cm, j) for j, cm in enumerate(lab.setup.cmps)], lab.progress()
             case c.RestoreProgress():
                 lab.restore_progress(cmd.progress)
                 self._running, self._error, self._notice = False, None, None
@@ -335,7 +335,7 @@ class Engine:
         shown = self._snapshot.playback
         if (
             shown is None
-            or shown.target >= len(self._lab.targets)
+            or shown.target >= len(self._lab.setup.targets)
             or (self._lab.latest is None and self._lab.latest_active is None)
         ):
             return None

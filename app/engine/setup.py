@@ -1,0 +1,237 @@
+"""What the user set up in the lab: preset, arm, gains, TP parameters, wall, targets and their CMPs.
+
+:class:`Setup` holds the configuration that learning runs on, and every change to it: a preset,
+new or moved targets, partial updates of gains, robot and wall, a taught demonstration, a CMP
+loaded from JSON. Each change is validated (by the library's dataclasses and the lab's workspace
+checks) before anything changes. It knows nothing of iterations: :class:`app.engine.lab.Lab`
+runs them on a Setup and forgets its history when a change returns that learning must restart.
+Owned by the engine thread, like the Lab.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from app.engine import presets
+from app.engine.demonstration import demonstration_trajectory
+from app.engine.snapshot import GainsState, RobotState, WallState, frozen
+from app.engine.wall_experiment import WallSetup
+from app.engine.workspace import check_wall_clear_of_base
+from cmp.arm import PlanarArm
+from cmp.errors import ParameterError
+from cmp.kernels import VonMisesBasis
+from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.periodic_dmp import PeriodicDMP
+from cmp.torque_primitive import TorquePrimitive
+from cmp.trajectory import reach_and_return
+
+
+class Setup:
+    """The lab's configuration, loaded from a preset (``n_targets`` overrides its count)."""
+
+    def __init__(self, preset: str, n_targets: int | None = None):
+        sc = presets.scenario(preset, n_targets)
+        self.preset, self.scenario = preset, sc
+        self.gains, self.tp_params = sc.cmp.gains, sc.cmp.tp
+        self.arm = PlanarArm(sc.arm)
+        self._q0: dict[tuple, np.ndarray] = {}
+        self.wall, self.wall_enabled = presets.default_wall(sc), False
+        self.targets: list[tuple[float, float]] = [(float(t[0]), float(t[1])) for t in sc.targets()]
+        self.active = 0
+        self.cmps = [self._new_cmp(self._reach_dmp(t)) for t in self.targets]
+        self.demonstration: np.ndarray | None = None  # the active target's taught path, for the viewer
+
+    # --- building primitives -----------------------------------------------------------------
+    def _reach_dmp(self, target) -> PeriodicDMP:
+        sc = self.scenario
+        demo = reach_and_return(sc.y0, target, sc.period, sc.cmp.sim.dt)
+        return PeriodicDMP.fit(demo, sc.dmp)
+
+    def params(self) -> CMPParams:
+        return CMPParams(self.gains, self.tp_params, self.scenario.cmp.sim)
+
+    def _new_cmp(self, dmp: PeriodicDMP, tp: TorquePrimitive | None = None) -> CompliantMovementPrimitive:
+        return CompliantMovementPrimitive(dmp, self.arm.n, self.params(), tp=tp)
+
+    def active_wall(self):
+        """The wall when it is on, else None (what an execution runs against)."""
+        return self.wall if self.wall_enabled else None
+
+    def zero_tps(self) -> None:
+        """A fresh TP (zero weights, initial regression state) for every target."""
+        for c in self.cmps:
+            c.tp = TorquePrimitive(self.arm.n, self.tp_params)
+
+    def q0(self, j: int) -> np.ndarray:
+        """Initial posture of target j: IK of its DMP's start (y0 unless a demonstration moved it)."""
+        key = tuple(self.cmps[j].dmp.y0)
+        if key not in self._q0:  # kinematics never change in the lab: cache by start point
+            self._q0[key] = self.arm.inverse_kinematics(self.cmps[j].dmp.y0, self.scenario.q0_seed)
+        return self._q0[key]
+
+    def _retune(self, new_tp) -> None:
+        """Give every TP the parameters new_tp (same basis), keeping weights and covariances."""
+        self.tp_params = new_tp
+        for c in self.cmps:
+            if c.tp.params != new_tp:
+                tp = TorquePrimitive(self.arm.n, new_tp)
+                tp.set_state(c.tp.w, c.tp.P)
+                c.tp = tp
+
+    def _check_target(self, p) -> tuple[float, float]:
+        p = np.asarray(p, float)
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise ParameterError("a target must be a finite [x, y]")
+        if np.linalg.norm(p) >= 0.98 * self.arm.params.reach:
+            raise ParameterError(f"target {p.round(3).tolist()} is out of the arm's reach ({self.arm.params.reach} m)")
+        if np.linalg.norm(p - np.asarray(self.scenario.y0)) < 0.05:
+            raise ParameterError("a target must be at least 5 cm from the start y0")
+        return float(p[0]), float(p[1])
+
+    def _target_index(self, target: int | None) -> int:
+        j = self.active if target is None else target
+        if not 0 <= j < len(self.targets):
+            raise ParameterError(f"target must be in [0, {len(self.targets) - 1}], got {j}")
+        return j
+
+    # --- changes ---------------------------------------------------------------------------------
+    def set_targets(self, targets, active: int | None) -> tuple[bool, bool]:
+        """New targets and/or active target; returns (the number of targets changed, the active one changed)."""
+        recount = False
+        if targets is not None:
+            checked = [self._check_target(t) for t in targets]
+            if not 1 <= len(checked) <= 64:
+                raise ParameterError("between 1 and 64 targets")
+            old = self.cmps
+            self.targets = checked
+            # Keep the learned TPs of the targets that remain (by index); new ones start from the nearest.
+            self.cmps = [
+                self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp) for i, t in enumerate(checked)
+            ]
+            recount = len(checked) != len(old)
+            self.active = min(self.active, len(checked) - 1)
+            self.demonstration = None
+        moved = False
+        if active is not None:
+            if not 0 <= active < len(self.targets):
+                raise ParameterError(f"active_target must be in [0, {len(self.targets) - 1}], got {active}")
+            moved = active != self.active
+            if moved:
+                self.active, self.demonstration = active, None
+        return recount, moved
+
+    def move_target(self, index: int, position) -> None:
+        if not 0 <= index < len(self.targets):
+            raise ParameterError(f"target index must be in [0, {len(self.targets) - 1}], got {index}")
+        self.targets[index] = self._check_target(position)
+        self.cmps[index] = self._new_cmp(self._reach_dmp(self.targets[index]), tp=self.cmps[index].tp)
+        if index == self.active:
+            self.demonstration = None
+
+    def configure(self, gains: dict, robot: dict, wall: dict) -> bool:
+        """Apply partial updates all or nothing; True when the TP basis changed (the TPs are new).
+
+        Every new value is validated by the library's dataclasses before anything changes.
+        """
+        g = {k: float(v) for k, v in gains.items() if k in ("kp", "kd", "ki", "kn")}
+        new_gains = replace(self.gains, **g)
+        tp_changes: dict[str, Any] = {k: float(v) for k, v in gains.items() if k in ("alpha_t", "beta_t")}
+        new_tp = replace(self.tp_params, **tp_changes)
+        n_k = gains.get("n_kernels")
+        if n_k is not None and int(n_k) != self.tp_params.basis.n:
+            new_tp = replace(new_tp, basis=VonMisesBasis(int(n_k)))
+        r = {k: v for k, v in robot.items() if k in ("inertia_scale", "mass_scale", "gravity")}
+        new_arm = self.arm.with_params(**r) if r else self.arm
+        w: dict[str, Any] = {
+            k: (float(v[0]), float(v[1])) if k in ("point", "normal") else float(v)
+            for k, v in wall.items()
+            if k in ("point", "normal", "stiffness", "damping")
+        }
+        new_wall = replace(self.wall, **w)
+        check_wall_clear_of_base(new_wall)
+        # --- commit
+        self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
+        self.wall_enabled = bool(wall.get("enabled", self.wall_enabled))
+        rebased = new_tp.basis != self.tp_params.basis
+        if rebased:
+            self.tp_params = new_tp
+            self.cmps = [self._new_cmp(c.dmp) for c in self.cmps]
+        elif new_tp != self.tp_params:
+            self._retune(new_tp)
+        for c in self.cmps:
+            c.params = self.params()
+        return rebased
+
+    def bump_inertia(self, factor: float) -> None:
+        self.arm = self.arm.with_params(inertia_scale=self.arm.params.inertia_scale * factor)
+
+    def learn_demonstration(self, dt: float, positions) -> float:
+        """The active target's DMP from a demonstration; its TP is kept. Returns the fit error [m]."""
+        demo = demonstration_trajectory(dt, positions, self.scenario.cmp.sim.dt, self.arm.params.reach)
+        dmp = PeriodicDMP.fit(demo, self.scenario.dmp)
+        self.arm.inverse_kinematics(dmp.y0, self.scenario.q0_seed)  # raises if the start is unreachable
+        j = self.active
+        self.cmps[j] = self._new_cmp(dmp, tp=self.cmps[j].tp)
+        far = demo.y[np.argmax(np.linalg.norm(demo.y - demo.y[0], axis=1))]
+        self.targets[j] = (float(far[0]), float(far[1]))
+        self.demonstration = frozen(demo.y)
+        return dmp.fit_error(demo)
+
+    def load_cmp(self, target: int | None, loaded) -> None:
+        """Install a CMP loaded from JSON in one target; the TP basis must match the lab's."""
+        j = self._target_index(target)
+        if loaded.dmp.g.shape != (2,):
+            raise ParameterError(f"the DMP must have 2 DOFs (x, y), got {loaded.dmp.g.shape[0]}")
+        lb, mb = loaded.tp_params.basis, self.tp_params.basis
+        if (lb.n, lb.width) != (mb.n, mb.width):
+            raise ParameterError(
+                f"the TP has {loaded.tp_params.basis.n} kernels, the lab {self.tp_params.basis.n}; "
+                "PATCH /api/config gains.n_kernels first"
+            )
+        tp = TorquePrimitive(self.arm.n, loaded.tp_params)
+        tp.set_state(loaded.tp_w, loaded.tp_P)
+        self.arm.inverse_kinematics(loaded.dmp.y0, self.scenario.q0_seed)
+        self.gains = loaded.gains
+        self._retune(loaded.tp_params)
+        self.cmps[j] = self._new_cmp(loaded.dmp, tp=tp)
+        for c in self.cmps:
+            c.params = self.params()
+        y = self.cmps[j].reference.y
+        far = y[np.argmax(np.linalg.norm(y - y[0], axis=1))]
+        self.targets[j] = (float(far[0]), float(far[1]))
+        self.demonstration = None
+
+    def wall_setup(self, target: int | None) -> WallSetup:
+        """Copies of one target's CMP and arm for a collision test in another thread."""
+        j = self._target_index(target)
+        c = self.cmps[j]
+        d = c.dmp
+        dmp = PeriodicDMP(d.omega, d.g, d.w, d.y0, d.z0, d.params)  # copies its arrays
+        return WallSetup(
+            j,
+            self.targets[j],
+            self.arm.params,
+            dmp,
+            c.tp.params,
+            c.tp.w.copy(),
+            c.tp.P.copy(),
+            self.gains,
+            self.scenario.cmp.sim,
+            self.q0(j).copy(),
+        )
+
+    # --- describing ------------------------------------------------------------------------------
+    def gains_state(self) -> GainsState:
+        g, t = self.gains, self.tp_params
+        return GainsState(g.kp, g.kd, g.ki, g.kn, t.alpha_t, t.beta_t, t.basis.n)
+
+    def robot_state(self) -> RobotState:
+        p = self.arm.params
+        return RobotState(p.inertia_scale, p.mass_scale, p.gravity)
+
+    def wall_state(self) -> WallState:
+        w = self.wall
+        return WallState(self.wall_enabled, w.point, w.normal, w.stiffness, w.damping)
