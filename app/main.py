@@ -23,7 +23,8 @@ from app.api.access import BodyLimit, TokenGuard, cors_origins
 from app.api.library_routes import router as library_router
 from app.api.routes import router
 from app.api.timing import ServerTiming
-from app.engine.engine import Engine, EngineFault, EngineStopped
+from app.engine.engine import Engine
+from app.engine.errors import EngineFault, EngineStopped
 from app.settings import Settings, resolve_token
 from app.store import lab_state
 from app.store.library import Library

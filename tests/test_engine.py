@@ -9,7 +9,8 @@ import pytest
 from support import wait_for
 
 from app.engine import commands as c
-from app.engine.engine import Engine, EngineStopped
+from app.engine.engine import Engine
+from app.engine.errors import EngineStopped
 from app.settings import Settings
 
 FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")

@@ -10,7 +10,8 @@ from support import poll_state, wait_for
 
 from app.engine import checkpoint, serialize
 from app.engine import commands as c
-from app.engine.engine import Engine, EngineFault
+from app.engine.engine import Engine
+from app.engine.errors import EngineFault
 from app.main import create_app
 from app.settings import Settings
 

@@ -18,9 +18,7 @@ reason. Either way learning pauses and the thread keeps serving commands (Start 
 from __future__ import annotations
 
 import asyncio
-import os
 import queue
-import sys
 import threading
 import time
 from concurrent.futures import Future
@@ -28,44 +26,16 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import replace
 
 from app.engine import commands as c
-from app.engine import serialize
+from app.engine import lab_commands, serialize
 from app.engine.batch import BatchInFlight
-from app.engine.cmp_io import export_cmp
+from app.engine.errors import VALIDATION_ERRORS, EngineFault, EngineStopped
 from app.engine.lab import Lab
+from app.engine.published import Published
 from app.engine.snapshot import Playback, Snapshot
+from app.engine.thread_priority import lower_thread_priority
 from app.settings import Settings
-from cmp.errors import CMPError
 
-
-class EngineStopped(RuntimeError):
-    """The engine thread is not running: commands cannot be applied."""
-
-
-class EngineFault(RuntimeError):
-    """The engine failed while applying a command or learning (a bug, not invalid input); the
-    state says ``status: "error"`` with the same message until Start or Reset."""
-
-
-VALIDATION_ERRORS = (ValueError, CMPError)  # a command's invalid input: the caller's 422
-READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
 SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
-
-
-def lower_thread_priority(nice: int) -> None:
-    """Make the calling thread ``nice`` steps less urgent for the OS scheduler (Linux only).
-
-    Learning in fast pace is throughput work that takes all the CPU it gets; requests and the
-    viewer are latency work. When the machine is busy, the scheduler then serves them first,
-    and learning gets what is left. On Linux the niceness is per thread; elsewhere
-    ``setpriority`` would slow the whole process, so nothing is done.
-    """
-    if nice <= 0 or not sys.platform.startswith("linux"):
-        return
-    tid = threading.get_native_id()
-    try:
-        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + nice)
-    except OSError:  # not permitted (a sandbox): run at the normal priority
-        pass
 
 
 class Engine:
@@ -74,7 +44,6 @@ class Engine:
     def __init__(self, settings: Settings | None = None, preset: str = "paper"):
         self.settings = settings or Settings()
         self._queue: queue.Queue[c.Command] = queue.Queue()
-        self._lock = threading.Lock()
         self._lab = Lab(preset, self.settings.n_targets, self.settings.max_stored_iterations)
         self._running = False
         self._stepping: list[Future] = []
@@ -83,9 +52,7 @@ class Engine:
         self._error: str | None = None
         self._error_kind = "error"  # the status while _error is set: "error" or "diverged"
         self._notice: str | None = None
-        self._version = 0
-        self._snapshot = self._build(None)
-        self._bodies = serialize.bodies(self._snapshot)
+        self._published = Published(self._build(None, version=1))
         self._thread = threading.Thread(target=self._run, name="cmp-engine", daemon=True)
 
     # --- the public, thread-safe side --------------------------------------------------------
@@ -104,13 +71,11 @@ class Engine:
 
     def snapshot(self) -> Snapshot:
         """The latest published snapshot (immutable)."""
-        with self._lock:
-            return self._snapshot
+        return self._published.snapshot()
 
     def bodies(self) -> serialize.Bodies:
         """The latest snapshot's REST bodies (JSON bytes made once per publication)."""
-        with self._lock:
-            return self._bodies
+        return self._published.bodies()
 
     def submit(self, command: c.Command) -> Future:
         """Queue a command; its ``reply`` future resolves once the engine has applied it."""
@@ -172,7 +137,7 @@ class Engine:
             except queue.Empty:
                 break
         try:
-            if any(not isinstance(cmd, READS) or isinstance(exc, EngineFault) for cmd, _, exc in done):
+            if any(not isinstance(cmd, lab_commands.READS) or isinstance(exc, EngineFault) for cmd, _, exc in done):
                 self._publish(self._shown())  # reads alone change nothing: no new version to draw
         except Exception as failure:
             fault = EngineFault(f"{type(failure).__name__}: {failure}")
@@ -218,18 +183,11 @@ class Engine:
             case c.Step():
                 self._running, self._error = False, None
                 self._stepping.append(cmd.reply)
-            case c.Reset(scope="tp"):
-                lab.reset_learning()
+            case c.Reset() | c.ApplyPreset() | c.RestoreProgress():
+                lab_commands.apply(lab, cmd)  # a new start: learning waits for Start
                 self._running, self._error, self._notice = False, None, None
-            case c.Reset(scope="all"):
-                lab.load_preset(lab.setup.preset)
-                self._running, self._error, self._notice = False, None, None
-                self._pace, self._speed = self.settings.pace, self.settings.speed
-            case c.Reset():
-                raise ValueError(f"reset scope must be 'tp' or 'all', got {cmd.scope!r}")
-            case c.ApplyPreset():
-                lab.load_preset(cmd.name)
-                self._running, self._error, self._notice = False, None, None
+                if isinstance(cmd, c.Reset) and cmd.scope == "all":
+                    self._pace, self._speed = self.settings.pace, self.settings.speed
             case c.Configure():
                 if cmd.pace is not None and cmd.pace not in ("live", "fast"):
                     raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
@@ -239,30 +197,8 @@ class Engine:
                 self._notice = notice or self._notice
                 self._pace = cmd.pace or self._pace
                 self._speed = cmd.speed or self._speed
-            case c.BumpInertia():
-                lab.bump_inertia(cmd.factor)
-            case c.SetTargets():
-                lab.set_targets(cmd.targets, cmd.active_target)
-            case c.MoveTarget():
-                lab.move_target(cmd.index, cmd.position)
-            case c.LearnDemonstration():
-                return lab.learn_demonstration(cmd.dt, cmd.positions)
-            case c.ExportCMP():
-                j = lab.setup.active if cmd.target is None else cmd.target
-                if not 0 <= j < len(lab.setup.cmps):
-                    raise ValueError(f"target must be in [0, {len(lab.setup.cmps) - 1}], got {j}")
-                return export_cmp(lab.setup.cmps[j], j)
-            case c.PrepareWallExperiment():
-                return lab.wall_setup(cmd.target)
-            case c.LoadCMP():
-                lab.load_cmp(cmd.target, cmd.loaded)
-            case c.ExportState():
-                return [export_cmp(cm, j) for j, cm in enumerate(lab.setup.cmps)], lab.progress()
-            case c.RestoreProgress():
-                lab.restore_progress(cmd.progress)
-                self._running, self._error, self._notice = False, None, None
             case _:
-                raise TypeError(f"unknown command {type(cmd).__name__}")
+                return lab_commands.apply(lab, cmd)
         return None
 
     def _advance(self) -> None:
@@ -296,7 +232,7 @@ class Engine:
             f.set_result(self._lab.iteration)
         while live and (self._running or self._stepping) and self._pace == "live":
             # The published playback's timing, which a speed change re-times (see _shown).
-            pb = self._snapshot.playback
+            pb = self._published.snapshot().playback
             if pb is None or pb.started_at is None or pb.execution is not ex:
                 return
             left = pb.started_at + float(ex.t[-1]) / pb.speed - time.monotonic()
@@ -321,29 +257,21 @@ class Engine:
                 return
             except Exception:  # noqa: BLE001 - fall back to something simpler
                 pass
-        state = {"status": "error", "error": self._error, "version": self._version + 1}
-        with self._lock:  # the old snapshot's data with the error; the state body says only that
-            self._version += 1
-            self._snapshot = replace(self._snapshot, status="error", error=self._error, version=self._version)
-            self._bodies = replace(self._bodies, state=serialize.dumps(state))
+        self._published.mark_error(self._error)
 
     def _shown(self) -> Playback | None:
         """The playback to keep showing after a command: the current one unless it is gone.
 
         A live playback under way is re-timed to a new speed from the step it has reached.
         """
-        shown = self._snapshot.playback
+        shown = self._published.snapshot().playback
         if (
             shown is None
             or shown.target >= len(self._lab.setup.targets)
             or (self._lab.latest is None and self._lab.latest_active is None)
         ):
             return None
-        if shown.started_at is not None and shown.speed != self._speed:
-            now = time.monotonic()
-            played = (now - shown.started_at) * shown.speed  # [s] of the execution shown so far
-            shown = replace(shown, started_at=now - played / self._speed, speed=self._speed)
-        return shown
+        return shown.at_speed(self._speed, time.monotonic())
 
     def _status(self) -> str:
         if self._error:
@@ -352,10 +280,9 @@ class Engine:
             return "learning"
         return "paused" if self._lab.iteration or self._lab.cursor else "idle"
 
-    def _build(self, playback: Playback | None) -> Snapshot:
-        self._version += 1
+    def _build(self, playback: Playback | None, version: int) -> Snapshot:
         return Snapshot(
-            version=self._version,
+            version=version,
             status=self._status(),
             pace=self._pace,
             speed=self._speed,
@@ -366,7 +293,4 @@ class Engine:
         )
 
     def _publish(self, playback: Playback | None) -> None:
-        snap = self._build(playback)
-        bodies = serialize.bodies(snap, self._bodies)
-        with self._lock:
-            self._snapshot, self._bodies = snap, bodies
+        self._published.swap(self._build(playback, self._published.version + 1))

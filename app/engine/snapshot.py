@@ -7,7 +7,7 @@ already are; everything else goes through :func:`frozen`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 
 import numpy as np
@@ -81,6 +81,13 @@ class Playback:
     points: np.ndarray
     started_at: float | None
     speed: float
+
+    def at_speed(self, speed: float, now: float) -> Playback:
+        """This playback re-timed to ``speed`` from the step it has reached at ``now`` (monotonic)."""
+        if self.started_at is None or speed == self.speed:
+            return self
+        played = (now - self.started_at) * self.speed  # [s] of the execution shown so far
+        return replace(self, started_at=now - played / speed, speed=speed)
 
 
 @dataclass(frozen=True, eq=False)

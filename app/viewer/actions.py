@@ -18,7 +18,8 @@ from typing import Any
 import viser
 
 from app.engine import commands as c
-from app.engine.engine import Engine, EngineStopped
+from app.engine.engine import Engine
+from app.engine.errors import EngineStopped
 from app.viewer.access import ViewerAccess
 from app.viewer.loop import ViewerLoop
 

@@ -1,0 +1,52 @@
+"""What a command does to the lab (the engine decides when: between two executions or two slices).
+
+The engine handles the commands that concern only itself (Start, Pause, Step, the pace) and
+what a command does to its own state (a reset or a preset pauses learning), then hands the lab's
+part here (:meth:`app.engine.engine.Engine._dispatch`).
+"""
+
+from __future__ import annotations
+
+from app.engine import commands as c
+from app.engine.cmp_io import export_cmp
+from app.engine.lab import Lab
+
+READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
+
+
+def apply(lab: Lab, cmd: c.Command) -> object:
+    """Apply ``cmd`` to ``lab`` and return the reply's result; TypeError for another command."""
+    s = lab.setup
+    match cmd:
+        case c.Reset(scope="tp"):
+            lab.reset_learning()
+        case c.Reset(scope="all"):
+            lab.load_preset(s.preset)
+        case c.Reset():
+            raise ValueError(f"reset scope must be 'tp' or 'all', got {cmd.scope!r}")
+        case c.ApplyPreset():
+            lab.load_preset(cmd.name)
+        case c.RestoreProgress():
+            lab.restore_progress(cmd.progress)
+        case c.BumpInertia():
+            lab.bump_inertia(cmd.factor)
+        case c.SetTargets():
+            lab.set_targets(cmd.targets, cmd.active_target)
+        case c.MoveTarget():
+            lab.move_target(cmd.index, cmd.position)
+        case c.LearnDemonstration():
+            return lab.learn_demonstration(cmd.dt, cmd.positions)
+        case c.ExportCMP():
+            j = s.active if cmd.target is None else cmd.target
+            if not 0 <= j < len(s.cmps):
+                raise ValueError(f"target must be in [0, {len(s.cmps) - 1}], got {j}")
+            return export_cmp(s.cmps[j], j)
+        case c.PrepareWallExperiment():
+            return lab.wall_setup(cmd.target)
+        case c.LoadCMP():
+            lab.load_cmp(cmd.target, cmd.loaded)
+        case c.ExportState():
+            return [export_cmp(cm, j) for j, cm in enumerate(s.cmps)], lab.progress()
+        case _:
+            raise TypeError(f"unknown command {type(cmd).__name__}")
+    return None
