@@ -14,6 +14,8 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
+from cmp.params import bounded, check_bounds
+
 TOKEN_ENV = "CMP_LAB_TOKEN"  # the write token when --token is not given
 
 
@@ -27,33 +29,28 @@ class Settings:
     viewer_port: int = 8080  # [-], 0 picks a free port
     viewer_rate: float = 30.0  # [Hz], scene updates in the viewer's render loop
     realtime: bool = True  # live pace waits for executions to play at real time x speed
-    n_targets: int = 8  # [-], targets of the preloaded reaching scenario
+    n_targets: int = bounded(
+        8, 1, 64, "", "targets of the preloaded reaching scenario (and most a lab has)", integer=True
+    )
     pace: str = "live"  # initial pace: "live" or "fast"
-    speed: float = 4.0  # [-], playback speed factor of the live pace
+    speed: float = bounded(4.0, 0.05, 100.0, "", "live pace: executions play at real time x this", slider=(0.25, 16.0))
     max_stored_iterations: int = 200  # [-], iterations whose time series stay available
     announce: bool = False  # print the URLs once both servers listen (the command line does)
     switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.main)
-    engine_nice: int = 10  # [-], Linux: how much lower the engine thread's CPU priority is (0: same)
+    engine_nice: int = bounded(10, 0, 19, "", "Linux: how much lower the engine thread's CPU priority is", integer=True)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
     library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library
     state_file: Path | None = None  # where the lab's state survives restarts; None: not kept
-    state_interval: float = 5.0  # [s], how often a changed state is saved (and at shutdown)
+    state_interval: float = bounded(
+        5.0, 0.0, 1e6, "s", "how often a changed state is saved (and at shutdown)", lo_open=True
+    )
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
-    max_body_bytes: int = 2 * 1024 * 1024  # [B], larger request bodies are a 413
+    max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)
 
     def __post_init__(self) -> None:
         if self.pace not in ("live", "fast"):
             raise ValueError(f"pace must be 'live' or 'fast', got {self.pace!r}")
-        if not 1 <= self.n_targets <= 64:
-            raise ValueError(f"n_targets must be in [1, 64], got {self.n_targets!r}")
-        if not 0.05 <= self.speed <= 100:
-            raise ValueError(f"speed must be in [0.05, 100], got {self.speed!r}")
-        if not 1024 <= self.max_body_bytes <= 1 << 30:
-            raise ValueError(f"max_body_bytes must be in [1 KiB, 1 GiB], got {self.max_body_bytes!r}")
-        if not 0 <= self.engine_nice <= 19:
-            raise ValueError(f"engine_nice must be in [0, 19], got {self.engine_nice!r}")
-        if not self.state_interval > 0:
-            raise ValueError(f"state_interval must be positive, got {self.state_interval!r}")
+        check_bounds(self)
 
     @property
     def viewer_url(self) -> str:

@@ -9,6 +9,7 @@ import pytest
 from support import wait_for
 
 from app.engine import commands as c
+from app.engine.changes import GainsChange, RobotChange, WallChange
 from app.engine.engine import Engine
 from app.engine.errors import EngineStopped
 from app.settings import Settings
@@ -34,8 +35,8 @@ def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):
 
 def test_commands_are_applied_in_the_order_they_were_queued(engine):
     """Two configure commands queued back to back leave the second one's value."""
-    f1 = engine.submit(c.Configure(gains=c.freeze({"kp": 150.0})))
-    f2 = engine.submit(c.Configure(gains=c.freeze({"kp": 170.0})))
+    f1 = engine.submit(c.Configure(gains=GainsChange(kp=150.0)))
+    f2 = engine.submit(c.Configure(gains=GainsChange(kp=170.0)))
     f1.result(10), f2.result(10)
     assert engine.snapshot().gains.kp == 170.0
 
@@ -75,7 +76,7 @@ def test_old_snapshot_is_unchanged_by_later_commands(engine):
     """A snapshot held by a reader keeps its values after the lab changes."""
     before = engine.snapshot()
     kd = before.gains.kd
-    engine.call(c.Configure(gains=c.freeze({"kd": kd + 13.0}), wall=c.freeze({"enabled": True})))
+    engine.call(c.Configure(gains=GainsChange(kd=kd + 13.0), wall=WallChange(enabled=True)))
     after = engine.snapshot()
     assert before.gains.kd == kd and not before.wall.enabled
     assert after.gains.kd == kd + 13.0 and after.wall.enabled and after.version > before.version
@@ -85,14 +86,14 @@ def test_invalid_command_is_rejected_without_changing_state(engine):
     """An out-of-range gain raises through the reply and leaves every setting as it was."""
     before = engine.snapshot()
     with pytest.raises(ValueError):
-        engine.call(c.Configure(gains=c.freeze({"kp": -1.0}), robot=c.freeze({"inertia_scale": 2.0})))
+        engine.call(c.Configure(gains=GainsChange(kp=-1.0), robot=RobotChange(inertia_scale=2.0)))
     s = engine.snapshot()
     assert s.gains == before.gains and s.robot == before.robot and s.status == "idle"
 
 
 def test_divergence_becomes_error_state_and_start_recovers(engine):
     """Absurd gains make an execution diverge: status 'diverged' with a message; the thread lives on."""
-    engine.call(c.Configure(gains=c.freeze({"kp": 1e7, "kd": 0.0})))
+    engine.call(c.Configure(gains=GainsChange(kp=1e7, kd=0.0)))
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "diverged")
     assert "diverged" in s.error and engine.alive
@@ -256,7 +257,7 @@ def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch()
     changed, plain = Lab("paper", n_targets=2), Lab("paper", n_targets=2)
     batch = changed.begin_rest()
     batch.advance(until=0.0)
-    changed.configure({"kd": 35.0}, {}, {})
+    changed.configure(GainsChange(kd=35.0))
     batch.advance(until=float("inf"))
     assert changed.finish_rest(batch) is not None
     plain.run_rest()
@@ -300,7 +301,7 @@ def test_fast_pace_applies_a_command_while_an_iteration_is_under_way(engine, mon
     started, released = _gated_batches(engine, monkeypatch)
     engine.call(c.Start())
     assert started.wait(10)
-    engine.call(c.Configure(gains=c.freeze({"kd": 30.0})), timeout=5.0)  # answered while stalled
+    engine.call(c.Configure(gains=GainsChange(kd=30.0)), timeout=5.0)  # answered while stalled
     s = engine.snapshot()
     assert s.gains.kd == 30.0 and s.iteration == 0 and s.status == "learning"
     released.set()
@@ -333,7 +334,7 @@ def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, mon
     released.set()
     s = wait_for(engine, lambda s: s.iteration == 1 and s.status == "paused")
     assert s.error is None and engine.alive
-    assert asyncio.run(engine.call_async(c.Configure(gains=c.freeze({"kd": 21.0})))) is None
+    assert asyncio.run(engine.call_async(c.Configure(gains=GainsChange(kd=21.0)))) is None
     assert engine.snapshot().gains.kd == 21.0
 
 
@@ -356,5 +357,5 @@ def test_reading_a_cmp_publishes_no_new_snapshot(engine):
     engine.call(c.ExportCMP(0))
     engine.call(c.PrepareWallExperiment(None))
     assert engine.snapshot().version == v
-    engine.call(c.Configure(gains=c.freeze({"kd": 22.0})))
+    engine.call(c.Configure(gains=GainsChange(kd=22.0)))
     assert engine.snapshot().version > v

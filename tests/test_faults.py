@@ -10,6 +10,7 @@ from support import poll_state, wait_for
 
 from app.engine import checkpoint, serialize
 from app.engine import commands as c
+from app.engine.changes import GainsChange
 from app.engine.engine import Engine
 from app.engine.errors import EngineFault
 from app.main import create_app
@@ -38,7 +39,7 @@ def test_simulation_divergence_is_marked_rolled_back_and_paused(engine):
         engine.call(c.Step())
     good = tp_weights(engine)
     kp, kd = engine.snapshot().gains.kp, engine.snapshot().gains.kd
-    engine.call(c.Configure(gains=c.freeze(WILD)))
+    engine.call(c.Configure(gains=GainsChange.of(WILD)))
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "diverged")
     assert engine.alive and s.iteration == 4
@@ -50,7 +51,7 @@ def test_simulation_divergence_is_marked_rolled_back_and_paused(engine):
     for w_now, w_good in zip(tp_weights(engine), good):
         assert np.array_equal(w_now, w_good)
     # The user changes the gains and continues: learning resumes from the good weights.
-    engine.call(c.Configure(gains=c.freeze({"kp": kp, "kd": kd})))
+    engine.call(c.Configure(gains=GainsChange(kp=kp, kd=kd)))
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.iteration >= 6)
     engine.call(c.Pause())

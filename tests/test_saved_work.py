@@ -13,6 +13,7 @@ from fastapi.testclient import TestClient
 
 from app.engine import commands as c
 from app.engine import progress
+from app.engine.changes import GainsChange, WallChange
 from app.engine.engine import Engine
 from app.main import create_app
 from app.settings import Settings
@@ -115,12 +116,12 @@ def test_viewer_refuses_a_wall_through_the_base_with_a_notification():
         notes: list[tuple[str, str]] = []
         viewer.actions.notify = lambda t, b: notes.append((t, b))
         before = engine.snapshot().wall
-        viewer.actions.send(c.Configure(wall=c.freeze({"point": (0.5, 0.0), "normal": (1.0, 0.0)})))
+        viewer.actions.send(c.Configure(wall=WallChange(point=(0.5, 0.0), normal=(1.0, 0.0))))
         deadline = time.monotonic() + 10
         while not notes and time.monotonic() < deadline:
             time.sleep(0.02)
         assert notes and notes[0][0] == "Not applied" and "base" in notes[0][1]
-        viewer.actions.send(c.Configure(wall=c.freeze({"point": (1e9, 1.0)})))
+        viewer.actions.send(c.Configure(wall=WallChange(point=(1e9, 1.0))))
         deadline = time.monotonic() + 10
         while len(notes) < 2 and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -232,7 +233,7 @@ def test_a_version_1_state_file_still_loads_without_history(tmp_path):
     source = Engine(settings)
     source.start()
     try:
-        source.call(c.Configure(gains=c.freeze({"kp": 120.0})))
+        source.call(c.Configure(gains=GainsChange(kp=120.0)))
         for _ in range(2):
             source.call(c.Step())
         state, _ = lab_state.capture(source)
@@ -259,9 +260,9 @@ def saved_state():
     engine.start()
     try:
         engine.call(c.Step())
-        engine.call(c.Configure(gains=c.freeze({"kp": 1e7, "kd": 0.0})))
+        engine.call(c.Configure(gains=GainsChange(kp=1e7, kd=0.0)))
         engine.call(c.Step())
-        engine.call(c.Configure(gains=c.freeze({"kp": 100.0, "kd": 20.0})))
+        engine.call(c.Configure(gains=GainsChange(kp=100.0, kd=20.0)))
         engine.call(c.Step())
         state = json.loads(lab_state.encode(*lab_state.capture(engine)))
     finally:
@@ -321,7 +322,7 @@ def test_a_tampered_state_file_is_refused_and_the_lab_is_unchanged(saved_state, 
     engine = Engine(Settings(**{**FAST, "n_targets": 3}))
     engine.start()
     try:
-        engine.call(c.Configure(gains=c.freeze({"kp": 110.0})))
+        engine.call(c.Configure(gains=GainsChange(kp=110.0)))
         engine.call(c.Step())
         before = engine.bodies()
         weights = [engine.call(c.ExportCMP(j))["tp"] for j in range(3)]

@@ -8,6 +8,7 @@ import pytest
 from support import poll
 
 from app.engine import commands as c
+from app.engine.changes import GainsChange, WallChange
 from app.engine.engine import Engine
 from app.settings import Settings
 from app.viewer.viewer import Viewer, playback_step
@@ -56,7 +57,7 @@ def test_status_text_shows_iteration_and_error(lab):
 def test_engine_changes_are_written_into_the_widgets(lab):
     """A gain set through the engine appears in its slider, without a command sent back."""
     engine, viewer = lab
-    engine.call(c.Configure(gains=c.freeze({"kp": 222.0})))
+    engine.call(c.Configure(gains=GainsChange(kp=222.0)))
     poll(lambda: viewer.panels.gains["kp"].value == 222.0)
     assert engine.snapshot().gains.kp == 222.0
 
@@ -64,7 +65,7 @@ def test_engine_changes_are_written_into_the_widgets(lab):
 def test_wall_appears_in_the_scene(lab):
     """Enabling the wall in the engine makes the wall box visible."""
     engine, viewer = lab
-    engine.call(c.Configure(wall=c.freeze({"enabled": True})))
+    engine.call(c.Configure(wall=WallChange(enabled=True)))
     poll(lambda: viewer.scene.wall.visible)
 
 

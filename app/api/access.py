@@ -22,7 +22,6 @@ from app.settings import TOKEN_ENV
 Scope = dict[str, Any]
 ASGIApp = Callable[[Scope, Callable, Callable], Awaitable[None]]
 READS = frozenset({"GET", "HEAD", "OPTIONS"})
-MAX_BODY_BYTES = 2 * 1024 * 1024  # [B], default request body limit
 
 
 def cors_origins(host: str, port: int, viewer_port: int | None) -> list[str]:
@@ -47,7 +46,7 @@ async def _reply(send, status: int, message: str, headers: list[tuple[bytes, byt
 class BodyLimit:
     """413 for a request body over ``max_bytes`` (declared or streamed)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int = MAX_BODY_BYTES):
+    def __init__(self, app: ASGIApp, max_bytes: int):
         self.app, self.max_bytes = app, max_bytes
 
     def _too_large(self) -> str:

@@ -4,15 +4,21 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.api.schema_types import MAX_TARGETS
+
 
 class LibrarySave(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: int | None = Field(None, ge=0, le=63, description="target whose CMP is saved; default the active one")
+    target: int | None = Field(
+        None, ge=0, le=MAX_TARGETS - 1, description="target whose CMP is saved; default the active one"
+    )
 
 
 class LibraryLoad(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: int | None = Field(None, ge=0, le=63, description="target that receives the CMP; default the active one")
+    target: int | None = Field(
+        None, ge=0, le=MAX_TARGETS - 1, description="target that receives the CMP; default the active one"
+    )
 
 
 class LibraryEntry(BaseModel):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 
-from app.api.schema_types import ERROR_RESPONSES
+from app.api.schema_types import ERROR_RESPONSES, MAX_TARGETS
 from app.api.schemas import (
     Accepted,
     CMPModel,
@@ -25,9 +25,10 @@ from app.api.schemas import (
 )
 from app.engine import commands as c
 from app.engine import serialize
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import build_cmp
 from app.engine.engine import Engine
-from app.engine.wall_experiment import run_wall_experiment
+from app.engine.wall_experiment import WallTest, run_wall_experiment
 
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
 JSON = "application/json"
@@ -63,11 +64,13 @@ async def get_state(request: Request) -> Response:
 async def patch_config(body: ConfigPatch, request: Request) -> Response:
     """Change any subset of gains, robot, wall, pace and speed; returns the new state."""
     dump = body.model_dump(exclude_none=True)
+    gains = dump.get("gains")  # the REST body's gains: Eq. (8)'s and the TP's learning rates
     await engine(request).call_async(
         c.Configure(
-            gains=c.freeze(dump.get("gains")),
-            robot=c.freeze(dump.get("robot")),
-            wall=c.freeze(dump.get("wall")),
+            gains=GainsChange.of(gains),
+            tp=TPChange.of(gains),
+            robot=RobotChange.of(dump.get("robot")),
+            wall=WallChange.of(dump.get("wall")),
             pace=body.pace,
             speed=body.speed,
         )
@@ -170,7 +173,7 @@ async def demonstration(body: DemonstrationIn, request: Request) -> Demonstratio
 
 
 @router.get("/cmp", response_model=dict)
-async def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=63)) -> Response:
+async def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=MAX_TARGETS - 1)) -> Response:
     """The CMP of one target (default the active one): DMP and TP weights and all parameters."""
     return Response(serialize.dumps(await engine(request).call_async(c.ExportCMP(target))), media_type=JSON)
 
@@ -189,4 +192,4 @@ def wall_experiment(request: Request, body: WallExperimentIn | None = None) -> d
     """The collision test now (CMP vs high gain): impulses [N s] and force time series [N]."""
     body = body or WallExperimentIn()
     setup = engine(request).call(c.PrepareWallExperiment(body.target))
-    return run_wall_experiment(setup, body.fraction, body.stiffness, body.damping)
+    return run_wall_experiment(setup, WallTest(body.fraction, body.stiffness, body.damping))

@@ -13,14 +13,34 @@ from pydantic import BaseModel, ConfigDict, Field
 from pydantic import Strict as StrictType
 
 from app.engine.workspace import MAX_COORDINATE  # [m], |x| and |y| of targets, wall points, paths
+from app.settings import Settings
+from cmp.kernels import VonMisesBasis
+from cmp.params import Bounds, bounds_of
 
 MAX_ARRAY = 20000  # [-], longest array accepted anywhere (a demonstration's points, a DMP's rows)
-MAX_KERNELS = 2000  # [-], the library's limit on kernels of a basis
+MAX_KERNELS = int(bounds_of(VonMisesBasis, "n").hi)  # [-], the library's limit on kernels of a basis
+MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one lab
 
 Finite = Annotated[float, StrictType(), Field(allow_inf_nan=False)]
 Coordinate = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
 Point = tuple[Coordinate, Coordinate]
 Count = Annotated[int, StrictType()]
+
+
+def param(cls: Any, name: str, default: Any = None, description: str = "") -> Any:
+    """A pydantic ``Field`` whose range, unit and description are those that the dataclass ``cls``
+    declares for ``name`` (:mod:`cmp.params`): the schema restates no number."""
+    return within(bounds_of(cls, name), default, description)
+
+
+def within(b: Bounds, default: Any = None, description: str = "") -> Any:
+    """A pydantic ``Field`` for a value in the range ``b``."""
+    lo, hi = (int(b.lo), int(b.hi)) if b.integer else (b.lo, b.hi)
+    unit = f" [{b.unit}]" if b.unit else ""
+    text = f"{description or b.doc}{unit}"
+    if b.lo_open:
+        return Field(default, gt=lo, le=hi, description=text)
+    return Field(default, ge=lo, le=hi, description=text)
 
 
 class Strict(BaseModel):

@@ -1,7 +1,8 @@
 """Pydantic models of the REST API: request bodies are validated here, then turned into commands.
 
-Ranges match the library's own checks so that most invalid input is a 422 before it reaches the
-engine; whatever the library still rejects becomes a 422 too (see :mod:`app.main`). Units are SI.
+Ranges, units and defaults are read from the library's parameter dataclasses (:func:`param`,
+:mod:`cmp.params`), so that most invalid input is a 422 before it reaches the engine; whatever
+the library still rejects becomes a 422 too (see :mod:`app.main`). Units are SI.
 """
 
 from __future__ import annotations
@@ -11,10 +12,19 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field
 from pydantic import Strict as StrictType
 
-from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
-from app.engine import wall_experiment
+from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
+from app.engine.changes import TP_KERNELS
 from app.engine.checkpoint import MAX_WEIGHT
-from cmp.torque_primitive import TPParams
+from app.engine.wall_experiment import WallTest
+from app.settings import Settings
+from cmp.arm import ArmParams
+from cmp.contact import Wall
+from cmp.controller import Gains
+from cmp.kernels import VonMisesBasis
+from cmp.params import default_of
+from cmp.periodic_dmp import DMPParams
+from cmp.simulation import SimParams
+from cmp.torque_primitive import BANDWIDTH, TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
 TPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
@@ -22,18 +32,20 @@ DMPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-1e6, l
 
 
 class GainsPatch(Strict):
-    kp: Finite | None = Field(None, ge=0, le=1e7, description="task stiffness [N/m], Eq. (8)")
-    kd: Finite | None = Field(None, ge=0, le=1e7, description="task damping [N s/m], Eq. (8)")
-    ki: Finite | None = Field(None, ge=0, le=1e7, description="acceleration gain [N s^2/m], Eq. (8)")
-    kn: Finite | None = Field(None, ge=0, le=1e7, description="null-space damping [N m s/rad], Eq. (8)")
-    alpha_t: Finite | None = Field(None, ge=0, le=1e4, description="TP learning gain on position, Eq. (10)")
-    beta_t: Finite | None = Field(None, ge=0, le=1e4, description="TP learning gain on velocity, Eq. (10)")
-    n_kernels: Count | None = Field(None, ge=2, le=500, description="kernels per TP, Eq. (9); resets the TPs")
+    """Eq. (8)'s gains (:class:`cmp.controller.Gains`) and the TP's learning rates (:class:`TPParams`)."""
+
+    kp: Finite | None = param(Gains, "kp")
+    kd: Finite | None = param(Gains, "kd")
+    ki: Finite | None = param(Gains, "ki")
+    kn: Finite | None = param(Gains, "kn")
+    alpha_t: Finite | None = param(TPParams, "alpha_t", description="TP learning gain on position, Eq. (10)")
+    beta_t: Finite | None = param(TPParams, "beta_t", description="TP learning gain on velocity, Eq. (10)")
+    n_kernels: Count | None = within(TP_KERNELS)
 
 
 class RobotPatch(Strict):
-    inertia_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="rotational inertia factor [-]")
-    mass_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="mass factor [-]")
+    inertia_scale: Finite | None = param(ArmParams, "inertia_scale")
+    mass_scale: Finite | None = param(ArmParams, "mass_scale")
     gravity: bool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
 
 
@@ -41,8 +53,8 @@ class WallPatch(Strict):
     enabled: bool | None = None
     point: Point | None = Field(None, description="a point of the wall [m]")
     normal: Point | None = Field(None, description="normal towards the free side [-], normalised")
-    stiffness: Finite | None = Field(None, gt=0, le=1e7, description="[N/m]")
-    damping: Finite | None = Field(None, ge=0, le=1e5, description="[N s/m]")
+    stiffness: Finite | None = param(Wall, "stiffness")
+    damping: Finite | None = param(Wall, "damping")
 
 
 class ConfigPatch(Strict):
@@ -50,12 +62,16 @@ class ConfigPatch(Strict):
     robot: RobotPatch | None = None
     wall: WallPatch | None = None
     pace: Literal["live", "fast"] | None = None
-    speed: Finite | None = Field(None, ge=0.05, le=100, description="live pace: real time x speed")
+    speed: Finite | None = param(Settings, "speed")
 
 
 class TargetsPut(Strict):
-    targets: list[Point] = Field(..., min_length=1, max_length=64, description="1 to 64 target positions [m], in reach")
-    active_target: Count = Field(0, ge=0, le=63, description="the target shown in detail (TP plots, demonstrations)")
+    targets: list[Point] = Field(
+        ..., min_length=1, max_length=MAX_TARGETS, description=f"1 to {MAX_TARGETS} target positions [m], in reach"
+    )
+    active_target: Count = Field(
+        0, ge=0, le=MAX_TARGETS - 1, description="the target shown in detail (TP plots, demonstrations)"
+    )
 
 
 class ResetBody(Strict):
@@ -82,10 +98,10 @@ class DemonstrationOut(BaseModel):
 
 
 class WallExperimentIn(Strict):
-    target: Count | None = Field(None, ge=0, le=63, description="target index; default the active one")
-    fraction: Finite = Field(wall_experiment.FRACTION, ge=0.05, le=0.95, description="wall along the reach [-]")
-    stiffness: Finite = Field(wall_experiment.STIFFNESS, gt=0, le=1e7, description="[N/m]")
-    damping: Finite = Field(wall_experiment.DAMPING, ge=0, le=1e5, description="[N s/m]")
+    target: Count | None = Field(None, ge=0, le=MAX_TARGETS - 1, description="target index; default the active one")
+    fraction: Finite = param(WallTest, "fraction", default_of(WallTest, "fraction"))
+    stiffness: Finite = param(Wall, "stiffness", default_of(WallTest, "stiffness"))
+    damping: Finite = param(Wall, "damping", default_of(WallTest, "damping"))
 
 
 class Accepted(BaseModel):
@@ -97,8 +113,8 @@ class Accepted(BaseModel):
 class DMPParamsModel(Strict):
     alpha_z: Finite
     beta_z: Finite
-    passes: Count = Field(..., ge=1, le=100)
-    n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
+    passes: Count = param(DMPParams, "passes", ...)
+    n_kernels: Count = param(VonMisesBasis, "n", ...)
     h: Finite
     lam: Finite
     P0: Finite
@@ -119,13 +135,14 @@ class TPParamsModel(Strict):
     beta_t: Finite
     lead: Finite
     learning_bandwidth: Finite | None = Field(
-        TPParams.learning_bandwidth, gt=0, le=1e3, description="Q-filter band [Hz]; null: none (the paper's law)"
+        default_of(TPParams, "learning_bandwidth"),
+        gt=BANDWIDTH.lo,
+        le=BANDWIDTH.hi,
+        description=f"Q-filter band [{BANDWIDTH.unit}]; null: none (the paper's law)",
     )
-    leakage: Finite = Field(TPParams.leakage, ge=0, le=0.1, description="Q-filter leakage per update [-]")
-    dc_leakage: Finite = Field(
-        TPParams.dc_leakage, ge=0, le=0.1, description="Q-filter extra leakage of the constant torque [-]"
-    )
-    n_kernels: Count = Field(..., ge=2, le=MAX_KERNELS)
+    leakage: Finite = param(TPParams, "leakage", default_of(TPParams, "leakage"))
+    dc_leakage: Finite = param(TPParams, "dc_leakage", default_of(TPParams, "dc_leakage"))
+    n_kernels: Count = param(VonMisesBasis, "n", ...)
     h: Finite
     lam: Finite
     P0: Finite
@@ -141,15 +158,15 @@ class TPModel(Strict):
 
 
 class GainsModel(Strict):
-    kp: Finite = Field(..., ge=0, le=1e7, description="[N/m], Eq. (8)")
-    kd: Finite = Field(..., ge=0, le=1e7, description="[N s/m], Eq. (8)")
-    ki: Finite = Field(..., ge=0, le=1e7, description="[N s^2/m], Eq. (8)")
-    kn: Finite = Field(..., ge=0, le=1e7, description="[N m s/rad], Eq. (8)")
+    kp: Finite = param(Gains, "kp", ...)
+    kd: Finite = param(Gains, "kd", ...)
+    ki: Finite = param(Gains, "ki", ...)
+    kn: Finite = param(Gains, "kn", ...)
 
 
 class SimModel(Strict):
-    dt: Finite = Field(..., gt=0, le=0.1, description="control step [s]")
-    substeps: Count = Field(..., ge=1, le=100, description="physics substeps per control step")
+    dt: Finite = param(SimParams, "dt", ...)
+    substeps: Count = param(SimParams, "substeps", ...)
 
 
 class CMPModel(Strict):

@@ -11,12 +11,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
-Items = tuple[tuple[str, Any], ...]
-
-
-def freeze(mapping: dict[str, Any] | None) -> Items:
-    """A partial update as a sorted tuple of (name, value) pairs, None and empty alike."""
-    return tuple(sorted((mapping or {}).items()))
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 
 
 @dataclass(frozen=True)
@@ -50,11 +45,12 @@ class Reset(Command):
 
 @dataclass(frozen=True)
 class Configure(Command):
-    """Partial updates of gains, robot, wall, pace and speed (names as in the REST state)."""
+    """Partial changes of gains, TP, robot, wall, pace and speed (see :mod:`app.engine.changes`)."""
 
-    gains: Items = ()
-    robot: Items = ()
-    wall: Items = ()
+    gains: GainsChange = field(default_factory=GainsChange)
+    tp: TPChange = field(default_factory=TPChange)
+    robot: RobotChange = field(default_factory=RobotChange)
+    wall: WallChange = field(default_factory=WallChange)
     pace: str | None = None
     speed: float | None = None
 

@@ -34,7 +34,9 @@ from app.engine.published import Published
 from app.engine.snapshot import Playback, Snapshot
 from app.engine.thread_priority import lower_thread_priority
 from app.settings import Settings
+from cmp.params import bounds_of
 
+SPEED = bounds_of(Settings, "speed")  # [-], live pace: real time x speed
 SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
 
 
@@ -191,9 +193,9 @@ class Engine:
             case c.Configure():
                 if cmd.pace is not None and cmd.pace not in ("live", "fast"):
                     raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
-                if cmd.speed is not None and not 0.05 <= cmd.speed <= 100:
-                    raise ValueError(f"speed must be in [0.05, 100], got {cmd.speed!r}")
-                notice = lab.configure(dict(cmd.gains), dict(cmd.robot), dict(cmd.wall))
+                if cmd.speed is not None and not SPEED.contains(cmd.speed):
+                    raise ValueError(f"speed must be in {SPEED.describe()}, got {cmd.speed!r}")
+                notice = lab.configure(cmd.gains, cmd.tp, cmd.robot, cmd.wall)
                 self._notice = notice or self._notice
                 self._pace = cmd.pace or self._pace
                 self._speed = cmd.speed or self._speed

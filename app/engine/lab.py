@@ -16,6 +16,7 @@ from types import MappingProxyType
 import numpy as np
 
 from app.engine.batch import BatchInFlight
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.progress import Progress, check_progress
 from app.engine.setup import Setup
@@ -72,9 +73,17 @@ class Lab:
     def move_target(self, index: int, position) -> None:
         self.setup.move_target(index, position)
 
-    def configure(self, gains: dict, robot: dict, wall: dict) -> str | None:
-        """Apply partial updates all or nothing (see :meth:`Setup.configure`); a notice or None."""
-        if not self.setup.configure(gains, robot, wall):
+    def configure(
+        self,
+        gains: GainsChange | None = None,
+        tp: TPChange | None = None,
+        robot: RobotChange | None = None,
+        wall: WallChange | None = None,
+    ) -> str | None:
+        """Apply typed partial changes all or nothing (see :meth:`Setup.configure`; None: no
+        change of that group); a notice for the user or None."""
+        changes = (gains or GainsChange(), tp or TPChange(), robot or RobotChange(), wall or WallChange())
+        if not self.setup.configure(*changes):
             return None
         self.reset_learning(zero_tp=False)
         return f"TP now has {self.setup.tp_params.basis.n} kernels: torque primitives and history reset"
@@ -252,6 +261,7 @@ class Lab:
             targets=tuple(s.targets),
             active_target=j,
             gains=s.gains_state(),
+            tp=s.tp_state(),
             robot=s.robot_state(),
             wall=s.wall_state(),
             last_rms_error_m=self.history[-1].mean_rms_error_m if self.history else None,

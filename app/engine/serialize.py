@@ -13,7 +13,7 @@ from cmp.simulation import Execution
 
 def state(s: Snapshot) -> dict[str, Any]:
     """``GET /api/state``."""
-    g = asdict(s.gains)
+    g = {**asdict(s.gains), **asdict(s.tp)}  # the REST state's "gains": Eq. (8) and the TP's rates
     return {
         "status": s.status,
         "iteration": s.iteration,

@@ -10,23 +10,24 @@ Owned by the engine thread, like the Lab.
 
 from __future__ import annotations
 
-from dataclasses import replace
-from typing import Any
-
 import numpy as np
 
 from app.engine import presets
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.demonstration import demonstration_trajectory
-from app.engine.snapshot import GainsState, RobotState, WallState, frozen
+from app.engine.snapshot import GainsState, RobotState, TPState, WallState, frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import check_wall_clear_of_base
+from app.settings import Settings
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
-from cmp.kernels import VonMisesBasis
 from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.params import bounds_of
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.torque_primitive import TorquePrimitive
 from cmp.trajectory import reach_and_return
+
+MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one lab
 
 
 class Setup:
@@ -103,8 +104,8 @@ class Setup:
         recount = False
         if targets is not None:
             checked = [self._check_target(t) for t in targets]
-            if not 1 <= len(checked) <= 64:
-                raise ParameterError("between 1 and 64 targets")
+            if not 1 <= len(checked) <= MAX_TARGETS:
+                raise ParameterError(f"between 1 and {MAX_TARGETS} targets")
             old = self.cmps
             self.targets = checked
             # Keep the learned TPs of the targets that remain (by index); new ones start from the nearest.
@@ -131,30 +132,22 @@ class Setup:
         if index == self.active:
             self.demonstration = None
 
-    def configure(self, gains: dict, robot: dict, wall: dict) -> bool:
-        """Apply partial updates all or nothing; True when the TP basis changed (the TPs are new).
+    def configure(self, gains: GainsChange, tp: TPChange, robot: RobotChange, wall: WallChange) -> bool:
+        """Apply typed partial changes all or nothing; True when the TP basis changed (the TPs are new).
 
         Every new value is validated by the library's dataclasses before anything changes.
         """
-        g = {k: float(v) for k, v in gains.items() if k in ("kp", "kd", "ki", "kn")}
-        new_gains = replace(self.gains, **g)
-        tp_changes: dict[str, Any] = {k: float(v) for k, v in gains.items() if k in ("alpha_t", "beta_t")}
-        new_tp = replace(self.tp_params, **tp_changes)
-        n_k = gains.get("n_kernels")
-        if n_k is not None and int(n_k) != self.tp_params.basis.n:
-            new_tp = replace(new_tp, basis=VonMisesBasis(int(n_k)))
-        r = {k: v for k, v in robot.items() if k in ("inertia_scale", "mass_scale", "gravity")}
-        new_arm = self.arm.with_params(**r) if r else self.arm
-        w: dict[str, Any] = {
-            k: (float(v[0]), float(v[1])) if k in ("point", "normal") else float(v)
-            for k, v in wall.items()
-            if k in ("point", "normal", "stiffness", "damping")
-        }
-        new_wall = replace(self.wall, **w)
+        new_gains, new_tp, new_arm, new_wall = (
+            gains.apply(self.gains),
+            tp.apply(self.tp_params),
+            robot.apply(self.arm),
+            wall.apply(self.wall),
+        )
         check_wall_clear_of_base(new_wall)
         # --- commit
         self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
-        self.wall_enabled = bool(wall.get("enabled", self.wall_enabled))
+        if wall.enabled is not None:
+            self.wall_enabled = wall.enabled
         rebased = new_tp.basis != self.tp_params.basis
         if rebased:
             self.tp_params = new_tp
@@ -225,8 +218,12 @@ class Setup:
 
     # --- describing ------------------------------------------------------------------------------
     def gains_state(self) -> GainsState:
-        g, t = self.gains, self.tp_params
-        return GainsState(g.kp, g.kd, g.ki, g.kn, t.alpha_t, t.beta_t, t.basis.n)
+        g = self.gains
+        return GainsState(g.kp, g.kd, g.ki, g.kn)
+
+    def tp_state(self) -> TPState:
+        t = self.tp_params
+        return TPState(t.alpha_t, t.beta_t, t.basis.n)
 
     def robot_state(self) -> RobotState:
         p = self.arm.params

@@ -28,8 +28,12 @@ class GainsState:
     kd: float  # [N s/m], Eq. (8)
     ki: float  # [N s^2/m], Eq. (8)
     kn: float  # [N m s/rad], Eq. (8)
-    alpha_t: float  # Eq. (10)
-    beta_t: float  # Eq. (10)
+
+
+@dataclass(frozen=True)
+class TPState:
+    alpha_t: float  # [1/s^2], Eq. (10)
+    beta_t: float  # [1/s], Eq. (10)
     n_kernels: int  # kernels of each TP, Eq. (9)
 
 
@@ -112,6 +116,7 @@ class Snapshot:
     targets: tuple[tuple[float, float], ...]
     active_target: int
     gains: GainsState
+    tp: TPState
     robot: RobotState
     wall: WallState
     last_rms_error_m: float | None

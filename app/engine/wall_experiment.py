@@ -8,22 +8,39 @@ high-gain controller that tracks at least as well, then both against the same wa
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from cmp.arm import ArmParams, PlanarArm
+from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.experiments import collision_test
 from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.params import bounded, check_bounds
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 
-FRACTION = 0.6  # [-], default wall position along the reach
-STIFFNESS = 1e5  # [N/m], default wall stiffness
-DAMPING = 200.0  # [N s/m], default wall damping
+
+def _as_in(cls: Any, name: str) -> Any:
+    """A dataclass field with the default and range of field ``name`` of ``cls``."""
+    f = next(f for f in fields(cls) if f.name == name)
+    return field(default=f.default, metadata=f.metadata)
+
+
+@dataclass(frozen=True)
+class WallTest:
+    """The wall of the collision test: across the reach at ``fraction``, as stiff and damped as a
+    :class:`cmp.contact.Wall` may be (the same defaults and ranges)."""
+
+    fraction: float = bounded(0.6, 0.05, 0.95, "", "the wall's place along the reach from y0 to the target")
+    stiffness: float = _as_in(Wall, "stiffness")  # [N/m]
+    damping: float = _as_in(Wall, "damping")  # [N s/m]
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "wall test: ")
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,13 +71,13 @@ def _summary(ex: Execution) -> dict[str, Any]:
     }
 
 
-def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, damping: float) -> dict[str, Any]:
+def run_wall_experiment(setup: WallSetup, test: WallTest) -> dict[str, Any]:
     """CMP against high gain on a wall across the reach; the result as JSON-able data."""
     arm = PlanarArm(setup.arm)
     tp = TorquePrimitive(arm.n, setup.tp_params)
     tp.set_state(setup.tp_w, setup.tp_P)
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
-    r = collision_test(cmp_, arm, setup.q0, setup.goal, fraction, stiffness, damping)
+    r = collision_test(cmp_, arm, setup.q0, setup.goal, test.fraction, test.stiffness, test.damping)
     wall, cmp_wall, hg_wall, gains_hg = r.wall, r.cmp, r.high_gain, r.high_gain_gains
     return {
         "target": setup.target,

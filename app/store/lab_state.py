@@ -36,6 +36,7 @@ from typing import Any
 
 from app.engine import commands as c
 from app.engine import progress
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import LoadedCMP, build_cmp
 from app.engine.engine import Engine
 from app.store.atomic import atomic_write
@@ -63,7 +64,7 @@ def capture(engine: Engine) -> tuple[dict[str, Any], bytes]:
         "speed": s.speed,
         "targets": [list(t) for t in s.targets],
         "active_target": s.active_target,
-        "gains": asdict(s.gains),
+        "gains": {**asdict(s.gains), **asdict(s.tp)},  # as GET /api/state says them
         "robot": asdict(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
         "cmps": cmps,
@@ -117,11 +118,11 @@ def plan(state: dict[str, Any]) -> Plan:
     :func:`app.engine.progress.from_json`); StateFileError says what is wrong."""
     try:
         targets = tuple((float(x), float(y)) for x, y in state["targets"])
-        wall = {k: tuple(v) if isinstance(v, list) else v for k, v in state["wall"].items()}
         configure = c.Configure(
-            gains=c.freeze(state["gains"]),
-            robot=c.freeze(state["robot"]),
-            wall=c.freeze(wall),
+            gains=GainsChange.of(state["gains"]),
+            tp=TPChange.of(state["gains"]),
+            robot=RobotChange.of(state["robot"]),
+            wall=WallChange.of(state["wall"]),
             pace=state["pace"],
             speed=float(state["speed"]),
         )

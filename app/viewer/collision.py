@@ -15,7 +15,7 @@ import viser
 import viser.uplot as up
 
 from app.engine import commands as c
-from app.engine.wall_experiment import DAMPING, FRACTION, STIFFNESS, run_wall_experiment
+from app.engine.wall_experiment import WallTest, run_wall_experiment
 from app.viewer.actions import Actions
 
 PLOT_POINTS = 1000  # force samples drawn per curve
@@ -57,7 +57,7 @@ class CollisionTest:
 
     def _experiment(self) -> dict[str, Any]:  # on a worker thread: no viser here
         setup = self.actions.engine.call(c.PrepareWallExperiment())
-        return run_wall_experiment(setup, FRACTION, STIFFNESS, DAMPING)
+        return run_wall_experiment(setup, WallTest())
 
     async def run(self) -> dict[str, Any] | None:
         """Run the test now (about a second on a worker); the result, or None if refused. On the loop."""

@@ -14,24 +14,43 @@ from typing import Any
 import viser
 
 from app.engine import commands as c
+from app.engine.changes import TP_KERNELS, GainsChange, RobotChange, TPChange, WallChange
 from app.engine.presets import PRESETS
 from app.engine.snapshot import Snapshot
+from app.settings import Settings
 from app.viewer.actions import Actions
 from app.viewer.collision import CollisionTest
+from cmp.arm import ArmParams
+from cmp.contact import Wall
+from cmp.controller import Gains
+from cmp.params import bounds_of
+from cmp.torque_primitive import TPParams
 
-GAIN_SLIDERS = {  # name: (label, min, max, step)
-    "kp": ("Kp [N/m]", 0.0, 1000.0, 5.0),
-    "kd": ("Kd [N s/m]", 0.0, 200.0, 1.0),
-    "ki": ("Ki [N s²/m]", 0.0, 20.0, 0.5),
-    "kn": ("Kn [N m s/rad]", 0.0, 20.0, 0.1),
-    "alpha_t": ("α_t", 0.0, 100.0, 1.0),
-    "beta_t": ("β_t", 0.0, 50.0, 0.5),
+GAIN_SLIDERS: dict[str, tuple[str, type, float]] = {  # name: (label, its parameter dataclass, step)
+    "kp": ("Kp [N/m]", Gains, 5.0),
+    "kd": ("Kd [N s/m]", Gains, 1.0),
+    "ki": ("Ki [N s²/m]", Gains, 0.5),
+    "kn": ("Kn [N m s/rad]", Gains, 0.1),
+    "alpha_t": ("α_t", TPParams, 1.0),
+    "beta_t": ("β_t", TPParams, 0.5),
 }
 
 
-def _set_gain(name: str) -> Callable[[Any], c.Command]:
+def slider_range(cls: type, name: str) -> tuple[float, float]:
+    """A slider's (min, max): the working range that the parameter's dataclass declares."""
+    return bounds_of(cls, name).slider_range
+
+
+def _set_gain(name: str, cls: type) -> Callable[[Any], c.Command]:
     """The command that sets one gain (or TP learning rate) from a slider value."""
-    return lambda v: c.Configure(gains=c.freeze({name: float(v)}))
+    if cls is TPParams:
+        return lambda v: c.Configure(tp=TPChange.of({name: float(v)}))
+    return lambda v: c.Configure(gains=GainsChange.of({name: float(v)}))
+
+
+def _value(s: Snapshot, name: str) -> float:
+    """A gain's value in the snapshot: Eq. (8)'s in ``s.gains``, the TP's rates in ``s.tp``."""
+    return getattr(s.tp if GAIN_SLIDERS[name][1] is TPParams else s.gains, name)
 
 
 class Panels:
@@ -55,33 +74,37 @@ class Panels:
             gui.add_button("Reset all", color="red").on_click(a.sends(lambda: c.Reset("all")))
             self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
             self.pace.on_update(a.on_change(lambda v: c.Configure(pace=str(v))))
-            self.speed = gui.add_slider("Speed ×", 0.25, 16.0, 0.25, float(s.speed))
+            self.speed = gui.add_slider("Speed ×", *slider_range(Settings, "speed"), 0.25, float(s.speed))
             self.speed.on_update(a.on_change(lambda v: c.Configure(speed=float(v))))
         if after_learning is not None:
             after_learning()
         with gui.add_folder("Gains", expand_by_default=False):
             self.gains: dict[str, viser.GuiSliderHandle[float]] = {}
-            for name, (label, lo, hi, step) in GAIN_SLIDERS.items():
-                h = gui.add_slider(label, lo, hi, step, float(getattr(s.gains, name)))
-                h.on_update(a.on_change(_set_gain(name)))
+            for name, (label, cls, step) in GAIN_SLIDERS.items():
+                h = gui.add_slider(label, *slider_range(cls, name), step, float(_value(s, name)))
+                h.on_update(a.on_change(_set_gain(name, cls)))
                 self.gains[name] = h
-            self.kernels = gui.add_slider("TP kernels", 5, 200, 1, int(s.gains.n_kernels))
-            self.kernels.on_update(a.on_change(lambda v: c.Configure(gains=c.freeze({"n_kernels": int(v)}))))
+            lo, hi = TP_KERNELS.slider_range
+            self.kernels = gui.add_slider("TP kernels", int(lo), int(hi), 1, int(s.tp.n_kernels))
+            self.kernels.on_update(a.on_change(lambda v: c.Configure(tp=TPChange(n_kernels=int(v)))))
         with gui.add_folder("Robot", expand_by_default=False):
-            self.inertia = gui.add_slider("Inertia ×", 0.1, 50.0, 0.1, float(s.robot.inertia_scale))
-            self.inertia.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"inertia_scale": float(v)}))))
-            self.mass = gui.add_slider("Mass ×", 0.1, 10.0, 0.1, float(s.robot.mass_scale))
-            self.mass.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"mass_scale": float(v)}))))
+            inertia = slider_range(ArmParams, "inertia_scale")
+            self.inertia = gui.add_slider("Inertia ×", *inertia, 0.1, float(s.robot.inertia_scale))
+            self.inertia.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(inertia_scale=float(v)))))
+            mass = slider_range(ArmParams, "mass_scale")
+            self.mass = gui.add_slider("Mass ×", *mass, 0.1, float(s.robot.mass_scale))
+            self.mass.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(mass_scale=float(v)))))
             self.gravity = gui.add_checkbox("Gravity", s.robot.gravity)
-            self.gravity.on_update(a.on_change(lambda v: c.Configure(robot=c.freeze({"gravity": bool(v)}))))
+            self.gravity.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(gravity=bool(v)))))
             gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(a.sends(lambda: c.BumpInertia(5.0)))
         with gui.add_folder("Wall", expand_by_default=False):
             self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
-            self.wall.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"enabled": bool(v)}))))
+            self.wall.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(enabled=bool(v)))))
             self.wall_point = gui.add_vector2("Wall point [m]", s.wall.point, step=0.05)
-            self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"point": tuple(v)}))))
-            self.stiffness = gui.add_slider("Stiffness [kN/m]", 1.0, 500.0, 1.0, s.wall.stiffness / 1e3)
-            self.stiffness.on_update(a.on_change(lambda v: c.Configure(wall=c.freeze({"stiffness": float(v) * 1e3}))))
+            self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(point=tuple(v)))))
+            lo, hi = slider_range(Wall, "stiffness")  # [N/m], shown in kN/m
+            self.stiffness = gui.add_slider("Stiffness [kN/m]", lo / 1e3, hi / 1e3, 1.0, s.wall.stiffness / 1e3)
+            self.stiffness.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(stiffness=float(v) * 1e3))))
             self.collision = CollisionTest(server, actions)
         with gui.add_folder("Teach", expand_by_default=False):
             self.record = gui.add_checkbox(
@@ -118,7 +141,7 @@ class Panels:
         pairs: list[tuple[viser.GuiInputHandle[Any], Any]] = [
             (self.pace, s.pace),
             (self.speed, float(s.speed)),
-            (self.kernels, int(s.gains.n_kernels)),
+            (self.kernels, int(s.tp.n_kernels)),
             (self.inertia, round(float(s.robot.inertia_scale), 3)),
             (self.mass, float(s.robot.mass_scale)),
             (self.gravity, s.robot.gravity),
@@ -126,7 +149,7 @@ class Panels:
             (self.wall_point, tuple(round(x, 3) for x in s.wall.point)),
             (self.stiffness, s.wall.stiffness / 1e3),
         ]
-        pairs += [(h, float(getattr(s.gains, name))) for name, h in self.gains.items()]
+        pairs += [(h, float(_value(s, name))) for name, h in self.gains.items()]
         for handle, value in pairs:
             if isinstance(handle, viser.GuiSliderHandle):
                 value = type(value)(min(max(value, handle.min), handle.max))  # shown clipped to the slider

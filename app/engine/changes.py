@@ -1,0 +1,131 @@
+"""Typed partial changes of the lab's configuration: what a :class:`~app.engine.commands.Configure` carries.
+
+Each change names the fields of one library dataclass that a user may set; a field left None
+keeps its value. :meth:`apply` makes the new dataclass with :func:`dataclasses.replace`, so
+the library's own ``__post_init__`` checks it against the ranges declared in :mod:`cmp.params`
+(the one place where they are written). The gains of Eq. (8) and the TP's learning rates of
+Eq. (10) are apart: ``alpha_t``, ``beta_t`` and the number of kernels belong to the TP.
+
+    Configure(gains=GainsChange(kp=150.0), tp=TPChange(alpha_t=10.0))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from cmp.arm import PlanarArm
+from cmp.contact import Wall
+from cmp.controller import Gains
+from cmp.errors import ParameterError
+from cmp.kernels import VonMisesBasis
+from cmp.params import Bounds, bounds_of
+from cmp.torque_primitive import TPParams
+
+TP_KERNELS = Bounds(
+    2,
+    500,
+    "",
+    "kernels per TP, Eq. (9); resets the TPs",
+    integer=True,
+    slider=bounds_of(VonMisesBasis, "n").slider,
+)
+"""The lab's range of kernels per TP: the library's basis allows up to 2000, but every target keeps
+its kernels' activations along its period (kernels x samples), so the lab stops at 500."""
+
+
+@dataclass(frozen=True)
+class Change:
+    """Base: the fields that are not None are the change."""
+
+    def given(self) -> dict[str, Any]:
+        """The changed fields by name."""
+        return {f.name: v for f in fields(self) if (v := getattr(self, f.name)) is not None}
+
+    @classmethod
+    def of(cls, values: dict[str, Any] | None) -> Any:
+        """The change of the fields of ``values`` that this kind of change has (others are not its)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in (values or {}).items() if k in names})
+
+    def __bool__(self) -> bool:
+        return bool(self.given())
+
+    def _floats(self, *names: str) -> None:
+        for name in names:
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, bool):
+                object.__setattr__(self, name, float(v))
+
+
+@dataclass(frozen=True)
+class GainsChange(Change):
+    """Feedback gains of Eq. (8), :class:`cmp.controller.Gains`."""
+
+    kp: float | None = None
+    kd: float | None = None
+    ki: float | None = None
+    kn: float | None = None
+
+    def __post_init__(self) -> None:
+        self._floats("kp", "kd", "ki", "kn")
+
+    def apply(self, gains: Gains) -> Gains:
+        return replace(gains, **self.given())
+
+
+@dataclass(frozen=True)
+class TPChange(Change):
+    """The TP's learning rates of Eq. (10) and its number of kernels (Eq. 9), :class:`TPParams`."""
+
+    alpha_t: float | None = None
+    beta_t: float | None = None
+    n_kernels: int | None = None
+
+    def __post_init__(self) -> None:
+        self._floats("alpha_t", "beta_t")
+        if self.n_kernels is not None and not TP_KERNELS.contains(self.n_kernels):
+            raise ParameterError(f"n_kernels must be an integer in {TP_KERNELS.describe()}, got {self.n_kernels!r}")
+
+    def apply(self, tp: TPParams) -> TPParams:
+        rates = {k: v for k, v in self.given().items() if k != "n_kernels"}
+        new = replace(tp, **rates)
+        if self.n_kernels is not None and self.n_kernels != tp.basis.n:
+            new = replace(new, basis=VonMisesBasis(self.n_kernels))
+        return new
+
+
+@dataclass(frozen=True)
+class RobotChange(Change):
+    """Scales of the arm's dynamics and gravity, :class:`cmp.arm.ArmParams`."""
+
+    inertia_scale: float | None = None
+    mass_scale: float | None = None
+    gravity: bool | None = None
+
+    def __post_init__(self) -> None:
+        self._floats("inertia_scale", "mass_scale")
+
+    def apply(self, arm: PlanarArm) -> PlanarArm:
+        return arm.with_params(**self.given()) if self else arm
+
+
+@dataclass(frozen=True)
+class WallChange(Change):
+    """The wall, :class:`cmp.contact.Wall`, and whether executions meet it."""
+
+    enabled: bool | None = None
+    point: tuple[float, float] | None = None  # [m]
+    normal: tuple[float, float] | None = None  # [-], towards the free side
+    stiffness: float | None = None  # [N/m]
+    damping: float | None = None  # [N s/m]
+
+    def __post_init__(self) -> None:
+        self._floats("stiffness", "damping")
+        for name in ("point", "normal"):
+            v = getattr(self, name)
+            if v is not None:
+                object.__setattr__(self, name, (float(v[0]), float(v[1])))
+
+    def apply(self, wall: Wall) -> Wall:
+        return replace(wall, **{k: v for k, v in self.given().items() if k != "enabled"})
