@@ -28,9 +28,9 @@ from cmp.contact import Wall
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingScenario
 from cmp.kernels import VonMisesBasis
-from cmp.learning import CMPParams, CompliantMovementPrimitive, ideal_torques
+from cmp.learning import CMPParams, CompliantMovementPrimitive, batch_steps, ideal_torques
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, execute_batch_stepwise
+from cmp.simulation import Execution
 from cmp.torque_primitive import TorquePrimitive
 from cmp.trajectory import reach_and_return
 
@@ -280,13 +280,9 @@ class Lab:
         if self.cursor == 0:
             self.checkpoint = Checkpoint.take(self.iteration, self.cmps)
         self.last_divergence = None
-        tp = prims[0].tp.params
         wall = self.wall if self.wall_enabled else None
-        steps = execute_batch_stepwise(
-            self.arm, np.array([self.q0(j) for j in js]), [c.reference for c in prims],
-            np.stack([c.feedforward() for c in prims]), [self.gains] * len(js), prims[0].params.sim,
-            [wall] * len(js), (tp.alpha_t, tp.beta_t),
-        )  # fmt: skip
+        q0 = np.array([self.q0(j) for j in js])
+        steps = batch_steps(prims, self.arm, q0, [wall] * len(js), [self.gains] * len(js))
         return BatchInFlight(tuple(js), tuple(prims), self.arm, self.generation, steps)
 
     def finish_rest(self, batch: BatchInFlight) -> tuple[Execution, bool] | None:

@@ -143,6 +143,17 @@ class PlanarArm:
         J = pin.getFrameJacobian(self.model, self.data, self.ee, _LWA)[:2]
         return self.data.oMf[self.ee].translation[:2].copy(), J @ v, J.copy()
 
+    def jacobian_time_variation(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """dJ/dt of the task Jacobian at (q, v), shape (2, n) (Pinocchio's frame Jacobian time variation)."""
+        pin.computeJointJacobiansTimeVariation(self.model, self.data, q, v)
+        pin.updateFramePlacements(self.model, self.data)
+        return pin.getFrameJacobianTimeVariation(self.model, self.data, self.ee, _LWA)[:2].copy()
+
+    @property
+    def kinematics_key(self) -> tuple:
+        """What fixes the arm's kinematics (not its inertia): equal keys, equal joint paths."""
+        return (self.params.n_links, self.params.link_length)
+
     def tip_jacobians(self) -> list[np.ndarray]:
         """Jacobians (2, n) of every link tip, valid after :meth:`task_state` or :meth:`points`
         followed by ``computeJointJacobians`` on the same q."""

@@ -12,7 +12,7 @@ along a whole execution is one matrix product.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -21,8 +21,9 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.joint_path import JointPath, PostureParams, resolve
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, SimParams, execute, execute_batch
+from cmp.simulation import Execution, SimParams, execute, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive, TPParams, secant_gain
 
 
@@ -33,6 +34,7 @@ class CMPParams:
     gains: Gains = field(default_factory=Gains)  # Eq. (8)
     tp: TPParams = field(default_factory=TPParams)  # Eqs. (9)-(10)
     sim: SimParams = field(default_factory=SimParams)
+    posture: PostureParams | None = field(default_factory=PostureParams)  # None: Eq. (8) as printed
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,19 +82,38 @@ class CompliantMovementPrimitive:
         self._psi_lead = basis.activations(self.phi - dmp.omega * self.tp.params.lead)
         self.learning_gain = 1.0  # adapted by secant_gain when tp.params.adaptive_gain
         self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
+        self._paths: dict[tuple, JointPath] = {}
 
     def feedforward(self) -> np.ndarray:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
         return self._psi_norm @ self.tp.w  # Eq. (9)
+
+    def joint_path(self, arm: PlanarArm, q0: np.ndarray) -> JointPath | None:
+        """The joint path of :mod:`cmp.joint_path` that realises the DMP's y_d from the rest
+        posture q0 (None without a posture, ``params.posture=None``). Computed once per
+        kinematics and q0: it does not depend on the arm's inertia."""
+        if self.params.posture is None:
+            return None
+        key = (arm.kinematics_key, np.asarray(q0, float).tobytes())
+        if key not in self._paths:
+            self._paths[key] = resolve(arm, q0, self.reference, self.params.posture)
+        return self._paths[key]
 
     def execute(
         self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
     ) -> Execution:
         """One execution from (q0, 0) without learning."""
         tau_f = self.feedforward() if use_tp else np.zeros((len(self.phi), arm.n))
-        p = self.tp.params
         return execute(
-            arm, q0, self.reference, tau_f, gains or self.params.gains, self.params.sim, wall, (p.alpha_t, p.beta_t)
+            arm,
+            q0,
+            self.reference,
+            tau_f,
+            gains or self.params.gains,
+            self.params.sim,
+            wall,
+            self.tp.params,
+            self.joint_path(arm, q0),
         )
 
     def learn(self, execution: Execution) -> None:
@@ -105,10 +126,6 @@ class CompliantMovementPrimitive:
             self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
         self._last_error = e if full else None
         self.tp.update(self._psi_lead[: len(e)], e, self.dmp.omega, self.learning_gain)  # Eqs. (5)-(6)
-
-    def reset_learning_gain(self) -> None:
-        """Forget the gain adaptation (after the task or the gains changed)."""
-        self.learning_gain, self._last_error = 1.0, None
 
     def learning_state(self) -> LearningState:
         """A frozen copy of the learning gain and the last errors of Eq. (10)."""
@@ -138,24 +155,54 @@ class CompliantMovementPrimitive:
         return ex
 
 
+def batch_steps(
+    primitives: Sequence[CompliantMovementPrimitive],
+    arm: PlanarArm,
+    q0: np.ndarray,
+    walls: Sequence[Wall | None] | None = None,
+    gains: Sequence[Gains] | None = None,
+) -> Generator[int, None, list[Execution]]:
+    """One execution of each CMP (same period, step and TP parameters) as one batch, a control
+    step at a time (:func:`cmp.simulation.execute_batch_stepwise`); nothing is learned.
+
+    q0: (n,) for all or (B, n), one each. gains: one set per CMP (default: each CMP's own).
+    """
+    p0 = primitives[0].params
+    q0 = np.asarray(q0, float)
+    q0s = np.tile(q0, (len(primitives), 1)) if q0.ndim == 1 else q0
+    paths = [c.joint_path(arm, q) for c, q in zip(primitives, q0s)]
+    return execute_batch_stepwise(
+        arm,
+        q0s,
+        [c.reference for c in primitives],
+        np.stack([c.feedforward() for c in primitives]),
+        list(gains) if gains is not None else [c.params.gains for c in primitives],
+        p0.sim,
+        walls,
+        p0.tp,
+        None if any(p is None for p in paths) else paths,  # type: ignore[arg-type]
+    )
+
+
 def iterate_batch(
     primitives: Sequence[CompliantMovementPrimitive],
     arm: PlanarArm,
     q0: np.ndarray,
     walls: Sequence[Wall | None] | None = None,
 ) -> list[Execution]:
-    """Execute several CMPs (same period, step and learning gains) in one batch, then let each learn.
+    """Execute several CMPs (same period, step and TP parameters) in one batch, then let each learn.
 
     The same numbers as calling :meth:`CompliantMovementPrimitive.iterate` on each in turn.
     """
     if not primitives:
         return []
-    p0 = primitives[0].params
-    tau_f = np.stack([c.feedforward() for c in primitives])
-    gains = [c.params.gains for c in primitives]
-    executions = execute_batch(
-        arm, q0, [c.reference for c in primitives], tau_f, gains, p0.sim, walls, (p0.tp.alpha_t, p0.tp.beta_t)
-    )
+    steps = batch_steps(primitives, arm, q0, walls)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            executions: list[Execution] = finished.value
+            break
     for c, ex in zip(primitives, executions):
         if ex.diverged is None:
             c.learn(ex)
@@ -163,8 +210,26 @@ def iterate_batch(
 
 
 def ideal_torques(arm: PlanarArm, execution: Execution) -> np.ndarray:
-    """RNEA torques of the executed joint motion (q, q', q'') [N m], shape (K, n) (Fig. 2)."""
+    """RNEA torques of the executed joint motion (q, q', q'') [N m], shape (K, n).
+
+    With ABA's own accelerations this is the torque that was applied (plus contact), to
+    rounding: comparing the TP with it measures only the feedback share, not the TP.
+    """
     return np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(execution.q, execution.v, execution.a)])
+
+
+def ideal_path_torques(arm: PlanarArm, path: JointPath) -> np.ndarray:
+    """Inverse dynamics of the desired motion, RNEA(q_d, q_d', q_d'') along the joint path that
+    realises y_d (:mod:`cmp.joint_path`) [N m], shape (K, n): the torque a perfect TP would
+    give (Fig. 2's ideal)."""
+    return np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(path.q, path.v, path.a)])
+
+
+def feedback_share(execution: Execution) -> float:
+    """||tau - tau_f|| / ||tau|| over the execution: the share of the applied torque that came
+    from feedback (what "TP vs RNEA of the executed motion" measured)."""
+    total = float(np.linalg.norm(execution.tau))
+    return float(np.linalg.norm(execution.tau - execution.tau_f)) / max(total, 1e-12)
 
 
 def relative_rms(a: np.ndarray, b: np.ndarray) -> float:

@@ -19,11 +19,13 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import BatchGains, Gains, control_and_learning_errors
 from cmp.errors import ParameterError
+from cmp.joint_path import JointPath
 from cmp.params import bounded, check_bounds
-from cmp.torque_primitive import learning_error
+from cmp.torque_primitive import TPParams
 from cmp.trajectory import Trajectory
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+NULL_MODE = "scaled"
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,8 @@ class Execution:
         a: joint accelerations by ABA at the start of each step [rad/s^2] (K, n).
         tau: applied torques of Eq. (8) [N m] (K, n). tau_f: their TP part [N m] (K, n).
         e_learn: errors of Eq. (10) (K, n). force: contact force on the arm, mean over the
-        step [N] (K, 2). impulse: integral of |force| [N s].
+        step [N] (K, 2). impulse: integral of |force| [N s]. q_end: joint angles at the end of
+        the last step [rad] (n,).
         diverged: None, or why the execution stopped early (arrays then end there).
     """
 
@@ -74,10 +77,13 @@ class Execution:
     force: np.ndarray
     impulse: float
     diverged: str | None = None
+    q_end: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for name in ("t", "y_d", "y", "yd_d", "yd", "q", "v", "a", "tau", "tau_f", "e_learn", "force"):
             getattr(self, name).setflags(write=False)
+        if self.q_end is not None:
+            self.q_end.setflags(write=False)
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -115,7 +121,8 @@ def execute(
     gains: Gains,
     sim: SimParams | None = None,
     wall: Wall | None = None,
-    learning_gains: tuple[float, float] = (20.0, 10.0),
+    tp: TPParams | None = None,
+    joint_path: JointPath | None = None,
 ) -> Execution:
     """Run one execution from (q0, v = 0) along the reference, K = reference.n_samples steps.
 
@@ -128,12 +135,16 @@ def execute(
         gains: feedback gains of Eq. (8).
         sim: time steps and divergence limits; reference.dt must equal sim.dt.
         wall: optional wall.
-        learning_gains: (alpha_t, beta_t) for the errors of Eq. (10) recorded on the way.
+        tp: the TP's parameters, whose alpha_t, beta_t and learn_null_space shape the errors of
+            Eq. (10) recorded on the way (default ``TPParams()``).
+        joint_path: the joint path q_d the null space tracks (:mod:`cmp.joint_path`), or None
+            for the printed Eq. (8), which only damps the null space.
     """
     tau_f = np.asarray(tau_f, float)
     if tau_f.shape != (reference.n_samples, arm.n):
         raise ParameterError(f"tau_f must have shape {(reference.n_samples, arm.n)}, got {tau_f.shape}")
-    return execute_batch(arm, q0, [reference], tau_f[None], [gains], sim, [wall], learning_gains)[0]
+    paths = None if joint_path is None else [joint_path]
+    return execute_batch(arm, q0, [reference], tau_f[None], [gains], sim, [wall], tp, paths)[0]
 
 
 def execute_batch(
@@ -144,7 +155,8 @@ def execute_batch(
     gains: Sequence[Gains],
     sim: SimParams | None = None,
     walls: Sequence[Wall | None] | None = None,
-    learning_gains: tuple[float, float] = (20.0, 10.0),
+    tp: TPParams | None = None,
+    joint_paths: Sequence[JointPath] | None = None,
 ) -> list[Execution]:
     """B executions of the same arm in lockstep, each with its own reference, TP and gains.
 
@@ -157,8 +169,9 @@ def execute_batch(
         references: B trajectories with the same number of samples K.
         tau_f: feed-forward torques [N m], shape (B, K, n).
         gains: B gain sets. walls: B optional walls (None: no walls at all).
+        tp: as for :func:`execute`. joint_paths: B joint paths, or None (as for :func:`execute`).
     """
-    steps = execute_batch_stepwise(arm, q0, references, tau_f, gains, sim, walls, learning_gains)
+    steps = execute_batch_stepwise(arm, q0, references, tau_f, gains, sim, walls, tp, joint_paths)
     while True:
         try:
             next(steps)
@@ -174,7 +187,8 @@ def execute_batch_stepwise(
     gains: Sequence[Gains],
     sim: SimParams | None = None,
     walls: Sequence[Wall | None] | None = None,
-    learning_gains: tuple[float, float] = (20.0, 10.0),
+    tp: TPParams | None = None,
+    joint_paths: Sequence[JointPath] | None = None,
 ) -> Generator[int, None, list[Execution]]:
     """:func:`execute_batch` one control step at a time: a generator that yields the number of
     control steps done after each one and returns the executions (``StopIteration.value``).
@@ -193,7 +207,19 @@ def execute_batch_stepwise(
         raise ParameterError(f"tau_f must have shape {(B, K, n)} and gains {B} entries")
     walls = list(walls) if walls is not None else [None] * B
     g = BatchGains.stack(gains)
-    alpha_t, beta_t = learning_gains
+    tp = tp or TPParams()
+    alpha_t, beta_t = tp.alpha_t, tp.beta_t
+    paths = list(joint_paths) if joint_paths is not None else []
+    if joint_paths is not None and (len(paths) != B or any(p.q.shape != (K, n) for p in paths)):
+        raise ParameterError(f"joint_paths must be {B} paths of shape {(K, n)}")
+    null_learning = None
+    if paths and tp.learn_null_space:
+        if NULL_MODE == "same":
+            null_learning = (alpha_t, beta_t)
+        else:
+            null_learning = (alpha_t * g.kq / np.maximum(g.kp, 1e-9), beta_t * g.kn / np.maximum(g.kd, 1e-9))
+    q_path = np.stack([p.q for p in paths]) if paths else None
+    v_path = np.stack([p.v for p in paths]) if paths else None
     y_ref = np.stack([r.y for r in references])
     yd_ref = np.stack([r.yd for r in references])
     ydd_ref = np.stack([r.ydd for r in references])
@@ -209,7 +235,7 @@ def execute_batch_stepwise(
     y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
     tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
     v_max, tau_max = sim.max_joint_speed, sim.max_torque
-    J, y, y_dd = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2))
+    J, y, y_dd, zero_q = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2)), np.zeros((B, n))
     model, data, pool = arm.model, arm.data, arm.model_pool(B)
     alive, k_end = np.ones(B, bool), np.full(B, K)
     reasons: list[str | None] = [None] * B
@@ -225,8 +251,12 @@ def execute_batch_stepwise(
         e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
             y_dd = np.array([arm.task_acceleration(q[:, b], v[:, b], a[:, b]) for b in range(B)])
+        if q_path is not None and v_path is not None:
+            dq, dv = q_path[:, k] - q.T, v_path[:, k] - vb
+        else:
+            dq, dv = zero_q, -vb
         tau, e_rec[:, k] = control_and_learning_errors(  # Eqs. (8) and (10)
-            J, e, e_d, ydd_ref[:, k] - y_dd, vb, yd, tau_f[:, k], g, alpha_t, beta_t
+            J, e, e_d, ydd_ref[:, k] - y_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning
         )
         if not all_alive:
             tau[~alive] = 0.0
@@ -258,6 +288,7 @@ def execute_batch_stepwise(
             if not alive.any():
                 break
         yield k + 1
+    q_end = q.T.copy()  # a diverged execution's is its parked start, never read
     out = []
     for b, r in enumerate(references):
         s = slice(0, int(k_end[b]))
@@ -277,6 +308,7 @@ def execute_batch_stepwise(
                 force=rec["force"][b, s],
                 impulse=float(impulse[b]),
                 diverged=reasons[b],
+                q_end=q_end[b].copy(),
             )
         )
     return out
@@ -293,4 +325,4 @@ def _divergence(v: np.ndarray, tau: np.ndarray, sim: SimParams) -> str | None:
     return None
 
 
-__all__ = ["Execution", "SimParams", "execute", "execute_batch", "execute_batch_stepwise", "learning_error"]
+__all__ = ["Execution", "SimParams", "execute", "execute_batch", "execute_batch_stepwise"]

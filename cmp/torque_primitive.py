@@ -54,6 +54,7 @@ class TPParams:
     learning_bandwidth: float | None = 5.0  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
     leakage: float = bounded(1e-3, 0.0, 0.1, "", "Q-filter leakage per update (departure, see q_filter)")
     dc_leakage: float = bounded(0.0, 0.0, 0.1, "", "extra leakage of the constant torque, with a band only")
+    learn_null_space: bool = True  # the error of Eq. (10) includes the joint path's null-space error (departure)
 
     def __post_init__(self) -> None:
         lo, hi = self.gain_bounds
@@ -67,11 +68,6 @@ class TPParams:
 
 BANDWIDTH = Bounds(0.0, 1e3, "Hz", "Q-filter band; None: all harmonics", lo_open=True)
 """The range of :attr:`TPParams.learning_bandwidth` when it is not None."""
-
-
-def learning_error(J_pinv: np.ndarray, e: np.ndarray, e_d: np.ndarray, alpha_t: float, beta_t: float) -> np.ndarray:
-    """Eq. (10) for task errors e = y_d - y (…, 2) and e_d = y_d' - y'; J# (…, n, 2) -> (…, n)."""
-    return np.einsum("...ij,...j->...i", J_pinv, alpha_t * e + beta_t * e_d)  # Eq. (10)
 
 
 def secant_gain(
@@ -145,6 +141,9 @@ def q_filter(
     return np.fft.irfft(q[:, None] * W, n=N, axis=0)  # Q-filter
 
 
+LEAK_SCALED = True
+
+
 class TorquePrimitive:
     """One TP per joint: weights w (N, n) and covariances P (N,) of the recursive regression."""
 
@@ -191,4 +190,5 @@ class TorquePrimitive:
         the Q-filter of :func:`q_filter`."""
         self.regression.update_many(psi_seq, e, gain)  # Eqs. (5)-(6)
         p = self.params
-        self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, p.leakage, p.dc_leakage)
+        leak = min(p.leakage * (gain if LEAK_SCALED else 1.0), 0.5)
+        self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, leak, p.dc_leakage)

@@ -8,10 +8,10 @@ import pytest
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.contact import Wall, impulse
-from cmp.controller import Gains, pseudo_inverse
+from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.reference_forms import learning_error, pseudo_inverse
 from cmp.simulation import Execution, SimParams, execute
-from cmp.torque_primitive import learning_error
 from cmp.trajectory import Trajectory, reach_and_return
 
 SEED = np.array([2.4, -1.7, -0.5])
@@ -38,7 +38,7 @@ def reach():
 
 @pytest.fixture(scope="module")
 def feedback_only(arm, q0, reach):
-    return execute(arm, q0, reach, np.zeros((reach.n_samples, 3)), LOW, SIM, learning_gains=(20.0, 10.0))
+    return execute(arm, q0, reach, np.zeros((reach.n_samples, 3)), LOW, SIM)
 
 
 def _hold(y, K, dt=0.01):

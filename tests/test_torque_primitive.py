@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from cmp.controller import pseudo_inverse
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis, weighted_sum
+from cmp.reference_forms import learning_error, pseudo_inverse
 from cmp.regression import RecursiveRegression, RegressionParams
-from cmp.torque_primitive import TorquePrimitive, TPParams, learning_error, q_filter
+from cmp.torque_primitive import TorquePrimitive, TPParams, q_filter
 
 RNG = np.random.default_rng(11)
 # Eqs. (5)-(6) with the lead and without the Q-filter, whose own tests are below

@@ -1,0 +1,128 @@
+"""Redundancy resolution: the joint path q_d(t) that realises a task path y_d(t) exactly.
+
+The arm has more joints than the task has dimensions, so y_d(t) leaves the posture free: Eq. (8)
+of [Petric2014]_ only damps the null-space motion, and under the low gains the arm drifts
+through its null space (its wrist ends a reach up to 2.4 rad from where it began, its elbow
+flips). We resolve the redundancy as robotics practice does, by closed-loop inverse kinematics
+with a secondary posture task in the null space (Siciliano's CLIK with a null-space gradient
+term; the "posture task" of operational-space control):
+
+    q_d'  = J# y_d' + k_0 N (q_r - q_d)                                       (posture, departure)
+    q_d'' = J#' y_d' + J# y_d'' + k_0 (N' (q_r - q_d) - N q_d')
+
+with J# = J^T (J J^T)^-1, N = I - J# J, N' = -(J#' J + J# J'),
+J#' = J'^T A^-1 - J^T A^-1 (J' J^T + J J'^T) A^-1 and A = J J^T, J' from Pinocchio's frame
+Jacobian time variation. The rest posture q_r is the movement's start q0, so the path leaves
+from and returns to the posture the arm starts in, and k_0 sets how fast a null-space
+excursion decays [1/s]. After each integration step the path is projected back onto y_d (a
+Newton step in the range of J#), so f(q_d) = y_d to 1e-12 m at every sample, and the
+derivatives above are analytic (no finite differences): J q_d' = y_d' and
+J q_d'' + J' q_d' = y_d'' hold to rounding (tests check both).
+
+The controller tracks this path in the null space and the torque primitive learns its null-space
+error too (:mod:`cmp.controller`); its inverse dynamics RNEA(q_d, q_d', q_d'') is the ideal
+torque the learned TP is compared with (:func:`cmp.learning.ideal_path_torques`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cmp.arm import PlanarArm
+from cmp.errors import ParameterError
+from cmp.params import bounded, check_bounds
+from cmp.trajectory import Trajectory
+
+
+@dataclass(frozen=True)
+class PostureParams:
+    """How the null space is resolved (departure from Eq. 8, see the module docstring)."""
+
+    rate: float = bounded(10.0, 0.0, 1e3, "1/s", "k_0: how fast the joint path returns to the rest posture")
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "posture ")
+
+
+@dataclass(frozen=True, eq=False)
+class JointPath:
+    """A joint trajectory at the control step (read-only arrays).
+
+    Attributes:
+        q: joint angles q_d [rad], (K, n). v: velocities q_d' [rad/s], (K, n).
+        a: accelerations q_d'' [rad/s^2], (K, n). task_error: max |f(q_d) - y_d| over the
+        samples [m].
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    task_error: float
+
+    def __post_init__(self) -> None:
+        for name in ("q", "v", "a"):
+            getattr(self, name).setflags(write=False)
+
+
+def _pinv_and_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J# and its time derivative J#' for a full-rank (m, n) Jacobian and its derivative J'."""
+    Ai = np.linalg.inv(J @ J.T)
+    Jp = J.T @ Ai
+    Jpd = Jd.T @ Ai - J.T @ Ai @ (Jd @ J.T + J @ Jd.T) @ Ai
+    return Jp, Jpd
+
+
+def _velocity(arm: PlanarArm, q: np.ndarray, yd: np.ndarray, q_rest: np.ndarray, k0: float) -> np.ndarray:
+    J = arm.jacobian(q)
+    Jp = J.T @ np.linalg.inv(J @ J.T)
+    return Jp @ yd + k0 * (q_rest - q - Jp @ (J @ (q_rest - q)))  # q_d' = J# y_d' + k_0 N (q_r - q_d)
+
+
+def _project(arm: PlanarArm, q: np.ndarray, y: np.ndarray, tol: float = 1e-12, max_iter: int = 20) -> np.ndarray:
+    """The nearest point of {q : f(q) = y} along the range of J# (Newton steps)."""
+    for _ in range(max_iter):
+        err = y - arm.forward_kinematics(q)
+        if np.linalg.norm(err) < tol:
+            return q
+        J = arm.jacobian(q)
+        q = q + J.T @ np.linalg.solve(J @ J.T, err)
+    raise ParameterError(f"the task path passes a singularity near y = {np.round(y, 3).tolist()}")
+
+
+def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: PostureParams) -> JointPath:
+    """The joint path of the module docstring along ``reference``, from q_r = ``q_rest``.
+
+    Integrated by Heun's method at the reference's step (the task velocity is known at both ends
+    of every step), then projected onto y_d. Raises ParameterError near a singularity.
+    """
+    q_rest = np.asarray(q_rest, float)
+    K, n, dt, k0 = reference.n_samples, arm.n, reference.dt, params.rate
+    y, yd, ydd = reference.y, reference.yd, reference.ydd
+    qs, vs, accs = np.zeros((K, n)), np.zeros((K, n)), np.zeros((K, n))
+    q = _project(arm, q_rest.copy(), y[0])
+    worst = 0.0
+    for k in range(K):
+        J = arm.jacobian(q)
+        if np.linalg.det(J @ J.T) < 1e-10:
+            raise ParameterError(f"the task path passes a singularity near y = {np.round(y[k], 3).tolist()}")
+        Jp = J.T @ np.linalg.inv(J @ J.T)
+        N = np.eye(n) - Jp @ J
+        v = Jp @ yd[k] + k0 * N @ (q_rest - q)
+        Jd = arm.jacobian_time_variation(q, v)
+        Jp, Jpd = _pinv_and_rate(J, Jd)
+        Nd = -(Jpd @ J + Jp @ Jd)
+        qs[k], vs[k] = q, v
+        accs[k] = Jpd @ yd[k] + Jp @ ydd[k] + k0 * (Nd @ (q_rest - q) - N @ v)
+        worst = max(worst, float(np.linalg.norm(arm.forward_kinematics(q) - y[k])))
+        if k + 1 < K:
+            predictor = q + dt * v
+            q = q + 0.5 * dt * (v + _velocity(arm, predictor, yd[k + 1], q_rest, k0))
+            q = _project(arm, q, y[k + 1])
+    return JointPath(qs, vs, accs, worst)
+
+
+def posture_return(q: np.ndarray, q_end: np.ndarray) -> float:
+    """||q(T) - q(0)||_inf over one period [rad]: how far the posture is from where it began."""
+    return float(np.max(np.abs(np.asarray(q_end) - np.asarray(q)[0])))
