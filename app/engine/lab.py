@@ -24,8 +24,8 @@ from app.engine.snapshot import HistoryEntry, Playback, TargetResult, TorqueCurv
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
-from cmp.learning import ideal_torques
-from cmp.simulation import Execution, execute_batch_stepwise
+from cmp.learning import batch_steps, ideal_torques
+from cmp.simulation import Execution
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 
@@ -137,12 +137,8 @@ class Lab:
         if self.cursor == 0:
             self.checkpoint = Checkpoint.take(self.iteration, s.cmps)
         self.last_divergence = None
-        tp = prims[0].tp.params
-        steps = execute_batch_stepwise(
-            s.arm, np.array([s.q0(j) for j in js]), [c.reference for c in prims],
-            np.stack([c.feedforward() for c in prims]), [s.gains] * len(js), prims[0].params.sim,
-            [s.active_wall()] * len(js), (tp.alpha_t, tp.beta_t),
-        )  # fmt: skip
+        q0 = np.array([s.q0(j) for j in js])
+        steps = batch_steps(prims, s.arm, q0, [s.active_wall()] * len(js), [s.gains] * len(js))
         return BatchInFlight(tuple(js), tuple(prims), s.arm, self.generation, steps)
 
     def finish_rest(self, batch: BatchInFlight) -> tuple[Execution, bool] | None:
