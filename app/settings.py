@@ -52,10 +52,6 @@ class Settings:
             raise ValueError(f"pace must be 'live' or 'fast', got {self.pace!r}")
         check_bounds(self)
 
-    @property
-    def viewer_url(self) -> str:
-        return f"http://{self.host}:{self.viewer_port}"
-
 
 def is_loopback(host: str) -> bool:
     """True for 127.0.0.0/8, ::1 and ``localhost``; False for 0.0.0.0 and any other address."""

@@ -189,13 +189,22 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
         e.stop()
 
 
+def run_rest(lab):
+    """The rest of the iteration as one batch, run to its end and learned from (as fast pace does)."""
+    batch = lab.begin_rest()
+    batch.advance(until=float("inf"))
+    result = lab.finish_rest(batch)
+    assert result is not None  # nothing changed the lab in between
+    return result
+
+
 def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
-    """Lab.run_rest (one batch) and repeated Lab.run_next learn the same TPs and errors."""
+    """One batch of the whole iteration and repeated Lab.run_next learn the same TPs and errors."""
     from app.engine.lab import Lab
 
     batched, single = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
     for _ in range(2):
-        _, done = batched.run_rest()
+        _, done = run_rest(batched)
         assert done
         done = False
         while not done:
@@ -209,7 +218,7 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
 
 
 def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
-    """begin_rest + advance in slices of one control step + finish_rest equals run_rest."""
+    """begin_rest + advance in slices of one control step + finish_rest equals one whole batch."""
     from app.engine.lab import Lab
 
     sliced, whole = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
@@ -219,7 +228,7 @@ def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
         slices += 1
     assert slices == len(sliced.setup.cmps[0].phi) + 1  # one per control step, and one to collect the executions
     sliced.finish_rest(batch)
-    whole.run_rest()
+    run_rest(whole)
     for a, b in zip(sliced.setup.cmps, whole.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)
     assert sliced.history[0].mean_rms_error_m == whole.history[0].mean_rms_error_m
@@ -260,7 +269,7 @@ def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch()
     changed.configure(GainsChange(kd=35.0))
     batch.advance(until=float("inf"))
     assert changed.finish_rest(batch) is not None
-    plain.run_rest()
+    run_rest(plain)
     assert changed.iteration == plain.iteration == 1
     for a, b in zip(changed.setup.cmps, plain.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)  # the executions ran with the old Kd

@@ -9,7 +9,6 @@ makes the learned state meaningless. It describes itself as the fields of a :cla
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from types import MappingProxyType
 
@@ -112,17 +111,6 @@ class Lab:
         self.last_divergence = None
         ex = s.cmps[j].execute(s.arm, s.q0(j), s.active_wall(), gains=s.gains)
         return ex, self._record(j, ex, s.arm)
-
-    def run_rest(self) -> tuple[Execution, bool]:
-        """Execute the rest of the iteration's targets as one batch (fast pace), then learn from
-        each in order as :meth:`run_next` would; the same numbers, one ABA call per physics step."""
-        batch = self.begin_rest()
-        if batch is None:
-            return self.run_next()  # nothing to batch, or periods that differ
-        batch.advance(math.inf)
-        result = self.finish_rest(batch)
-        assert result is not None  # nothing changed the lab in between
-        return result
 
     def begin_rest(self) -> BatchInFlight | None:
         """The rest of the iteration as a batch to advance step by step (None: run_next instead).

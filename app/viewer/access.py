@@ -57,10 +57,6 @@ class ViewerAccess:
             server.on_client_connect(self._connected)
             server.on_client_disconnect(self._disconnected)
 
-    @property
-    def required(self) -> bool:
-        return self.token is not None
-
     async def _connected(self, client: viser.ClientHandle) -> None:
         panel = _Panel(client.gui)
         self._panels[client.client_id] = panel
