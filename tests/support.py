@@ -1,20 +1,35 @@
-"""Helpers shared by the test files (not a test module): headless Chromium, the lab on free
-ports, and polling an engine's snapshots with a deadline."""
+"""Helpers shared by the test files (not a test module): the fast settings, one poll with a
+deadline (and the waits built on it), headless Chromium, the lab on free ports, a viewer tab.
+The fixtures built on them are in conftest.py."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import shutil
-import socket
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from app.settings import Settings
 from benchmarks.common import CHROMIUM_FLAGS
+
+Y0 = (1.0, 1.5)  # [m], the paper's start of every reach
+SEED = (2.4, -1.7, -0.5)  # [rad], the elbow-up seed of the inverse kinematics
+FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
+"""A lab for tests: no real-time pacing, no viewer, two targets, fast pace."""
+
+
+def fast(**changes) -> Settings:
+    """:data:`FAST` with some settings changed; with ``viewer=True`` the viewer takes a free port."""
+    if changes.get("viewer"):
+        changes.setdefault("viewer_port", 0)
+    return replace(FAST, **changes)
+
 
 CHROMIUM = os.environ.get("CMP_LAB_CHROMIUM", "/usr/bin/chromium")
 FLAGS = CHROMIUM_FLAGS  # one copy, in benchmarks/common.py (../shared/BROWSER.md says why each)
@@ -30,46 +45,26 @@ def require_chromium() -> None:
     pytest.skip(message)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @contextlib.contextmanager
 def running_lab(**settings) -> Iterator[tuple[object, int]]:
     """The whole lab (uvicorn + engine + viser) on free ports in a background thread: (app, REST port)."""
-    import uvicorn
-
+    from app.background import BackgroundServer, free_port
     from app.main import create_app
-    from app.settings import Settings
 
     port = free_port()
     app = create_app(Settings(port=port, viewer_port=0, **settings))
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 30
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
-        time.sleep(0.05)
-    try:
+    with BackgroundServer(app, port=port):
         yield app, port
-    finally:
-        server.should_exit = True
-        thread.join(15)
 
 
 def wait_for(engine, predicate, timeout: float = 30.0):
-    """Poll the engine's snapshots until predicate(snapshot) holds; fail at the deadline."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        snap = engine.snapshot()
-        if predicate(snap):
-            return snap
-        time.sleep(0.02)
-    last = engine.snapshot()
-    raise AssertionError(f"condition not met within {timeout} s; status {last.status}, error {last.error}")
+    """Poll the engine's snapshots until predicate(snapshot) holds (returned); fail at the deadline."""
+
+    def last() -> str:
+        s = engine.snapshot()
+        return f"status {s.status}, error {s.error}"
+
+    return poll(lambda: s if predicate(s := engine.snapshot()) else None, timeout, 0.02, last)
 
 
 class ViserTab:
@@ -161,36 +156,29 @@ class ViserTab:
 
     @staticmethod
     def wait(predicate, timeout: float = 20.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            time.sleep(0.02)
-        raise AssertionError(f"condition not met within {timeout} s")
+        return poll(predicate, timeout, 0.02)
 
     def close(self) -> None:
         self._ws.close()
         self._reader.join(5)
 
 
-def poll(fn, timeout: float = 30.0, every: float = 0.05):
-    """fn() until it returns something truthy (returned); fail at the deadline."""
+def poll(fn, timeout: float = 30.0, every: float = 0.05, explain=None):
+    """fn() until it returns something truthy (returned); fail at the deadline, saying explain()."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while True:
         value = fn()
         if value:
             return value
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"condition not met within {timeout} s" + (f": {explain()}" if explain else ""))
         time.sleep(every)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 def poll_state(client, predicate, timeout: float = 60.0) -> dict:
     """GET /api/state until predicate(state) holds; fail at the deadline with the last state."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        state = client.get("/api/state").json()
-        if predicate(state):
-            return state
-        time.sleep(0.05)
-    raise AssertionError(f"condition not met within {timeout} s: {client.get('/api/state').json()}")
+    return poll(
+        lambda: s if predicate(s := client.get("/api/state").json()) else None,
+        timeout,
+        explain=lambda: client.get("/api/state").json(),
+    )

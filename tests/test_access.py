@@ -8,13 +8,13 @@ import socket
 import httpx
 import pytest
 from fastapi.testclient import TestClient
+from support import fast
 
 from app import server
 from app.background import BackgroundServer
 from app.main import announce, create_app
 from app.settings import TOKEN_ENV, Settings, is_loopback
 
-FAST = dict(viewer=False, realtime=False, n_targets=1, pace="fast")
 PATCH = {"gains": {"kp": 150.0}}
 
 
@@ -28,7 +28,7 @@ def test_both_servers_bind_loopback_by_default():
     assert parser.parse_args([]).host == "127.0.0.1"
     from app.viewer.viewer import Viewer
 
-    engine_settings = Settings(**{**FAST, "viewer": True}, viewer_port=0)
+    engine_settings = fast(n_targets=1, viewer=True)
     from app.engine.engine import Engine
 
     engine = Engine(engine_settings)
@@ -49,14 +49,14 @@ def test_loopback_detection(host, loop):
 
 def test_on_loopback_writes_need_no_token():
     """Bound to 127.0.0.1 the lab asks for no token."""
-    with TestClient(create_app(Settings(**FAST))) as client:
+    with TestClient(create_app(fast(n_targets=1))) as client:
         assert client.app.state.token is None
         assert client.patch("/api/config", json=PATCH).status_code == 200
 
 
 def test_beyond_loopback_writes_need_the_token_and_reads_stay_open():
     """Bound to 0.0.0.0: GETs pass; a write without or with a wrong token is 401 and changes nothing."""
-    with TestClient(create_app(Settings(**FAST, host="0.0.0.0", token="s3cret-token"))) as client:
+    with TestClient(create_app(fast(n_targets=1, host="0.0.0.0", token="s3cret-token"))) as client:
         kp = client.get("/api/state").json()["gains"]["kp"]
         assert client.get("/api/history").status_code == 200 and client.get("/api/cmp").status_code == 200
         r = client.patch("/api/config", json=PATCH)
@@ -76,18 +76,18 @@ def test_beyond_loopback_writes_need_the_token_and_reads_stay_open():
 def test_token_from_the_environment_or_generated_and_printed(monkeypatch, capsys):
     """No --token: $CMP_LAB_TOKEN is used; without it a random token is generated and announced."""
     monkeypatch.setenv(TOKEN_ENV, "from-env")
-    assert create_app(Settings(**FAST, host="0.0.0.0")).state.token == "from-env"
+    assert create_app(fast(n_targets=1, host="0.0.0.0")).state.token == "from-env"
     monkeypatch.delenv(TOKEN_ENV)
-    token = create_app(Settings(**FAST, host="0.0.0.0")).state.token
+    token = create_app(fast(n_targets=1, host="0.0.0.0")).state.token
     assert isinstance(token, str) and len(token) >= 24
-    assert create_app(Settings(**FAST, host="0.0.0.0")).state.token != token
-    announce(Settings(**FAST, host="0.0.0.0"), None, token)
+    assert create_app(fast(n_targets=1, host="0.0.0.0")).state.token != token
+    announce(fast(n_targets=1, host="0.0.0.0"), None, token)
     assert token in capsys.readouterr().out
 
 
 def test_cors_allows_only_the_labs_own_origins():
     """A request from the lab's own page gets CORS headers; one from another site does not, and its preflight fails."""
-    with TestClient(create_app(Settings(**FAST, port=8000))) as client:
+    with TestClient(create_app(fast(n_targets=1, port=8000))) as client:
         own = client.get("/api/state", headers={"Origin": "http://127.0.0.1:8000"})
         assert own.headers.get("access-control-allow-origin") == "http://127.0.0.1:8000"
         assert client.get("/api/state", headers={"Origin": "http://localhost:8000"}).headers.get(
@@ -103,7 +103,7 @@ def test_cors_allows_only_the_labs_own_origins():
 
 def test_oversized_bodies_are_413_with_the_limit_and_change_nothing():
     """A 2.5 MB body (declared or chunked) is refused with 413 naming the 2 MB limit; the lab is unchanged."""
-    with TestClient(create_app(Settings(**FAST))) as client:
+    with TestClient(create_app(fast(n_targets=1))) as client:
         before = client.get("/api/state").json()
         big = b'{"targets": [' + b"[1.8, 1.2]," * 250_000 + b"[1.8, 1.2]]}"
         assert len(big) > 2 * 1024 * 1024
@@ -125,7 +125,7 @@ def test_oversized_bodies_are_413_with_the_limit_and_change_nothing():
 
 def test_a_slow_upload_does_not_block_the_engine_or_other_clients():
     """A client that sends half a body and stalls: meanwhile other requests are served and learning steps."""
-    with BackgroundServer(create_app(Settings(**FAST))) as url:
+    with BackgroundServer(create_app(fast(n_targets=1))) as url:
         port = int(url.rsplit(":", 1)[1])
         slow = socket.create_connection(("127.0.0.1", port), timeout=10)
         try:

@@ -4,19 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from support import poll_state
-
-from app.main import create_app
-from app.settings import Settings
-
-FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
-
-
-@pytest.fixture
-def client():
-    with TestClient(create_app(FAST)) as c:
-        yield c
 
 
 def test_health_is_ok(client):
@@ -194,6 +182,7 @@ def test_cmp_round_trip_and_validation(client):
     assert client.get("/api/cmp", params={"target": 9}).status_code == 422
 
 
+@pytest.mark.slow
 def test_wall_experiment_gives_impulses_and_forces(client):
     """POST /api/experiments/wall after some learning: the high-gain impulse exceeds the CMP's."""
     for _ in range(8):

@@ -13,11 +13,6 @@ V_SAMPLES = RNG.uniform(-2.0, 2.0, size=(6, 3))
 
 
 @pytest.fixture(scope="module")
-def arm():
-    return PlanarArm(ArmParams())
-
-
-@pytest.fixture(scope="module")
 def heavy_arm():
     return PlanarArm(ArmParams(gravity=True))
 

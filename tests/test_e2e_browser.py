@@ -1,5 +1,6 @@
 """End to end in real headless Chromium (see ../shared/BROWSER.md): the lab page, the three.js
-scene, and GUI actions that reach the engine. Saves docs/screenshot.png.
+scene, and GUI actions that reach the engine. (The README's screenshot is made by
+``python -m benchmarks.screenshot``; a test run writes no tracked file.)
 
 Skipped when /usr/bin/chromium is missing, except with CI=true, where that is a failure.
 """
@@ -8,15 +9,16 @@ from __future__ import annotations
 
 import re
 import threading
-import time
-from pathlib import Path
 
 import httpx
 import pytest
 from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
 
-SCREENSHOT = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
+from app.viewer.gui import GAIN_SLIDERS
+
 TIMEOUT_MS = 30_000
+
+pytestmark = pytest.mark.browser
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +106,7 @@ def test_arm_and_targets_are_in_the_three_js_scene(page, lab):
 
 
 def test_start_raises_the_iteration_counter_and_the_error_falls(page, lab):
-    """Clicking Start: the page's iteration counter rises and its RMS error falls; screenshot saved."""
+    """Clicking Start: the page's iteration counter rises and its RMS error falls."""
     page.get_by_role("button", name="Start").click(timeout=TIMEOUT_MS)
     first = poll(lambda: (s := page_status(page))[0] >= 1 and s[1] is not None and s)
     later = poll(lambda: (s := page_status(page))[0] >= first[0] + 8 and s, timeout=60)
@@ -115,39 +117,18 @@ def test_start_raises_the_iteration_counter_and_the_error_falls(page, lab):
     assert later[1] == pytest.approx(shown_mm, abs=0.006)  # two decimals on the page
     assert later[1] < start_mm / 5
     assert state(lab)["status"] == "learning"
-    save_screenshot(page, lab)
-
-
-def save_screenshot(page, lab) -> None:
-    """The lab page (iframe of the viewer) with the learning under way, to docs/screenshot.png."""
-    pg = page.context.browser.new_page(viewport={"width": 1280, "height": 720})
-    try:
-        pg.goto(lab["api"] + "/")
-        frame = pg.frame_locator("#viewer")
-        frame.get_by_role("button", name="Start").wait_for(timeout=TIMEOUT_MS)
-        frame.locator("body").evaluate(
-            "() => { const s = document.createElement('style');"
-            " s.textContent = '.mantine-Notifications-root { display: none !important; }';"
-            " document.head.appendChild(s); }"
-        )
-        poll(lambda: page_status(page)[0] >= 12, timeout=60)
-        time.sleep(1.5)  # let the software renderer draw a few frames of the moving arm
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        pg.screenshot(path=str(SCREENSHOT))
-    finally:
-        pg.close()
-    assert SCREENSHOT.stat().st_size > 20_000  # not a blank page
 
 
 def test_gain_slider_moved_in_the_page_reaches_the_engine(page, lab):
-    """Pressing ArrowRight on the Kp slider raises the engine's kp by one step."""
+    """Pressing ArrowRight on the Kp slider raises the engine's kp by one step of the slider."""
     kp = state(lab)["gains"]["kp"]
     open_folder(page, "Gains")
     label_for = page.get_by_text("Kp [N/m]", exact=True).first.get_attribute("for")
     slider = page.locator(f'[id="{label_for}"] [role="slider"]')
     slider.focus(timeout=TIMEOUT_MS)
     slider.press("ArrowRight")
-    poll(lambda: state(lab)["gains"]["kp"] > kp)
+    moved = poll(lambda: (k := state(lab)["gains"]["kp"]) != kp and [k])
+    assert moved[0] == pytest.approx(kp + GAIN_SLIDERS["kp"][2])
 
 
 def test_bump_inertia_button_is_visible_in_the_state(page, lab):

@@ -29,6 +29,8 @@ CONNECTED = """() => {
         && !!(m && m.nodeRefFromName && m.nodeRefFromName['/arm/link1']);
 }"""
 
+pytestmark = pytest.mark.browser
+
 
 @pytest.fixture(scope="module")
 def lab():

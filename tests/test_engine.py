@@ -6,23 +6,12 @@ import time
 
 import numpy as np
 import pytest
-from support import wait_for
+from support import FAST, fast, wait_for
 
 from app.engine import commands as c
 from app.engine.changes import GainsChange, RobotChange, WallChange
 from app.engine.engine import Engine
 from app.engine.errors import EngineStopped
-from app.settings import Settings
-
-FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
-
-
-@pytest.fixture
-def engine():
-    e = Engine(FAST)
-    e.start()
-    yield e
-    e.stop()
 
 
 def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):
@@ -173,7 +162,7 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
     """In live pace a new speed applies to the execution playing: same step now, new speed."""
     from app.viewer.viewer import playback_step
 
-    e = Engine(Settings(viewer=False, n_targets=1, pace="live", speed=0.25))
+    e = Engine(fast(n_targets=1, pace="live", speed=0.25, realtime=True))
     e.start()
     try:
         e.call(c.Start())
@@ -276,8 +265,9 @@ def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch()
     assert changed.setup.gains.kd == 35.0 and next(iter(changed.setup.cmps)).params.gains.kd == 35.0
 
 
-def _gated_batches(engine, monkeypatch):
-    """Make the engine's fast-pace batches stall after their first control step until released."""
+def _gated_batches(engine, monkeypatch, begun: list | None = None):
+    """Make the engine's fast-pace batches stall after their first control step until released;
+    each batch begun is appended to ``begun``."""
     import threading
 
     started, released = threading.Event(), threading.Event()
@@ -287,6 +277,8 @@ def _gated_batches(engine, monkeypatch):
         batch = begin()
         if batch is None:
             return None
+        if begun is not None:
+            begun.append(batch)
         steps = batch.steps
 
         def gated():
@@ -318,17 +310,20 @@ def test_fast_pace_applies_a_command_while_an_iteration_is_under_way(engine, mon
 
 
 def test_a_reset_mid_iteration_drops_the_executions_under_way(engine, monkeypatch):
-    """Reset while a batch is under way: nothing of it is learned, and learning can start again."""
-    started, released = _gated_batches(engine, monkeypatch)
+    """Reset while a batch is under way: the batch runs to its end when learning resumes, but it is
+    not learned from; a new batch executes the iteration that the next step completes."""
+    begun: list = []
+    started, released = _gated_batches(engine, monkeypatch, begun)
     engine.call(c.Start())
     assert started.wait(10)
     engine.call(c.Reset("tp"), timeout=5.0)
-    released.set()
-    time.sleep(0.2)
     s = engine.snapshot()
     assert s.status == "idle" and s.iteration == 0 and s.history == ()
     assert not np.any(engine.call(c.ExportCMP(0))["tp"]["w"])
-    assert engine.call(c.Step()) == 1
+    released.set()
+    assert engine.call(c.Step()) == 1  # the step first finishes the batch of before the reset
+    assert len(begun) == 2 and begun[0].executions is not None  # that one ran out, and a new one was learned
+    assert len(engine.snapshot().history) == 1
 
 
 def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, monkeypatch):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from support import poll_state, wait_for
+from support import FAST, poll_state, wait_for
 
 from app.engine import checkpoint, serialize
 from app.engine import commands as c
@@ -14,18 +14,8 @@ from app.engine.changes import GainsChange
 from app.engine.engine import Engine
 from app.engine.errors import EngineFault
 from app.main import create_app
-from app.settings import Settings
 
-FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
 WILD = {"kp": 1e7, "kd": 0.0}  # stiff and undamped: the first execution explodes
-
-
-@pytest.fixture
-def engine():
-    e = Engine(FAST)
-    e.start()
-    yield e
-    e.stop()
 
 
 def tp_weights(engine: Engine) -> list[np.ndarray]:
@@ -69,17 +59,14 @@ def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monke
     assert engine.alive
 
 
-def test_a_rollback_into_a_target_of_another_period_keeps_the_gain_and_learns_on():
+def test_a_rollback_into_a_target_of_another_period_keeps_the_gain_and_learns_on(arm, q0):
     """A checkpoint restored into a CMP whose period changed since (a demonstration learned mid-
     iteration) gives back the weights and the gain but not the errors of the old period, and the
     next update works (the old errors would not even broadcast against the new ones)."""
-    from cmp.arm import PlanarArm
     from cmp.learning import CompliantMovementPrimitive
     from cmp.periodic_dmp import PeriodicDMP
     from cmp.trajectory import reach_and_return
 
-    arm = PlanarArm()
-    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
     old = CompliantMovementPrimitive(PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 2.0, 0.01)), 3)
     for _ in range(3):
         old.iterate(arm, q0)

@@ -14,6 +14,7 @@ Imports are read with :mod:`ast` from the source, lazy ones inside functions inc
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -28,6 +29,7 @@ def module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+@functools.cache
 def modules() -> dict[str, Path]:
     return {module_name(p): p for p in sorted((ROOT / "app").rglob("*.py"))}
 
@@ -57,6 +59,7 @@ def wing(module: str) -> str:
     return ".".join(module.split(".")[:2])
 
 
+@functools.cache
 def graph() -> dict[str, set[str]]:
     mods = modules()
     return {m: imported(p, set(mods)) for m, p in mods.items()}

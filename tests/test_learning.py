@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cmp.arm import ArmParams, PlanarArm
+from cmp.arm import PlanarArm
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, ideal_torques, relative_rms
@@ -13,16 +13,6 @@ from cmp.trajectory import reach_and_return
 
 SEED = np.array([2.4, -1.7, -0.5])
 Y0, GOAL = np.array([1.0, 1.5]), np.array([2.0, 1.5])
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return PlanarArm(ArmParams())
-
-
-@pytest.fixture(scope="module")
-def q0(arm):
-    return arm.inverse_kinematics(Y0, SEED)
 
 
 @pytest.fixture(scope="module")

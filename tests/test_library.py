@@ -139,6 +139,7 @@ def test_writer_killed_between_write_and_rename_leaves_the_previous_version(tmp_
     assert stray_temporaries(tmp_path / "lib") == [tmp]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delay", [0.05, 0.2, 0.45])
 def test_writer_killed_at_a_random_moment_of_repeated_saves_leaves_a_whole_version(tmp_path, delay):
     """SIGKILL at some point of a loop of ~0.7 MB saves: the file is always one complete version."""

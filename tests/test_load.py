@@ -7,9 +7,11 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import pytest
+from support import fast
+
 from app.background import BackgroundServer
 from app.main import create_app
-from app.settings import Settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.bench_load import run_load  # noqa: E402
@@ -17,10 +19,12 @@ from benchmarks.bench_load import run_load  # noqa: E402
 CLIENTS = 8  # [-]
 DURATION = 8.0  # [s]
 
+pytestmark = pytest.mark.slow
+
 
 def test_concurrent_clients_get_no_errors_and_learning_progresses(tmp_path, capsys):
     """8 clients polling state/history and sending commands for 8 s: 0 errors, >100 requests, iterations grow."""
-    settings = Settings(viewer=False, realtime=False, n_targets=2, pace="fast", library=tmp_path / "lib")
+    settings = fast(library=tmp_path / "lib")
     with BackgroundServer(create_app(settings)) as url:
         report = run_load(url, clients=CLIENTS, duration=DURATION)
     with capsys.disabled():

@@ -21,12 +21,12 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
+from support import fast
 
 from app.main import create_app
-from app.settings import Settings
 
 LIBRARY = Path(tempfile.mkdtemp(prefix="cmp-lab-fuzz-library-"))  # never the user's own library
-FUZZ = Settings(viewer=False, realtime=False, n_targets=1, pace="fast", command_timeout=20.0, library=LIBRARY)
+FUZZ = fast(n_targets=1, command_timeout=20.0, library=LIBRARY)
 EXAMPLES = 40  # [-], per operation; the whole file stays well under a minute on 2 cores
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
@@ -39,6 +39,8 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", app).exclude(
 
 
 SENT: dict[int, int] = {}  # status code -> requests answered with it, over the whole module
+
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module", autouse=True)

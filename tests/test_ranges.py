@@ -4,7 +4,7 @@ the REST schema, the viewer's sliders and the engine's typed changes read them f
 from __future__ import annotations
 
 import pytest
-from support import poll
+from support import fast, poll
 
 from app.api.schemas import ConfigPatch, GainsModel, RobotPatch, WallExperimentIn, WallPatch
 from app.engine import commands as c
@@ -87,23 +87,19 @@ def test_a_typed_change_out_of_range_is_refused_by_the_dataclass():
         TPChange(n_kernels=int(TP_KERNELS.hi) + 1)
 
 
-def test_alpha_t_and_beta_t_travel_as_tp_parameters():
+def test_alpha_t_and_beta_t_travel_as_tp_parameters(engine):
     """Configure(tp=...) sets the TP's learning rates of every target; the gains stay as they were."""
-    engine = Engine(Settings(viewer=False, realtime=False, n_targets=2))
-    engine.start()
-    try:
-        before = engine.snapshot()
-        engine.call(c.Configure(tp=TPChange(alpha_t=7.0, beta_t=3.0)))
-        s = engine.snapshot()
-        assert (s.tp.alpha_t, s.tp.beta_t, s.tp.n_kernels) == (7.0, 3.0, before.tp.n_kernels)
-        assert s.gains == before.gains
-    finally:
-        engine.stop()
+    before = engine.snapshot()
+    engine.call(c.Configure(tp=TPChange(alpha_t=7.0, beta_t=3.0)))
+    s = engine.snapshot()
+    assert (s.tp.alpha_t, s.tp.beta_t, s.tp.n_kernels) == (7.0, 3.0, before.tp.n_kernels)
+    assert s.gains == before.gains
+    assert all(cm["tp"]["params"]["alpha_t"] == 7.0 for cm in engine.call(c.ExportState())[0])
 
 
 def test_the_viewer_sliders_span_the_dataclass_working_ranges():
     """Each gain, TP-rate and robot slider goes from the dataclass's slider range's low to its high."""
-    settings = Settings(viewer_port=0, realtime=False, n_targets=1, pace="fast")
+    settings = fast(viewer=True, n_targets=1)
     engine = Engine(settings)
     engine.start()
     viewer = Viewer(engine, settings)

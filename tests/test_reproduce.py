@@ -19,6 +19,8 @@ KEYS = {
 }
 WALL_KEYS = {"cmp_impulse_Ns", "high_gain_impulse_Ns", "ratio", "cmp_free_rms_error_m", "high_gain_free_rms_error_m"}
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):

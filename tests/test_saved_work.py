@@ -5,11 +5,11 @@ from __future__ import annotations
 import copy
 import json
 import re
-import time
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from support import FAST, fast, poll
 
 from app.engine import commands as c
 from app.engine import progress
@@ -19,12 +19,10 @@ from app.main import create_app
 from app.settings import Settings
 from app.store import lab_state
 
-FAST = dict(viewer=False, realtime=False, n_targets=2, pace="fast")
-
 
 @pytest.fixture
 def lib_client(tmp_path):
-    with TestClient(create_app(Settings(**FAST, library=tmp_path / "lib"))) as client:
+    with TestClient(create_app(fast(library=tmp_path / "lib"))) as client:
         yield client
 
 
@@ -84,7 +82,7 @@ def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path
     from app.store.library import Library
     from app.viewer.viewer import Viewer
 
-    settings = Settings(**{**FAST, "viewer": True}, viewer_port=0, library=tmp_path / "lib")
+    settings = fast(viewer=True, library=tmp_path / "lib")
     engine = Engine(settings)
     engine.start()
     viewer = Viewer(engine, settings)
@@ -109,22 +107,18 @@ def test_viewer_refuses_a_wall_through_the_base_with_a_notification():
     """A GUI change the lab refuses (a wall through the base, or 1e9 m away) pops up 'Not applied' with the reason."""
     from app.viewer.viewer import Viewer
 
-    engine = Engine(Settings(**{**FAST, "viewer": True}, viewer_port=0))
+    engine = Engine(fast(viewer=True))
     engine.start()
-    viewer = Viewer(engine, Settings(**{**FAST, "viewer": True}, viewer_port=0))
+    viewer = Viewer(engine, fast(viewer=True))
     try:
         notes: list[tuple[str, str]] = []
         viewer.actions.notify = lambda t, b: notes.append((t, b))
         before = engine.snapshot().wall
         viewer.actions.send(c.Configure(wall=WallChange(point=(0.5, 0.0), normal=(1.0, 0.0))))
-        deadline = time.monotonic() + 10
-        while not notes and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert notes and notes[0][0] == "Not applied" and "base" in notes[0][1]
+        poll(lambda: notes, 10)
+        assert notes[0][0] == "Not applied" and "base" in notes[0][1]
         viewer.actions.send(c.Configure(wall=WallChange(point=(1e9, 1.0))))
-        deadline = time.monotonic() + 10
-        while len(notes) < 2 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        poll(lambda: len(notes) >= 2, 10)
         assert len(notes) == 2 and "within ±10" in notes[1][1]
         assert engine.snapshot().wall == before
     finally:
@@ -138,7 +132,7 @@ def test_state_survives_a_restart(tmp_path):
     saved at shutdown are there after a restart; learning goes on at the next iteration, and the
     time series of an iteration from before the restart is a 404 that says why."""
     path = tmp_path / "state.json"
-    settings = Settings(**FAST, state_file=path, state_interval=0.2, library=tmp_path / "lib")
+    settings = fast(state_file=path, state_interval=0.2, library=tmp_path / "lib")
     targets = [[1.8, 1.2], [0.5, 2.0], [1.2, 0.8]]
     with TestClient(create_app(settings)) as client:
         client.put("/api/targets", json={"targets": targets, "active_target": 2})
@@ -175,7 +169,7 @@ def test_state_survives_a_restart(tmp_path):
 def test_the_saved_history_is_the_engines_own_json_or_the_same_bytes_made_afresh():
     """history_json reuses the bytes the engine made for GET /api/history; for a history those
     bytes do not hold (a reset raced the save) it encodes the entries itself, identically."""
-    engine = Engine(Settings(**FAST))
+    engine = Engine(FAST)
     engine.start()
     try:
         for _ in range(3):
@@ -202,7 +196,7 @@ def restarted(engine_settings: Settings, state: dict) -> Engine:
 def test_a_restarted_lab_learns_on_exactly_as_an_uninterrupted_one(tmp_path):
     """Saved after 4 iterations and restored into a new engine, the lab's 5th iteration (errors,
     adapted gains, TP weights) is bit for bit that of the lab that was never stopped."""
-    settings = Settings(**{**FAST, "n_targets": 3})
+    settings = fast(n_targets=3)
     path = tmp_path / "state.json"
     original = Engine(settings)
     original.start()
@@ -229,7 +223,7 @@ def test_a_restarted_lab_learns_on_exactly_as_an_uninterrupted_one(tmp_path):
 
 def test_a_version_1_state_file_still_loads_without_history(tmp_path):
     """A version-1 file (config and CMPs, no progress) restores its gains, targets and weights at iteration 0."""
-    settings = Settings(**FAST)
+    settings = FAST
     source = Engine(settings)
     source.start()
     try:
@@ -256,7 +250,7 @@ def test_a_version_1_state_file_still_loads_without_history(tmp_path):
 @pytest.fixture(scope="module")
 def saved_state():
     """A version-2 state after 3 iterations of 2 targets (the middle one diverged), as read from its file."""
-    engine = Engine(Settings(**FAST))
+    engine = Engine(FAST)
     engine.start()
     try:
         engine.call(c.Step())
@@ -319,7 +313,7 @@ def test_a_tampered_state_file_is_refused_and_the_lab_is_unchanged(saved_state, 
     change(state)
     path = tmp_path / "state.json"
     path.write_text(json.dumps(state))  # NaN and inf as the literals a tampered file could hold
-    engine = Engine(Settings(**{**FAST, "n_targets": 3}))
+    engine = Engine(fast(n_targets=3))
     engine.start()
     try:
         engine.call(c.Configure(gains=GainsChange(kp=110.0)))
@@ -343,7 +337,7 @@ def test_a_diverged_runs_non_finite_error_is_kept_as_null(saved_state):
     entry = state["history"][1]
     entry["mean_rms_error_m"] = entry["max_error_m"] = None
     entry["targets"][0]["rms_error_m"] = entry["targets"][0]["max_error_m"] = None
-    engine = restarted(Settings(**FAST), state)
+    engine = restarted(FAST, state)
     try:
         assert json.loads(engine.bodies().history())["iterations"] == state["history"]
         assert engine.snapshot().iteration == 3 and engine.call(c.Step()) == 4
@@ -356,7 +350,7 @@ def test_progress_only_the_lab_can_refuse_puts_the_preset_back(saved_state):
     StateFileError, and the lab is the fresh preset again, not half restored."""
     state = copy.deepcopy(saved_state)
     state["learning"][0]["last_error"] = state["learning"][0]["last_error"][:50]
-    engine = Engine(Settings(**FAST))
+    engine = Engine(FAST)
     engine.start()
     try:
         fresh = engine.bodies()
@@ -372,26 +366,22 @@ def test_progress_only_the_lab_can_refuse_puts_the_preset_back(saved_state):
 def test_state_is_saved_periodically_while_running(tmp_path):
     """With a short interval the state file appears and follows a change without a shutdown."""
     path = tmp_path / "state.json"
-    with TestClient(create_app(Settings(**FAST, state_file=path, state_interval=0.1))) as client:
+    with TestClient(create_app(fast(state_file=path, state_interval=0.1))) as client:
         client.patch("/api/config", json={"gains": {"kp": 140.0}})
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            if path.exists() and json.loads(path.read_text())["gains"]["kp"] == 140.0:
-                break
-            time.sleep(0.05)
-        assert json.loads(path.read_text())["gains"]["kp"] == 140.0
+        poll(lambda: path.exists() and json.loads(path.read_text())["gains"]["kp"] == 140.0, 20)
 
 
 def test_an_unreadable_state_file_is_moved_aside_and_the_lab_starts(tmp_path, capsys):
     """A corrupt state file does not stop the lab: it is kept as .unreadable and reported."""
     path = tmp_path / "state.json"
     path.write_text("{half a file")
-    with TestClient(create_app(Settings(**FAST, state_file=path))) as client:
+    with TestClient(create_app(fast(state_file=path))) as client:
         assert client.get("/api/state").json()["status"] == "idle"
     assert (tmp_path / "state.json.unreadable").read_text() == "{half a file"
     assert "not valid JSON" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_lab_killed_with_sigkill_restarts_from_its_last_saved_state(tmp_path):
     """A real cmp-lab process with --state-file is SIGKILLed while learning; a new one starts from the
     last periodic save: same gains and targets, TP weights, iteration and history from a completed
@@ -419,14 +409,13 @@ def test_a_lab_killed_with_sigkill_restarts_from_its_last_saved_state(tmp_path):
         )
 
     def ready(url: str) -> None:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
+        def healthy() -> bool:
             try:
-                if httpx.get(url + "/api/health", timeout=2).status_code == 200:
-                    return
+                return httpx.get(url + "/api/health", timeout=2).status_code == 200
             except httpx.HTTPError:
-                time.sleep(0.1)
-        raise AssertionError("the lab did not start")
+                return False
+
+        poll(healthy, 60, 0.1, explain=lambda: "the lab did not start")
 
     port = free_port()
     proc = launch(port)
@@ -436,13 +425,12 @@ def test_a_lab_killed_with_sigkill_restarts_from_its_last_saved_state(tmp_path):
         httpx.patch(url + "/api/config", json={"gains": {"kp": 125.0}}, timeout=30).raise_for_status()
         httpx.put(url + "/api/targets", json={"targets": [[1.8, 1.2], [0.6, 2.0]]}, timeout=30).raise_for_status()
         httpx.post(url + "/api/learning/start", timeout=30).raise_for_status()
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # until a save holds learned weights and a few iterations
-            if state.exists():
-                saved = json.loads(state.read_text())
-                if saved["gains"]["kp"] == 125.0 and saved["iteration"] >= 3:
-                    break
-            time.sleep(0.1)
+
+        def learned_and_saved() -> bool:  # a save holds the gains, learned weights and a few iterations
+            saved = json.loads(state.read_text()) if state.exists() else None
+            return saved is not None and saved["gains"]["kp"] == 125.0 and saved["iteration"] >= 3
+
+        poll(learned_and_saved, 60, 0.1)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)

@@ -22,16 +22,6 @@ ARRAYS = ("t", "y_d", "y", "yd_d", "yd", "q", "v", "a", "tau", "tau_f", "e_learn
 
 
 @pytest.fixture(scope="module")
-def arm():
-    return PlanarArm(ArmParams())
-
-
-@pytest.fixture(scope="module")
-def q0(arm):
-    return arm.inverse_kinematics(Y0, SEED)
-
-
-@pytest.fixture(scope="module")
 def reach():
     return reach_and_return(Y0, GOAL, 2.0, 0.01)
 
@@ -218,13 +208,11 @@ def test_physics_step_is_control_step_over_substeps():
     assert SimParams().dt == 0.01
 
 
-def test_a_batch_gives_each_execution_the_numbers_it_has_alone():
+def test_a_batch_gives_each_execution_the_numbers_it_has_alone(arm, q0):
     """execute_batch of B different references, TPs, gains and walls equals B separate executions."""
     from cmp.contact import Wall
     from cmp.simulation import execute_batch
 
-    arm = PlanarArm()
-    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
     refs = [reach_and_return([1.0, 1.5], goal, 1.0, 0.01) for goal in ([1.6, 1.5], [1.0, 2.0], [0.6, 1.2])]
     rng = np.random.default_rng(0)
     tau_f = rng.normal(scale=2.0, size=(3, refs[0].n_samples, 3))
@@ -239,12 +227,10 @@ def test_a_batch_gives_each_execution_the_numbers_it_has_alone():
     assert batch[1].impulse > 0 and batch[0].impulse == 0
 
 
-def test_a_diverging_member_does_not_disturb_the_rest_of_its_batch():
+def test_a_diverging_member_does_not_disturb_the_rest_of_its_batch(arm, q0):
     """One absurd controller in a batch diverges alone; its neighbours run as they would alone."""
     from cmp.simulation import execute_batch
 
-    arm = PlanarArm()
-    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
     ref = reach_and_return([1.0, 1.5], [1.5, 1.5], 1.0, 0.01)
     zeros = np.zeros((2, ref.n_samples, 3))
     sim = SimParams(substeps=1)

@@ -240,15 +240,12 @@ def test_secant_gain_restarts_at_one_when_the_error_jumps():
     assert secant_gain(5.0, e_prev, e_prev.copy()) == 5.0
 
 
-def test_fixed_gain_learning_keeps_the_paper_law():
+def test_fixed_gain_learning_keeps_the_paper_law(arm, q0):
     """With adaptive_gain=False the learning gain stays 1 through iterations."""
-    from cmp.arm import PlanarArm
     from cmp.learning import CMPParams, CompliantMovementPrimitive
     from cmp.periodic_dmp import PeriodicDMP
     from cmp.trajectory import reach_and_return
 
-    arm = PlanarArm()
-    q0 = arm.inverse_kinematics([1.0, 1.5], [2.4, -1.7, -0.5])
     dmp = PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 2.0, 0.01))
     fixed = CompliantMovementPrimitive(dmp, 3, CMPParams(tp=TPParams(adaptive_gain=False)))
     adaptive = CompliantMovementPrimitive(dmp, 3)

@@ -8,11 +8,10 @@ import json
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from support import FAST
 
 from app.main import create_app
-from app.settings import Settings
 
-FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 KEPT = ("targets", "active_target", "gains", "robot", "wall", "pace", "speed", "iteration", "preset")
 
 

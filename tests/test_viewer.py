@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import poll
+from support import fast, poll
 
 from app.engine import commands as c
 from app.engine.changes import GainsChange, WallChange
 from app.engine.engine import Engine
-from app.settings import Settings
 from app.viewer.viewer import Viewer, playback_step
 
-SETTINGS = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast")
+SETTINGS = fast(viewer=True)
 
 
 @pytest.fixture
@@ -93,6 +92,7 @@ def test_playback_step_follows_real_time_and_loops_in_fast_pace():
     assert 0 <= playback_step(fast, 12.345) < 100
 
 
+@pytest.mark.slow
 def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
     """The Wall panel's collision test runs through the engine: CMP vs high-gain impulses, force plot."""
     engine, viewer = lab

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import ViserTab
+from support import ViserTab, fast
 
 from app.engine import commands as c
 from app.engine.engine import Engine
-from app.settings import Settings
 from app.viewer.viewer import Viewer
 
 TOKEN = "s3cret-token"
@@ -19,7 +18,7 @@ SLIDER, TEXT = "GuiSliderMessage", "GuiTextMessage"
 
 
 def make_lab(tmp_path, token: str | None):
-    settings = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast", library=tmp_path / "lib")
+    settings = fast(viewer=True, library=tmp_path / "lib")
     engine = Engine(settings)
     engine.start()
     viewer = Viewer(engine, settings, token)

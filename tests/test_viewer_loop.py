@@ -15,11 +15,11 @@ import collections
 import threading
 
 import numpy as np
-from support import ViserTab
+import pytest
+from support import ViserTab, fast
 from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 from app.engine.engine import Engine
-from app.settings import Settings
 from app.viewer.viewer import Viewer
 
 
@@ -27,9 +27,10 @@ async def _thread_id() -> int:
     return threading.get_ident()
 
 
+@pytest.mark.slow
 def test_every_viewer_update_is_pushed_from_viser_event_loop(tmp_path, monkeypatch):
     """Frames, notifications from the engine thread, results of blocking work: all pushed on the loop."""
-    settings = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast", library=tmp_path / "lib")
+    settings = fast(viewer=True, library=tmp_path / "lib")
     engine = Engine(settings)
     engine.start()
     viewer = Viewer(engine, settings)

@@ -1,0 +1,47 @@
+"""Fixtures shared by the test files: the paper's arm and its start posture, a running engine and
+a REST client of a fast lab (see ``support.FAST``). Helpers that are not fixtures (``poll``,
+``wait_for``, ``fast``, the browser tab) are in support.py.
+
+Markers (registered in pyproject.toml): ``slow`` for tests of several seconds (subprocesses,
+load, fuzzing, the reproduction), ``browser`` for headless Chromium. The quick tier is
+``python -m pytest -m "not slow and not browser"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from support import FAST, SEED, Y0
+
+from app.engine.engine import Engine
+from app.main import create_app
+from cmp.arm import ArmParams, PlanarArm
+
+
+@pytest.fixture(scope="module")
+def arm() -> PlanarArm:
+    """The paper's three-link planar arm (1 m, 1 kg links, no gravity)."""
+    return PlanarArm(ArmParams())
+
+
+@pytest.fixture(scope="module")
+def q0(arm) -> np.ndarray:
+    """The arm's posture with the end effector at Y0 [rad], (3,)."""
+    return arm.inverse_kinematics(np.array(Y0), np.array(SEED))
+
+
+@pytest.fixture
+def engine():
+    """A started engine of the fast lab; stopped (thread joined) after the test."""
+    e = Engine(FAST)
+    e.start()
+    yield e
+    e.stop()
+
+
+@pytest.fixture
+def client():
+    """A TestClient of the fast lab, inside its lifespan (engine running)."""
+    with TestClient(create_app(FAST)) as c:
+        yield c
