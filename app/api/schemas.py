@@ -110,15 +110,20 @@ class Accepted(BaseModel):
 
 
 # --- the CMP as JSON (GET/PUT /api/cmp) ----------------------------------------------------------
-class DMPParamsModel(Strict):
-    alpha_z: Finite
-    beta_z: Finite
-    passes: Count = param(DMPParams, "passes", ...)
+class BasisModel(Strict):
+    """The kernels (Eq. 3) and the recursive regression (Eqs. 5-7) that a DMP and a TP both have."""
+
     n_kernels: Count = param(VonMisesBasis, "n", ...)
     h: Finite
     lam: Finite
     P0: Finite
     w0: Finite
+
+
+class DMPParamsModel(BasisModel):
+    alpha_z: Finite
+    beta_z: Finite
+    passes: Count = param(DMPParams, "passes", ...)
 
 
 class DMPModel(Strict):
@@ -130,7 +135,7 @@ class DMPModel(Strict):
     params: DMPParamsModel
 
 
-class TPParamsModel(Strict):
+class TPParamsModel(BasisModel):
     alpha_t: Finite
     beta_t: Finite
     lead: Finite
@@ -142,11 +147,6 @@ class TPParamsModel(Strict):
     )
     leakage: Finite = param(TPParams, "leakage", default_of(TPParams, "leakage"))
     dc_leakage: Finite = param(TPParams, "dc_leakage", default_of(TPParams, "dc_leakage"))
-    n_kernels: Count = param(VonMisesBasis, "n", ...)
-    h: Finite
-    lam: Finite
-    P0: Finite
-    w0: Finite
 
 
 class TPModel(Strict):
