@@ -29,7 +29,10 @@ from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import build_cmp
 from app.engine.engine import Engine
 from app.engine.wall_experiment import WallTest, run_wall_experiment
+from cmp.arm import ArmParams
+from cmp.params import bounds_of, default_of
 
+INERTIA = bounds_of(ArmParams, "inertia_scale")  # a factor beyond the scale's own range never applies
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
 JSON = "application/json"
 
@@ -81,7 +84,13 @@ async def patch_config(body: ConfigPatch, request: Request) -> Response:
 @router.post("/robot/bump-inertia")
 async def bump_inertia(
     request: Request,
-    factor: float = Query(5.0, ge=1e-3, le=1e3, allow_inf_nan=False, description="in [0.001, 1000] [-]"),
+    factor: float = Query(
+        default_of(c.BumpInertia, "factor"),
+        ge=INERTIA.lo,
+        le=INERTIA.hi,
+        allow_inf_nan=False,
+        description=f"in {INERTIA.describe()} [-]",
+    ),
 ) -> Response:
     """Multiply the arm's rotational inertia by ``factor`` (the paper's change of dynamics)."""
     await engine(request).call_async(c.BumpInertia(factor))

@@ -96,7 +96,7 @@ class Panels:
             self.mass.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(mass_scale=float(v)))))
             self.gravity = gui.add_checkbox("Gravity", s.robot.gravity)
             self.gravity.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(gravity=bool(v)))))
-            gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(a.sends(lambda: c.BumpInertia(5.0)))
+            gui.add_button("Bump inertia ×5", icon=viser.Icon.BOLT).on_click(a.sends(c.BumpInertia))
         with gui.add_folder("Wall", expand_by_default=False):
             self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
             self.wall.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(enabled=bool(v)))))
