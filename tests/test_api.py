@@ -219,12 +219,13 @@ def test_every_response_says_how_long_the_lab_took(client):
     """A read, a write, a refused write and an unknown route each carry Server-Timing app;dur=<ms>."""
     import re
 
-    for r in (
-        client.get("/api/state"),
-        client.patch("/api/config", json={"gains": {"kd": 21.0}}),
-        client.patch("/api/config", json={"gains": {"kd": -1.0}}),
-        client.get("/api/no-such-route"),
+    for r, status in (
+        (client.get("/api/state"), 200),
+        (client.patch("/api/config", json={"gains": {"kd": 21.0}}), 200),
+        (client.patch("/api/config", json={"gains": {"kd": -1.0}}), 422),
+        (client.get("/api/no-such-route"), 404),
     ):
+        assert r.status_code == status, r.text
         m = re.fullmatch(r"app;dur=(\d+\.\d\d)", r.headers.get("server-timing", ""))
         assert m is not None, (r.status_code, r.headers)
         assert 0.0 <= float(m.group(1)) < 30_000

@@ -89,7 +89,8 @@ def test_playback_step_follows_real_time_and_loops_in_fast_pace():
     live = Playback(0, 1, Ex(), np.zeros((100, 4, 2)), started_at=10.0, speed=2.0)
     assert playback_step(live, 10.25) == 50 and playback_step(live, 99.0) == 99
     fast = Playback(0, 1, Ex(), np.zeros((100, 4, 2)), started_at=None, speed=1.0)
-    assert 0 <= playback_step(fast, 12.345) < 100
+    assert playback_step(fast, 0.505) == 50 and playback_step(fast, 1.005) == 0  # one period: 1 s
+    assert playback_step(fast, 12.345) == playback_step(fast, 0.345) == 34
 
 
 @pytest.mark.slow
