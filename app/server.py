@@ -9,21 +9,31 @@ from __future__ import annotations
 
 import argparse
 import socket
+import sys
 from pathlib import Path
 
 import uvicorn
 
 from app.main import create_app
 from app.settings import TOKEN_ENV, Settings
+from cmp.errors import ParameterError
+from cmp.params import bounds_of
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8000, help="REST API port (default 8000)")
-    parser.add_argument("--viewer-port", type=int, default=8080, help="viser viewer port (default 8080)")
+    s = Settings
+    parser.add_argument("--host", default=s.host, help=f"address to bind (default {s.host})")
+    parser.add_argument("--port", type=int, default=s.port, help=f"REST API port (default {s.port})")
+    parser.add_argument("--viewer-port", type=int, default=s.viewer_port, help=f"viser port (default {s.viewer_port})")
     parser.add_argument("--no-viewer", action="store_true", help="REST only, for automation")
-    parser.add_argument("--pace", choices=("live", "fast"), default="live", help="initial pace (default live)")
-    parser.add_argument("--speed", type=float, default=4.0, help="live pace: real time x speed (default 4)")
+    parser.add_argument("--pace", choices=("live", "fast"), default=s.pace, help=f"initial pace (default {s.pace})")
+    speed = bounds_of(Settings, "speed")
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=Settings.speed,
+        help=f"live pace: real time x speed, in {speed.describe()} (default {Settings.speed:g})",
+    )
     parser.add_argument(
         "--library", type=Path, default=None, help="folder of saved CMPs (default $XDG_DATA_HOME/cmp-lab/library)"
     )
@@ -31,7 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--state-file", type=Path, default=None, help="keep the lab's state (config, targets, CMPs) across restarts"
     )
     parser.add_argument(
-        "--state-interval", type=float, default=5.0, help="[s] between saves of a changed state (default 5)"
+        "--state-interval",
+        type=float,
+        default=Settings.state_interval,
+        help=f"[s] between saves of a changed state (default {Settings.state_interval:g})",
     )
     parser.add_argument(
         "--token", default=None, help=f"write token when --host is not loopback (default ${TOKEN_ENV} or generated)"
@@ -60,7 +73,20 @@ def run(args: argparse.Namespace) -> int:
     if not port_free(args.host, args.port):
         print(f"cmp-lab: port {args.port} on {args.host} is in use; pass --port")
         return 1
-    settings = Settings(
+    try:
+        settings = settings_of(args)
+    except ParameterError as exc:
+        print(f"cmp-lab: {exc}", file=sys.stderr)
+        return 2
+    # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header
+    # sizes and the app's BodyLimit caps bodies, so no request can hold more than its own thread.
+    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_keep_alive=5)
+    return 0
+
+
+def settings_of(args: argparse.Namespace) -> Settings:
+    """The lab's settings from the command line (ParameterError names a value out of its range)."""
+    return Settings(
         host=args.host,
         port=args.port,
         viewer=not args.no_viewer,
@@ -74,7 +100,3 @@ def run(args: argparse.Namespace) -> int:
         engine_nice=args.engine_nice,
         announce=True,
     )
-    # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header
-    # sizes and the app's BodyLimit caps bodies, so no request can hold more than its own thread.
-    uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_keep_alive=5)
-    return 0

@@ -262,3 +262,20 @@ def test_the_round_trip_still_works_after_all_the_refusals(client, cmp_json):
     r = client.put("/api/cmp", json=cmp_json)
     assert r.status_code == 200
     assert client.get("/api/cmp").json()["tp"]["w"] == cmp_json["tp"]["w"]
+
+
+def test_a_setting_out_of_range_on_the_command_line_is_one_line_and_exit_2(capsys):
+    """cmp-lab --speed 1000: the range read from Settings, on stderr, exit status 2, no traceback, no server."""
+    import argparse
+
+    from app import server
+    from app.settings import Settings
+    from cmp.params import bounds_of
+
+    parser = argparse.ArgumentParser()
+    server.add_arguments(parser)
+    assert parser.parse_args([]).speed == Settings.speed
+    assert server.run(parser.parse_args(["--speed", "1000", "--port", "0"])) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cmp-lab: speed") and bounds_of(Settings, "speed").describe() in err
+    assert "Traceback" not in err
