@@ -58,7 +58,8 @@ def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
 
 
 def fig2(r: ReachingResult, path: Path) -> None:
-    """TPs of the detail target over the learning iterations against the RNEA ideal torques."""
+    """TPs of the detail target over the learning iterations against the ideal torques: inverse
+    dynamics RNEA(q_d, q_d', q_d'') of the desired motion along the joint path that realises y_d."""
     j = r.detail_target
     n_pre = len(r.tp_history) if r.bump_at is None else r.bump_at - 1
     hist, ideal, t = r.tp_history[:n_pre], r.ideal[j], r.pre_bump[j].t
@@ -72,13 +73,13 @@ def fig2(r: ReachingResult, path: Path) -> None:
         ax.plot(t, hist[0, :, k], color=RED, lw=1.5, label="initial TP")
         final = r.pre_bump[j].tau_f[:, k]
         ax.plot(t, final, color=BLUE, lw=2.5, label=f"TP after {n_pre} iterations")
-        ax.plot(t, ideal[:, k], ":", color="k", lw=1.8, label="ideal (RNEA)")
+        ax.plot(t, ideal[:, k], ":", color="k", lw=1.8, label="ideal: RNEA of the desired motion")
         ax.set_ylabel(f"joint {k + 1} [N m]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, ncol=3, loc="upper right")
     axes[0].set_title(
-        f"Torque primitives of target {j + 1} over {n_pre} iterations; relative RMS to RNEA "
-        f"{r.tp_vs_rnea[j] * 100:.1f} %"
+        f"Torque primitives of target {j + 1} over {n_pre} iterations; relative RMS to the ideal "
+        f"{r.tp_vs_id[j] * 100:.1f} %"
     )
     axes[-1].set_xlabel("t [s]")
     fig.savefig(path, dpi=130)
@@ -107,7 +108,13 @@ def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
     b.set_xlabel("t [s]")
     b.set_ylabel("contact force |F| [N]")
     b.set_yscale("symlog", linthresh=10)
-    b.set_title(f"Unforeseen wall: impulse ratio {w.ratio:.1f}")
+    hg = w.high_gain_gains
+    b.set_title(
+        f"Unforeseen wall, both at {w.control_period * 1e3:g} ms control: impulse ratio {w.ratio:.1f}\n"
+        f"(high gain Kp {hg.kp:.3g}, Kd {hg.kd:.3g}: free-space RMS {w.high_gain_free.rms_error * 1e3:.1f} mm"
+        f" vs the CMP's {w.cmp_free.rms_error * 1e3:.2f} mm)",
+        fontsize=9,
+    )
     b.grid(alpha=0.3)
     b.legend(fontsize=8)
     fig.savefig(path, dpi=130)

@@ -11,13 +11,22 @@ from pathlib import Path
 import numpy as np
 
 from cmp.arm import ArmParams
-from cmp.experiments import ReachingResult, ReachingScenario, WallResult, run_reaching, run_wall
+from cmp.experiments import (
+    HIGH_GAIN_1KHZ,
+    LAWS,
+    ReachingResult,
+    ReachingScenario,
+    WallResult,
+    run_reaching,
+    run_wall,
+)
 
 PAPER = {
     "converged": "perfect matching (Fig. 1)",
     "to_1cm": "a few iterations (Fig. 3)",
     "readapt": "<= 10 iterations",
-    "tp_vs_rnea": "similar shape and amplitude (Fig. 2)",
+    "tp_vs_id": "similar shape and amplitude (Fig. 2)",
+    "posture": "not reported",
     "ratio": "~9.4 (0.33 vs 0.035 N s)",
 }
 
@@ -39,11 +48,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="perturb the scenario at random (angle offset, radius +-10%%, link mass x0.5-2)",
     )
+    p.add_argument("--no-bump", action="store_true", help="no change of dynamics (for long runs)")
+    p.add_argument(
+        "--law",
+        choices=sorted(LAWS),
+        default="cmp-lab",
+        help="learning law: cmp-lab (ours, the default) or paper (Eqs. 8-10 as printed: no posture, no lead, "
+        "fixed gain, no Q-filter, lambda 0.995)",
+    )
+    p.add_argument("--compare-laws", action="store_true", help="run both laws and print them side by side")
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 
 
-def scenario_from_args(args: argparse.Namespace) -> ReachingScenario:
+def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
     radius, offset, mass = args.radius, args.angle_offset_deg, args.link_mass
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
@@ -51,15 +69,50 @@ def scenario_from_args(args: argparse.Namespace) -> ReachingScenario:
         radius *= rng.uniform(0.9, 1.1)
         mass *= float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
     arm = ArmParams(link_mass=mass, gravity=args.gravity)
-    return ReachingScenario(radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm)
+    cmp_params = LAWS[law or args.law]
+    return ReachingScenario(radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=cmp_params)
 
 
 def _finite(x):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
-def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenario, seconds: float) -> dict:
-    """The numbers of metrics.json, SI units."""
+def _median(x) -> float | None:
+    x = np.asarray(x, float)
+    return float(np.nanmedian(x)) if np.any(np.isfinite(x)) else None
+
+
+def _wall_metrics(wall: WallResult) -> dict:
+    g = wall.high_gain_gains
+    return {
+        "control_period_s": wall.control_period,
+        "cmp_impulse_Ns": wall.cmp.impulse,
+        "high_gain_impulse_Ns": wall.high_gain.impulse,
+        "ratio": wall.ratio,
+        "cmp_free_rms_error_m": wall.cmp_free.rms_error,
+        "high_gain_free_rms_error_m": wall.high_gain_free.rms_error,
+        "accuracy_matched": wall.accuracy_matched,
+        "gain_margin": wall.gain_margin,
+        "cmp_peak_force_N": float(np.linalg.norm(wall.cmp.force, axis=1).max()),
+        "high_gain_peak_force_N": float(np.linalg.norm(wall.high_gain.force, axis=1).max()),
+        "high_gain_kp": g.kp,
+        "high_gain_kd": g.kd,
+        "high_gain_kn": g.kn,
+        "high_gain_kq": g.kq,
+        "wall_point_m": list(wall.wall.point),
+        "wall_normal": list(wall.wall.normal),
+    }
+
+
+def metrics(
+    reaching: ReachingResult,
+    wall: WallResult,
+    scenario: ReachingScenario,
+    seconds: float,
+    law: str = "cmp-lab",
+    wall_1khz: WallResult | None = None,
+) -> dict:
+    """The numbers of metrics.json, SI units (each defined in the README, *What the numbers mean*)."""
     b = reaching.bump_at
     pre = (b - 1) if b else len(reaching.mean_rms)
     rows = [
@@ -67,14 +120,21 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
             "iteration": i + 1,
             "mean_rms_error_m": float(m),
             "std_rms_error_m": float(s),
+            "worst_rms_error_m": float(w),
             "max_error_m": float(x),
             "diverged": [d for d in reaching.diverged[i] if d],
         }
-        for i, (m, s, x) in enumerate(
-            zip(reaching.mean_rms, reaching.rms_error.std(axis=1), reaching.max_error.max(axis=1))
+        for i, (m, s, w, x) in enumerate(
+            zip(
+                reaching.mean_rms,
+                reaching.rms_error.std(axis=1),
+                reaching.worst_rms,
+                reaching.max_error.max(axis=1),
+            )
         )
     ]
-    return {
+    out = {
+        "law": law,
         "iterations": rows,
         "inertia_bump_iteration": b,
         "converged_mean_rms_error_m": float(reaching.mean_rms[pre - 1]),
@@ -82,21 +142,17 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
         "iterations_to_1cm": reaching.iterations_to(0.01),
         "readapt_iterations": reaching.readapt_iterations(),
         "readapt_iterations_to_2x_pre_bump": reaching.readapt_iterations(2.0),
-        "tp_vs_rnea_relative_rms": float(np.median(reaching.tp_vs_rnea)),
-        "tp_vs_rnea_relative_rms_per_target": [float(x) for x in reaching.tp_vs_rnea],
-        "wall": {
-            "cmp_impulse_Ns": wall.cmp.impulse,
-            "high_gain_impulse_Ns": wall.high_gain.impulse,
-            "ratio": wall.ratio,
-            "cmp_free_rms_error_m": wall.cmp_free.rms_error,
-            "high_gain_free_rms_error_m": wall.high_gain_free.rms_error,
-            "cmp_peak_force_N": float(np.linalg.norm(wall.cmp.force, axis=1).max()),
-            "high_gain_peak_force_N": float(np.linalg.norm(wall.high_gain.force, axis=1).max()),
-            "high_gain_kp": wall.high_gain_gains.kp,
-            "high_gain_kd": wall.high_gain_gains.kd,
-            "wall_point_m": list(wall.wall.point),
-            "wall_normal": list(wall.wall.normal),
-        },
+        "tp_vs_id_relative_rms": _median(reaching.tp_vs_id),
+        "tp_vs_id_relative_rms_per_target": [_finite(x) for x in reaching.tp_vs_id],
+        "feedback_share": _median(reaching.feedback),
+        "feedback_share_per_target": [_finite(x) for x in reaching.feedback],
+        "posture_return_rad": _finite(float(np.nanmax(reaching.posture)))
+        if np.any(np.isfinite(reaching.posture))
+        else None,
+        "posture_return_rad_per_target": [_finite(x) for x in reaching.posture],
+        "tp_vs_rnea_relative_rms": _median(reaching.tp_vs_rnea),
+        "tp_vs_rnea_relative_rms_per_target": [_finite(x) for x in reaching.tp_vs_rnea],
+        "wall": _wall_metrics(wall),
         "scenario": {
             "y0_m": list(scenario.y0),
             "radius_m": scenario.radius,
@@ -112,51 +168,118 @@ def metrics(reaching: ReachingResult, wall: WallResult, scenario: ReachingScenar
                 "lead_s": scenario.cmp.tp.lead,
                 "lambda": scenario.cmp.tp.regression.lam,
                 "n_kernels": scenario.cmp.tp.basis.n,
+                "learning_bandwidth_hz": scenario.cmp.tp.learning_bandwidth,
+                "adaptive_gain": scenario.cmp.tp.adaptive_gain,
+                "learn_null_space": scenario.cmp.tp.learn_null_space,
+                "posture_rate": None if scenario.cmp.posture is None else scenario.cmp.posture.rate,
             },
         },
         "seconds": seconds,
     }
+    if wall_1khz is not None:
+        out["wall_1khz"] = _wall_metrics(wall_1khz)
+    if b is None and len(reaching.mean_rms) > 25:
+        after = reaching.mean_rms[25:]
+        out["long_run"] = {
+            "mean_at_25_m": float(reaching.mean_rms[24]),
+            "max_mean_after_25_m": float(after.max()),
+            "iteration_of_max": int(np.argmax(after)) + 26,
+            "ratio_to_iteration_25": float(after.max() / reaching.mean_rms[24]),
+        }
+    return out
 
 
-def table(m: dict, inertia: float, mass: float) -> str:
-    """The paper's claims beside ours, as aligned plain text."""
-    w = m["wall"]
+def _cells(m: dict) -> list[str]:
+    """One column of the table: our numbers for one law."""
+    w, w1 = m["wall"], m.get("wall_1khz")
     r, r2 = m["readapt_iterations"], m["readapt_iterations_to_2x_pre_bump"]
-    change = f"inertia x{inertia:g}" + (f", mass x{mass:g}" if mass != 1 else "")
-    rows = [
-        ("claim", "paper", "ours"),
-        (
-            "tracking after learning (mean / worst RMS)",
-            PAPER["converged"],
-            f"{m['converged_mean_rms_error_m'] * 1e3:.2f} / {m['converged_worst_rms_error_m'] * 1e3:.2f} mm",
-        ),
-        ("iterations until mean RMS < 1 cm", PAPER["to_1cm"], str(m["iterations_to_1cm"])),
-        (
-            f"re-adaptation after {change}",
-            PAPER["readapt"],
-            ("not back to the pre-bump level within the run" if r is None else f"{r} iterations")
-            + ("" if r2 is None else f"; to 2x that level: {r2}"),
-        ),
-        (
-            "learned TP vs ideal (RNEA) torques",
-            PAPER["tp_vs_rnea"],
-            f"{m['tp_vs_rnea_relative_rms'] * 100:.1f} % relative RMS (median)",
-        ),
-        (
-            "wall impulse, high gain / CMP",
-            PAPER["ratio"],
-            f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)",
-        ),
-        (
-            "free-space RMS, CMP vs high gain",
-            "similar",
-            f"{w['cmp_free_rms_error_m'] * 1e3:.2f} vs {w['high_gain_free_rms_error_m'] * 1e3:.2f} mm",
-        ),
+    mm = 1e3
+
+    def pct(x):
+        return "n/a" if x is None else f"{x * 100:.1f} %"
+
+    wall = f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)"
+    if not w["accuracy_matched"]:
+        wall += f"; high gain tracks at {w['high_gain_free_rms_error_m'] * mm:.1f} mm"
+    cells = [
+        f"{m['converged_mean_rms_error_m'] * mm:.2f} / {m['converged_worst_rms_error_m'] * mm:.2f} mm",
+        str(m["iterations_to_1cm"]),
+        ("no change" if m["inertia_bump_iteration"] is None else "not back within the run" if r is None else f"{r}")
+        + ("" if r2 is None else f" (to 2x: {r2})"),
+        pct(m["tp_vs_id_relative_rms"]),
+        pct(m["feedback_share"]),
+        "n/a" if m["posture_return_rad"] is None else f"{m['posture_return_rad']:.3f} rad",
+        wall,
+        f"{w['cmp_free_rms_error_m'] * mm:.2f} vs {w['high_gain_free_rms_error_m'] * mm:.2f} mm",
     ]
-    widths = [max(len(r[i]) for r in rows) for i in range(3)]
+    if w1 is not None:
+        cells.append(f"{w1['ratio']:.0f} (Kp {w1['high_gain_kp']:.3g}, {w1['high_gain_free_rms_error_m'] * mm:.2f} mm)")
+    if "long_run" in m:
+        lr = m["long_run"]
+        cells.append(
+            f"{lr['ratio_to_iteration_25']:.2f} (max {lr['max_mean_after_25_m'] * mm:.2f} mm at {lr['iteration_of_max']})"
+        )
+    return cells
+
+
+def table(columns: dict[str, dict], inertia: float, mass: float) -> str:
+    """The paper's claims beside ours (one column per law), as aligned plain text."""
+    first = next(iter(columns.values()))
+    change = f"inertia x{inertia:g}" + (f", mass x{mass:g}" if mass != 1 else "")
+    w = first["wall"]
+    labels = [
+        "tracking after learning (mean / worst RMS)",
+        "iterations until mean RMS < 1 cm",
+        f"re-adaptation after {change}, iterations",
+        "TP vs inverse dynamics of the desired motion",
+        "feedback share of the applied torque",
+        "posture return |q(T) - q(0)|, worst target",
+        f"wall impulse high gain / CMP, both at {w['control_period_s'] * 1e3:g} ms control",
+        "free-space RMS, CMP vs high gain",
+    ]
+    paper = [
+        PAPER["converged"],
+        PAPER["to_1cm"],
+        PAPER["readapt"],
+        PAPER["tp_vs_id"],
+        "",
+        PAPER["posture"],
+        PAPER["ratio"],
+        "similar",
+    ]
+    if "wall_1khz" in first:
+        labels.append("wall ratio, high gain at 1 kHz, accuracy-matched")
+        paper.append("")
+    if "long_run" in first:
+        labels.append("long run: max mean after it. 25 / mean at 25")
+        paper.append("")
+    cols = {law: _cells(m) for law, m in columns.items()}
+    rows = [("claim", "paper", *(f"ours ({law} law)" for law in cols))]
+    rows += [(lab, pap, *(c[i] for c in cols.values())) for i, (lab, pap) in enumerate(zip(labels, paper))]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(wd) for c, wd in zip(r, widths)) for r in rows]
     lines.insert(1, "  ".join("-" * wd for wd in widths))
     return "\n".join(lines)
+
+
+def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingScenario, ReachingResult, WallResult]:
+    scenario = scenario_from_args(args, law)
+    t0 = time.perf_counter()
+    start = bar.n
+
+    def progress(done: int, total: int) -> None:
+        bar.update(start + done - bar.n)
+
+    bump = None if args.no_bump else (args.bump_at or None)
+    reaching = run_reaching(scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, progress=progress)
+    bar.set_description("wall test")
+    weights = reaching.tp_weights_pre_bump[0]
+    wall = run_wall(replace(scenario), target=0, tp_weights=weights)
+    wall_1khz = run_wall(replace(scenario), target=0, tp_weights=weights, baseline_sim=HIGH_GAIN_1KHZ)
+    bar.update(2)
+    bar.set_description("learning")
+    seconds = time.perf_counter() - t0
+    return metrics(reaching, wall, scenario, seconds, law, wall_1khz), scenario, reaching, wall
 
 
 def run(args: argparse.Namespace) -> int:
@@ -164,27 +287,25 @@ def run(args: argparse.Namespace) -> int:
 
     if args.quick:
         args.n_targets, args.iterations, args.bump_at = min(args.n_targets, 3), min(args.iterations, 12), 9
-    scenario = scenario_from_args(args)
-    t0 = time.perf_counter()
-    with tqdm(total=args.n_targets * args.iterations + 1, desc="learning", unit="exec") as bar:
-
-        def progress(done: int, total: int) -> None:
-            bar.update(done - bar.n)
-
-        reaching = run_reaching(
-            scenario, args.iterations, args.bump_at or None, args.inertia_scale, args.mass_scale, progress=progress
-        )
-        bar.set_description("wall test")
-        wall = run_wall(replace(scenario), target=0, tp_weights=reaching.tp_weights_pre_bump[0])
-        bar.update(1)
-    seconds = time.perf_counter() - t0
-    m = metrics(reaching, wall, scenario, seconds)
+    laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
+    columns: dict[str, dict] = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
-    if not args.no_figures:
-        from app import figures
+    with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
+        for law in laws:
+            m, scenario, reaching, wall = _one_law(args, law, bar)
+            columns[law] = m
+            if law == args.law:
+                (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+                if not args.no_figures:
+                    from app import figures
 
-        figures.save_all(args.out, scenario, reaching, wall)
-    print(table(m, args.inertia_scale, args.mass_scale))
-    print(f"\n{seconds:.1f} s; wrote {args.out / 'metrics.json'}" + ("" if args.no_figures else " and fig1-3.png"))
+                    figures.save_all(args.out, scenario, reaching, wall)
+            else:
+                (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+    print(table(columns, args.inertia_scale, args.mass_scale))
+    seconds = columns[args.law]["seconds"]
+    print(
+        f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"
+        + ("" if args.no_figures else " and fig1-3.png")
+    )
     return 0

@@ -123,6 +123,9 @@ def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: P
     return JointPath(qs, vs, accs, worst)
 
 
-def posture_return(q: np.ndarray, q_end: np.ndarray) -> float:
-    """||q(T) - q(0)||_inf over one period [rad]: how far the posture is from where it began."""
-    return float(np.max(np.abs(np.asarray(q_end) - np.asarray(q)[0])))
+def posture_return(q: np.ndarray, q_end: np.ndarray | None = None) -> float:
+    """||q(T) - q(0)||_inf over one period [rad]: how far the posture is from where it began
+    (q_end: the posture after the last step; None: the last recorded sample)."""
+    q = np.asarray(q)
+    end = q[-1] if q_end is None else np.asarray(q_end)
+    return float(np.max(np.abs(end - q[0])))

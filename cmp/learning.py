@@ -24,7 +24,7 @@ from cmp.errors import ParameterError
 from cmp.joint_path import JointPath, PostureParams, resolve
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams, execute, execute_batch_stepwise
-from cmp.torque_primitive import TorquePrimitive, TPParams, secant_gain
+from cmp.torque_primitive import TorquePrimitive, TPParams, lead_step, secant_gain
 
 
 @dataclass(frozen=True)
@@ -46,15 +46,22 @@ class LearningState:
     :func:`cmp.torque_primitive.secant_gain`. last_error: the errors of Eq. (10) of the last
     execution learned from, (K, n), which the next adaptation compares with; None when there is
     none (a fresh CMP, or the last one was cut short). The array is a read-only copy.
+    lead: the phase lead of the next update [s], adapted by :func:`cmp.torque_primitive.lead_step`;
+    None: the TP's initial ``lead``.
     """
 
     gain: float = 1.0
     last_error: np.ndarray | None = None
+    lead: float | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.gain) and self.gain > 0):
             raise ParameterError(f"learning gain must be finite and positive, got {self.gain!r}")
         object.__setattr__(self, "gain", float(self.gain))
+        if self.lead is not None:
+            if not (np.isfinite(self.lead) and 0.0 <= self.lead <= 1.0):
+                raise ParameterError(f"lead must be finite and in [0, 1] s, got {self.lead!r}")
+            object.__setattr__(self, "lead", float(self.lead))
         if self.last_error is not None:
             e = np.array(self.last_error, dtype=float)
             if e.ndim != 2 or not np.all(np.isfinite(e)):
@@ -79,7 +86,8 @@ class CompliantMovementPrimitive:
         self.phi = dmp.omega * self.reference.t
         basis = self.tp.params.basis
         self._psi_norm = basis.normalized_activations(self.phi)  # Eq. (9) along the period
-        self._psi_lead = basis.activations(self.phi - dmp.omega * self.tp.params.lead)
+        self.lead = self.tp.params.lead  # [s], adapted by lead_step when tp.params.adaptive_lead
+        self._psi_lead = self._activations_at_lead()
         self.learning_gain = 1.0  # adapted by secant_gain when tp.params.adaptive_gain
         self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
         self._paths: dict[tuple, JointPath] = {}
@@ -116,20 +124,31 @@ class CompliantMovementPrimitive:
             self.joint_path(arm, q0),
         )
 
+    def _activations_at_lead(self) -> np.ndarray:
+        return self.tp.params.basis.activations(self.phi - self.dmp.omega * self.lead)
+
     def learn(self, execution: Execution) -> None:
         """Feed an execution's errors of Eq. (10) into the TP (Eqs. 5-6), with the phase lead
-        and, if enabled, the adapted learning gain (:func:`cmp.torque_primitive.secant_gain`)."""
+        and, if enabled, the adapted learning gain (:func:`cmp.torque_primitive.secant_gain`)
+        and lead (:func:`cmp.torque_primitive.lead_step`), both judged on how the last update
+        changed the error."""
         e = execution.e_learn
         full = len(e) == len(self.phi)
         p = self.tp.params
-        if p.adaptive_gain and full and self._last_error is not None:
-            self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
+        if full and self._last_error is not None:
+            if p.adaptive_gain:
+                self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
+            if p.adaptive_lead:
+                lead = lead_step(self.lead, self._last_error, e, self.params.sim.dt, p.lead_max)
+                if lead != self.lead:
+                    self.lead = lead
+                    self._psi_lead = self._activations_at_lead()
         self._last_error = e if full else None
         self.tp.update(self._psi_lead[: len(e)], e, self.dmp.omega, self.learning_gain)  # Eqs. (5)-(6)
 
     def learning_state(self) -> LearningState:
-        """A frozen copy of the learning gain and the last errors of Eq. (10)."""
-        return LearningState(self.learning_gain, self._last_error)
+        """A frozen copy of the learning gain, the lead and the last errors of Eq. (10)."""
+        return LearningState(self.learning_gain, self._last_error, self.lead)
 
     def restore_learning_state(self, state: LearningState) -> None:
         """Continue learning from ``state`` (from :meth:`learning_state`, of a CMP with the same
@@ -146,6 +165,10 @@ class CompliantMovementPrimitive:
         if e is not None and e.shape != shape:
             raise ParameterError(f"last_error must have shape {shape} (samples, joints), got {e.shape}")
         self.learning_gain, self._last_error = state.gain, e
+        lead = self.tp.params.lead if state.lead is None else state.lead
+        if lead != self.lead:
+            self.lead = lead
+            self._psi_lead = self._activations_at_lead()
 
     def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
         """Execute, then learn from it unless it diverged."""
@@ -184,6 +207,15 @@ def batch_steps(
     )
 
 
+def drain(steps: Generator[int, None, list[Execution]]) -> list[Execution]:
+    """Run a stepwise batch (:func:`batch_steps`) to its end and return its executions."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            return finished.value
+
+
 def iterate_batch(
     primitives: Sequence[CompliantMovementPrimitive],
     arm: PlanarArm,
@@ -196,13 +228,7 @@ def iterate_batch(
     """
     if not primitives:
         return []
-    steps = batch_steps(primitives, arm, q0, walls)
-    while True:
-        try:
-            next(steps)
-        except StopIteration as finished:
-            executions: list[Execution] = finished.value
-            break
+    executions = drain(batch_steps(primitives, arm, q0, walls))
     for c, ex in zip(primitives, executions):
         if ex.diverged is None:
             c.learn(ex)

@@ -25,7 +25,6 @@ from cmp.torque_primitive import TPParams
 from cmp.trajectory import Trajectory
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-NULL_MODE = "scaled"
 
 
 @dataclass(frozen=True)
@@ -214,10 +213,8 @@ def execute_batch_stepwise(
         raise ParameterError(f"joint_paths must be {B} paths of shape {(K, n)}")
     null_learning = None
     if paths and tp.learn_null_space:
-        if NULL_MODE == "same":
-            null_learning = (alpha_t, beta_t)
-        else:
-            null_learning = (alpha_t * g.kq / np.maximum(g.kp, 1e-9), beta_t * g.kn / np.maximum(g.kd, 1e-9))
+        # the null space learns at the rate the task space does relative to its feedback (departure)
+        null_learning = (alpha_t * g.kq / np.maximum(g.kp, 1e-9), beta_t * g.kn / np.maximum(g.kd, 1e-9))
     q_path = np.stack([p.q for p in paths]) if paths else None
     v_path = np.stack([p.v for p in paths]) if paths else None
     y_ref = np.stack([r.y for r in references])

@@ -37,6 +37,9 @@ from cmp.kernels import VonMisesBasis, weighted_sum
 from cmp.params import Bounds, bounded, check_bounds
 from cmp.regression import RecursiveRegression, RegressionParams
 
+BAND = 3.5
+"""[Hz], the default band of the Q-filter (see :func:`q_filter`)."""
+
 
 @dataclass(frozen=True)
 class TPParams:
@@ -48,10 +51,14 @@ class TPParams:
         20.0, 0.0, 1e4, "1/s^2", "learning gain on the position error, Eq. (10)", slider=(0.0, 100.0)
     )
     beta_t: float = bounded(10.0, 0.0, 1e4, "1/s", "learning gain on the velocity error, Eq. (10)", slider=(0.0, 50.0))
-    lead: float = bounded(0.08, 0.0, 1.0, "s", "phase lead of the update (departure, see module docstring)")
+    lead: float = bounded(
+        1.0 / (4.0 * BAND), 0.0, 1.0, "s", "phase lead of the first update: a quarter period of the Q band's edge"
+    )
+    adaptive_lead: bool = True  # [-], the lead follows the plant's delay (departure, see lead_step)
+    lead_max: float = bounded(0.15, 0.0, 1.0, "s", "the largest lead the adaptation may choose")
     adaptive_gain: bool = True  # [-], secant adaptation of the learning gain (departure, see secant_gain)
     gain_bounds: tuple[float, float] = (0.2, 10.0)  # [-], limits of the adapted learning gain
-    learning_bandwidth: float | None = 5.0  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
+    learning_bandwidth: float | None = BAND  # [Hz], Q-filter band; None: all harmonics (departure, see q_filter)
     leakage: float = bounded(1e-3, 0.0, 0.1, "", "Q-filter leakage per update (departure, see q_filter)")
     dc_leakage: float = bounded(0.0, 0.0, 0.1, "", "extra leakage of the constant torque, with a band only")
     learn_null_space: bool = True  # the error of Eq. (10) includes the joint path's null-space error (departure)
@@ -100,6 +107,38 @@ def secant_gain(
     return float(np.sqrt(gain * min(max(g_star, lo), hi)))
 
 
+def lead_step(
+    lead: float, e_prev: np.ndarray, e: np.ndarray, dt: float, lead_max: float, window: float = 0.12
+) -> float:
+    """Adapt the phase lead of the update to the delay with which the arm answers it (departure).
+
+    The last update fed e_prev (K, n) with a lead tau: the torque at t was changed by the error
+    at t + tau. The error it removed, d = e_prev - e, answers that change after the arm's own
+    delay D (two integrations through the feedback loop). The circular cross-correlation
+    c(s) = sum_t <d(t), e_prev(t + s)> peaks at s = tau - D: a positive offset says the lead was
+    too long, a negative one too short. The next lead moves half of that offset (sub-sample, by a
+    parabola through the peak), within [0, lead_max]. The lead stays when the evidence is not
+    there: c has no positive value within +-window (a maximum at the window's edge says the lead is off
+    by at least that much, and moves it). Model-free: only the two errors.
+    """
+    K = len(e)
+    D, E0 = np.fft.rfft(e_prev - e, axis=0), np.fft.rfft(e_prev, axis=0)
+    c = np.fft.irfft(np.sum(np.conj(D) * E0, axis=1), n=K)  # c[s] = sum_t <d(t), e_prev(t + s)>
+    w = min(int(round(window / dt)), K // 2 - 1)
+    shifts = np.arange(-w, w + 1)
+    vals = c[shifts % K]
+    i = int(np.argmax(vals))
+    if not vals[i] > 0:
+        return lead
+    frac = 0.0
+    if 0 < i < len(vals) - 1:
+        a, b, cc = vals[i - 1], vals[i], vals[i + 1]
+        curvature = a - 2 * b + cc
+        frac = 0.5 * (a - cc) / curvature if curvature < 0 else 0.0
+    offset = (shifts[i] + frac) * dt
+    return float(np.clip(lead - 0.5 * offset, 0.0, lead_max))
+
+
 def q_filter(
     w: np.ndarray, omega: float, bandwidth: float | None, leakage: float, dc_leakage: float = 0.0
 ) -> np.ndarray:
@@ -139,9 +178,6 @@ def q_filter(
     q[0] *= 1.0 - dc_leakage
     W = np.fft.rfft(w, axis=0)
     return np.fft.irfft(q[:, None] * W, n=N, axis=0)  # Q-filter
-
-
-LEAK_SCALED = True
 
 
 class TorquePrimitive:
@@ -190,5 +226,5 @@ class TorquePrimitive:
         the Q-filter of :func:`q_filter`."""
         self.regression.update_many(psi_seq, e, gain)  # Eqs. (5)-(6)
         p = self.params
-        leak = min(p.leakage * (gain if LEAK_SCALED else 1.0), 0.5)
+        leak = min(p.leakage * gain, 0.5)  # sigma-modification: leakage in proportion to the step
         self.regression.w = q_filter(self.regression.w, omega, p.learning_bandwidth, leak, p.dc_leakage)

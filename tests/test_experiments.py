@@ -146,10 +146,13 @@ def test_iteration_counts_agree_with_the_mean_error(reaching):
         assert np.all(after[: readapt - 1] > level)
 
 
-def test_tp_before_the_bump_resembles_the_inverse_dynamics(reaching):
-    """The TP learned before the change is closer to the RNEA torques than the zero TP it started from."""
+def test_tp_before_the_bump_approaches_the_inverse_dynamics_of_the_desired_motion(reaching):
+    """After 4 iterations the TP is already far closer to RNEA(q_d, q_d', q_d'') than the zero TP it
+    started from (relative RMS 1), and the feedback supplies a minority of the applied torque."""
     r, _ = reaching
-    assert np.all(r.tp_vs_rnea < 1.0)
+    assert np.all(r.tp_vs_id < 0.5)
+    assert np.all(r.feedback < 0.5)
+    assert [ideal.shape for ideal in r.ideal] == [ex.tau_f.shape for ex in r.pre_bump]
 
 
 def test_run_reaching_without_a_bump():
@@ -172,26 +175,65 @@ def test_wall_across_path_is_perpendicular_at_the_fraction():
     assert (wall.stiffness, wall.damping) == (2e4, 50.0)
 
 
-def test_high_gain_feedback_hits_the_wall_harder_than_the_cmp(wall_result):
-    """With equal or better free-space tracking, high-gain feedback gives a larger contact impulse (Fig. 3 right)."""
+def test_high_gain_baseline_at_the_cmps_control_period_is_the_stiffest_with_the_gain_margin(wall_result):
+    """At 0.01 s no feedback-only controller with a gain margin of 2 tracks like the CMP: the baseline is
+    then the stiffest one that keeps the margin (every gain x2 still stable, x2 a little stiffer is
+    not), stiffer than the CMP's own gains, and it still hits the wall harder (Fig. 3 right)."""
+    from cmp.experiments import GAIN_MARGIN, stiffer
+    from cmp.stability import spectral_radius
+
     w = wall_result
-    assert w.high_gain_free.rms_error <= w.cmp_free.rms_error
-    assert w.cmp.impulse > 0.0
-    assert w.ratio > 1.0
+    sc = ReachingScenario()
+    arm = PlanarArm(sc.arm)
+    assert w.control_period == sc.cmp.sim.dt and w.gain_margin == GAIN_MARGIN
+    assert not w.accuracy_matched and w.high_gain_free.rms_error > w.cmp_free.rms_error
+    base = sc.cmp.gains
+    s = np.sqrt(w.high_gain_gains.kp / base.kp)
+    assert s > 1 and w.high_gain_gains.kn == base.kn
+    cmp_ = sc.primitive(sc.targets()[0], arm.n)
+    postures = cmp_.joint_path(arm, sc.initial_configuration(arm)).q[::10]
+    assert spectral_radius(arm, postures, stiffer(base, s).times(GAIN_MARGIN), 0.01, 10) < 1
+    assert spectral_radius(arm, postures, stiffer(base, 1.05 * s).times(GAIN_MARGIN), 0.01, 10) > 1
+    assert w.cmp.impulse > 0.0 and w.ratio > 1.0
     assert w.ratio == pytest.approx(w.high_gain.impulse / w.cmp.impulse)
-    assert w.high_gain_gains.kp > ReachingScenario().cmp.gains.kp
     assert w.cmp_free.impulse == 0.0 and w.high_gain_free.impulse == 0.0
     assert w.cmp.diverged is None and w.high_gain.diverged is None
 
 
-def test_bump_at_the_first_iteration_has_no_pre_bump_level():
-    """bump_at = 1 leaves no iteration before the change: run_reaching rejects it, or reports no re-adaptation
-    count instead of comparing against some other iteration."""
-    try:
-        r = run_reaching(ReachingScenario(n_targets=1), iterations=3, bump_at=1)
-    except ParameterError:
-        return
-    assert r.readapt_iterations() is None
+def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result):
+    """The second, labelled comparison: at a 1 kHz control loop feedback alone can match the CMP's free-space
+    accuracy, and then pushes into the wall with many times the CMP's impulse."""
+    from cmp.experiments import HIGH_GAIN_1KHZ
+
+    w = run_wall(ReachingScenario(), target=0, iterations=12, baseline_sim=HIGH_GAIN_1KHZ)
+    assert w.control_period == 0.001 and w.accuracy_matched and w.gain_margin is None
+    assert w.high_gain_free.rms_error <= w.cmp_free.rms_error
+    assert w.cmp.impulse == pytest.approx(wall_result.cmp.impulse)
+    assert w.ratio > 10 * wall_result.ratio
+
+
+def test_high_gain_search_never_leaves_the_valid_gains():
+    """Whatever the CMP's gains, the baseline's gains are valid Gains (no internal gain surfaces as an
+    error), and for gains already near the limit the search stays within it."""
+    from cmp.controller import Gains
+    from cmp.experiments import HIGH_GAIN_1KHZ, tune_high_gain
+
+    sc = ReachingScenario(n_targets=1)
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    dmp = sc.primitive(sc.targets()[0], arm.n).dmp
+    for base in (Gains(kp=1000.0), Gains(kp=5e6, kd=2e3)):
+        for sim in (sc.cmp.sim, HIGH_GAIN_1KHZ):
+            gains, _, _, _ = tune_high_gain(
+                dmp, arm, q0, 1e-9, base, sim, margin=None if sim is HIGH_GAIN_1KHZ else 2.0
+            )
+            assert gains.kp <= 1e7 and gains.kd <= 1e7 and gains.kp >= base.kp
+
+
+def test_bump_at_the_first_iteration_is_refused():
+    """bump_at = 1 leaves no iteration before the change to compare with: run_reaching refuses it."""
+    with pytest.raises(ParameterError, match="bump_at"):
+        run_reaching(ReachingScenario(n_targets=1), iterations=3, bump_at=1)
 
 
 def test_run_wall_rejects_misshapen_tp_weights():
@@ -214,16 +256,16 @@ def test_high_gain_tuning_finds_the_narrow_stable_window_of_a_light_arm():
     and the gains it returns are the softest on its grid: 2 % softer is no longer accurate enough."""
     from cmp.arm import PlanarArm
     from cmp.controller import Gains
-    from cmp.experiments import tune_high_gain
+    from cmp.experiments import HIGH_GAIN_1KHZ, stiffer, tune_high_gain
 
     sc = ReachingScenario(arm=ArmParams(link_mass=0.5))
     arm = PlanarArm(sc.arm)
     q0 = sc.initial_configuration(arm)
     dmp = sc.primitive(sc.targets()[0], arm.n).dmp
     goal = 0.63e-3
-    gains, baseline = tune_high_gain(dmp, arm, q0, goal, Gains())
+    gains, baseline, matched, _ = tune_high_gain(dmp, arm, q0, goal, Gains(), HIGH_GAIN_1KHZ, margin=None)
     ex = baseline.execute(arm, q0, gains=gains, use_tp=False)
-    assert ex.diverged is None and ex.rms_error <= goal
+    assert matched and ex.diverged is None and ex.rms_error <= goal
     factor = np.sqrt(gains.kp / Gains().kp)
-    softer = baseline.execute(arm, q0, gains=Gains().scaled(factor / 1.02), use_tp=False)
+    softer = baseline.execute(arm, q0, gains=stiffer(Gains(), factor / 1.02), use_tp=False)
     assert softer.diverged is not None or softer.rms_error > goal

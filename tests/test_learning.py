@@ -202,26 +202,3 @@ def test_a_learning_state_must_be_finite(gain, error):
     """A non-finite or non-positive gain, or non-finite errors, cannot make a LearningState."""
     with pytest.raises(ParameterError):
         LearningState(gain, None if error is None else np.array(error))
-
-
-def test_q_filter_keeps_long_learning_bounded_where_the_papers_law_drifts_away():
-    """Fixed gain 1, 60 iterations to the 4-target preset's upper target: without the Q-filter the
-    6-8 Hz ripple grows (the error rises many-fold after converging), with it the error stays put."""
-    from dataclasses import replace
-
-    from cmp.experiments import ReachingScenario
-    from cmp.learning import iterate_batch
-    from cmp.torque_primitive import TPParams
-
-    sc = ReachingScenario(n_targets=4)
-    arm_ = PlanarArm(sc.arm)
-    start = sc.initial_configuration(arm_)
-    params = {
-        "paper": TPParams(adaptive_gain=False, learning_bandwidth=None, leakage=0.0),
-        "q-filter": TPParams(adaptive_gain=False),
-    }
-    cmps = [replace(sc, cmp=replace(sc.cmp, tp=p)).primitive(sc.targets()[1], arm_.n) for p in params.values()]
-    rms = np.array([[ex.rms_error for ex in iterate_batch(cmps, arm_, start)] for _ in range(60)])
-    paper, filtered = rms[:, 0], rms[:, 1]
-    assert paper[19] < 1e-3 and paper[-1] > 4 * paper[19]  # the failure this guards against
-    assert filtered[19] < 1e-3 and filtered[-20:].max() < 1.2 * filtered[19]

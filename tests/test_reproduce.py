@@ -14,10 +14,26 @@ KEYS = {
     "iterations_to_1cm",
     "readapt_iterations",
     "tp_vs_rnea_relative_rms",
+    "tp_vs_id_relative_rms",
+    "feedback_share",
+    "posture_return_rad",
+    "law",
     "wall",
+    "wall_1khz",
     "seconds",
 }
-WALL_KEYS = {"cmp_impulse_Ns", "high_gain_impulse_Ns", "ratio", "cmp_free_rms_error_m", "high_gain_free_rms_error_m"}
+WALL_KEYS = {
+    "control_period_s",
+    "cmp_impulse_Ns",
+    "high_gain_impulse_Ns",
+    "ratio",
+    "cmp_free_rms_error_m",
+    "high_gain_free_rms_error_m",
+    "accuracy_matched",
+    "gain_margin",
+    "high_gain_kp",
+    "high_gain_kd",
+}
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +49,10 @@ def test_quick_reproduction_writes_every_metric(quick):
     assert KEYS <= m.keys() and WALL_KEYS <= m["wall"].keys()
     rows = m["iterations"]
     assert [r["iteration"] for r in rows] == list(range(1, len(rows) + 1))
-    assert {"mean_rms_error_m", "std_rms_error_m", "max_error_m"} <= rows[0].keys()
-    assert m["inertia_bump_iteration"] == 9
+    assert {"mean_rms_error_m", "std_rms_error_m", "worst_rms_error_m", "max_error_m"} <= rows[0].keys()
+    assert all(r["worst_rms_error_m"] >= r["mean_rms_error_m"] for r in rows)
+    assert m["inertia_bump_iteration"] == 9 and m["law"] == "cmp-lab"
+    assert m["wall"]["control_period_s"] == 0.01 and m["wall_1khz"]["control_period_s"] == 0.001
 
 
 def test_quick_reproduction_converges(quick):
@@ -54,13 +72,36 @@ def test_quick_reproduction_bump_raises_the_error_then_learning_recovers(quick):
     assert means[-1] < means[8] / 3
 
 
-def test_quick_reproduction_wall_favours_the_cmp_at_equal_tracking(quick):
-    """High gain tracks at least as well in free space yet hits the wall with far more impulse."""
+def test_quick_reproduction_wall_favours_the_cmp(quick):
+    """At the CMP's control period the stiffest high gain with the margin tracks worse and still hits the
+    wall harder; at 1 kHz, accuracy-matched, it hits far harder."""
     _, m = quick
-    w = m["wall"]
-    assert w["high_gain_free_rms_error_m"] <= w["cmp_free_rms_error_m"]
-    assert w["ratio"] >= 10
+    w, w1 = m["wall"], m["wall_1khz"]
+    assert w["accuracy_matched"] is (w["high_gain_free_rms_error_m"] <= w["cmp_free_rms_error_m"])
+    assert w["ratio"] > 1
     assert np.isclose(w["ratio"], w["high_gain_impulse_Ns"] / w["cmp_impulse_Ns"])
+    assert w1["accuracy_matched"] and w1["high_gain_free_rms_error_m"] <= w1["cmp_free_rms_error_m"]
+    assert w1["ratio"] >= 10
+
+
+def test_paper_law_and_comparison_of_laws(tmp_path):
+    """--law paper records its law and learns worse than ours; --compare-laws writes both and prints a
+    column for each; --no-bump records a long-run ratio and no bump."""
+    out = tmp_path / "cmp"
+    assert main(["reproduce", "--quick", "--no-figures", "--compare-laws", "--out", str(out)]) == 0
+    ours = json.loads((out / "metrics.json").read_text())
+    paper = json.loads((out / "metrics_paper.json").read_text())
+    assert ours["law"] == "cmp-lab" and paper["law"] == "paper"
+    assert paper["scenario"]["gains"]["lead_s"] == 0.0 and paper["scenario"]["gains"]["posture_rate"] is None
+    assert paper["posture_return_rad"] > 10 * ours["posture_return_rad"]
+    out2 = tmp_path / "long"
+    args = ["--n-targets", "2", "--no-figures", "--no-bump", "--iterations", "30", "--out", str(out2)]
+    assert main(["reproduce", *args]) == 0
+    long = json.loads((out2 / "metrics.json").read_text())
+    assert long["inertia_bump_iteration"] is None and long["readapt_iterations"] is None
+    assert long["long_run"]["ratio_to_iteration_25"] == pytest.approx(
+        long["long_run"]["max_mean_after_25_m"] / long["long_run"]["mean_at_25_m"]
+    )
 
 
 def test_quick_reproduction_writes_nonblank_figures(quick):
