@@ -216,9 +216,8 @@ def _cells(m: dict) -> list[str]:
         cells.append(f"{w1['ratio']:.0f} (Kp {w1['high_gain_kp']:.3g}, {w1['high_gain_free_rms_error_m'] * mm:.2f} mm)")
     if "long_run" in m:
         lr = m["long_run"]
-        cells.append(
-            f"{lr['ratio_to_iteration_25']:.2f} (max {lr['max_mean_after_25_m'] * mm:.2f} mm at {lr['iteration_of_max']})"
-        )
+        peak = f"max {lr['max_mean_after_25_m'] * mm:.2f} mm at {lr['iteration_of_max']}"
+        cells.append(f"{lr['ratio_to_iteration_25']:.2f} ({peak})")
     return cells
 
 
