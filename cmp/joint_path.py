@@ -74,19 +74,25 @@ def _pinv_and_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return Jp, Jpd
 
 
-def _velocity(arm: PlanarArm, q: np.ndarray, yd: np.ndarray, q_rest: np.ndarray, k0: float) -> np.ndarray:
-    J = arm.jacobian(q)
-    Jp = J.T @ np.linalg.inv(J @ J.T)
-    return Jp @ yd + k0 * (q_rest - q - Jp @ (J @ (q_rest - q)))  # q_d' = J# y_d' + k_0 N (q_r - q_d)
+def _fk_jacobian(arm: PlanarArm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """End-effector position and task Jacobian at q from one kinematic pass."""
+    y, _, J = arm.task_state(q, np.zeros_like(q))
+    return y, J
 
 
-def _project(arm: PlanarArm, q: np.ndarray, y: np.ndarray, tol: float = 1e-12, max_iter: int = 20) -> np.ndarray:
-    """The nearest point of {q : f(q) = y} along the range of J# (Newton steps)."""
+def _pinv(J: np.ndarray) -> np.ndarray:
+    return J.T @ np.linalg.inv(J @ J.T)
+
+
+def _project(
+    arm: PlanarArm, q: np.ndarray, y: np.ndarray, tol: float = 1e-12, max_iter: int = 20
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nearest point of {q : f(q) = y} along the range of J# (Newton steps); returns q, f(q), J(q)."""
     for _ in range(max_iter):
-        err = y - arm.forward_kinematics(q)
+        f, J = _fk_jacobian(arm, q)
+        err = y - f
         if np.linalg.norm(err) < tol:
-            return q
-        J = arm.jacobian(q)
+            return q, f, J
         q = q + J.T @ np.linalg.solve(J @ J.T, err)
     raise ParameterError(f"the task path passes a singularity near y = {np.round(y, 3).tolist()}")
 
@@ -101,25 +107,27 @@ def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: P
     K, n, dt, k0 = reference.n_samples, arm.n, reference.dt, params.rate
     y, yd, ydd = reference.y, reference.yd, reference.ydd
     qs, vs, accs = np.zeros((K, n)), np.zeros((K, n)), np.zeros((K, n))
-    q = _project(arm, q_rest.copy(), y[0])
+    eye = np.eye(n)
+    q, f, J = _project(arm, q_rest.copy(), y[0])
     worst = 0.0
     for k in range(K):
-        J = arm.jacobian(q)
         if np.linalg.det(J @ J.T) < 1e-10:
             raise ParameterError(f"the task path passes a singularity near y = {np.round(y[k], 3).tolist()}")
-        Jp = J.T @ np.linalg.inv(J @ J.T)
-        N = np.eye(n) - Jp @ J
-        v = Jp @ yd[k] + k0 * N @ (q_rest - q)
+        worst = max(worst, float(np.linalg.norm(f - y[k])))
+        Jp = _pinv(J)
+        N = eye - Jp @ J
+        v = Jp @ yd[k] + k0 * N @ (q_rest - q)  # q_d' = J# y_d' + k_0 N (q_r - q_d)
         Jd = arm.jacobian_time_variation(q, v)
         Jp, Jpd = _pinv_and_rate(J, Jd)
         Nd = -(Jpd @ J + Jp @ Jd)
         qs[k], vs[k] = q, v
         accs[k] = Jpd @ yd[k] + Jp @ ydd[k] + k0 * (Nd @ (q_rest - q) - N @ v)
-        worst = max(worst, float(np.linalg.norm(arm.forward_kinematics(q) - y[k])))
         if k + 1 < K:
             predictor = q + dt * v
-            q = q + 0.5 * dt * (v + _velocity(arm, predictor, yd[k + 1], q_rest, k0))
-            q = _project(arm, q, y[k + 1])
+            Jq = arm.jacobian(predictor)
+            Jqp = _pinv(Jq)
+            v_next = Jqp @ yd[k + 1] + k0 * (q_rest - predictor - Jqp @ (Jq @ (q_rest - predictor)))
+            q, f, J = _project(arm, q + 0.5 * dt * (v + v_next), y[k + 1])
     return JointPath(qs, vs, accs, worst)
 
 

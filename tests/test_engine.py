@@ -328,7 +328,7 @@ def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, mon
     started, released = _gated_batches(engine, monkeypatch)
     with pytest.raises(FutureTimeout):
         asyncio.run(engine.call_async(c.Step(), timeout=0.2))
-    assert started.is_set()
+    assert started.wait(10)  # the step runs on (under load it may begin after the wait timed out)
     released.set()
     s = wait_for(engine, lambda s: s.iteration == 1 and s.status == "paused")
     assert s.error is None and engine.alive
