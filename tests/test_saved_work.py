@@ -301,6 +301,7 @@ TAMPERED = {
     "learning states missing": (lambda s: s["learning"].pop(), "1 learning states for 2 targets"),
     "gain not finite": (_set("learning.0.gain", None), "learning gain must be finite"),
     "errors not finite": (_set("learning.1.last_error.0.0", float("inf")), "last_error must be a finite"),
+    "lead out of range": (_set("learning.0.lead", 2.0), "lead must be finite and in [0, 1] s"),
     "a history that is not a list": (_set("history", {"0": 1}), "must be lists"),
 }
 

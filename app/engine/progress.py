@@ -2,8 +2,8 @@
 
 This is what a restart must keep of learning besides the CMPs themselves (:mod:`app.store.lab_state`):
 the iteration count, every :class:`~app.engine.snapshot.HistoryEntry` with its per-target errors and
-divergence marks, and each target's :class:`cmp.learning.LearningState` (adapted gain and last
-errors of Eq. 10), so that the restarted lab continues at iteration N + 1 with the update the
+divergence marks, and each target's :class:`cmp.learning.LearningState` (adapted gain, adapted
+lead and last errors of Eq. 10), so that the restarted lab continues at iteration N + 1 with the update the
 stopped one would have made.
 
 In the state file the history entries are exactly those of ``GET /api/history`` (a non-finite
@@ -92,7 +92,10 @@ def history_json(history: tuple[HistoryEntry, ...], published: serialize.Bodies)
 
 
 def learning_json(p: Progress) -> list[dict[str, Any]]:
-    return [{"gain": s.gain, "last_error": None if s.last_error is None else s.last_error.tolist()} for s in p.learning]
+    return [
+        {"gain": s.gain, "last_error": None if s.last_error is None else s.last_error.tolist(), "lead": s.lead}
+        for s in p.learning
+    ]
 
 
 def _number(v: Any, where: str) -> float:
@@ -136,7 +139,9 @@ def from_json(data: dict[str, Any], n_targets: int) -> Progress:
         if not isinstance(s, dict):
             raise ParameterError(f"learning[{j}] must be an object")
         e = None if s["last_error"] is None else np.array(s["last_error"], float)
-        states.append(LearningState(_number(s["gain"], f"learning[{j}].gain"), e))
+        lead = s.get("lead")  # absent in files saved before the lead adapted: the TP's initial lead
+        lead = None if lead is None else _number(lead, f"learning[{j}].lead")
+        states.append(LearningState(_number(s["gain"], f"learning[{j}].gain"), e, lead))
     p = Progress(data["iteration"], tuple(_entry(d, i) for i, d in enumerate(history)), tuple(states))
     check_progress(p, n_targets)
     return p

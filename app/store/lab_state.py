@@ -4,7 +4,7 @@ What is saved is what a user set up and what the arm learned: the preset, gains,
 pace, speed, the targets and the active one, each target's CMP (as ``GET /api/cmp`` returns it),
 and the learning progress (:mod:`app.engine.progress`): the iteration count, every history entry (as
 ``GET /api/history`` returns it, divergence marks included) and each target's learning state (the
-adapted gain and the last errors of Eq. 10). After a restart ``GET /api/state`` shows the same
+adapted gain and lead, and the last errors of Eq. 10). After a restart ``GET /api/state`` shows the same
 iteration, ``GET /api/history`` the same entries, and learning continues at iteration N + 1 with
 the update the stopped lab would have made.
 
