@@ -158,6 +158,7 @@ def test_published_bodies_are_the_snapshot_as_json(engine):
     assert [e["iteration"] for e in h] == [1]  # rebuilt after the reset, not appended
 
 
+@pytest.mark.slow  # waits on real time: the live pace plays at real time x speed
 def test_speed_change_retimes_the_live_playback_from_its_current_step():
     """In live pace a new speed applies to the execution playing: same step now, new speed."""
     from app.viewer.viewer import playback_step
