@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = {"app.settings": 1, "app.engine": 2, "app.store": 3, "app.api": 4, "app.viewer": 4}
+LAYERS = {"app.settings": 1, "app.reproduce": 2, "app.engine": 2, "app.store": 3, "app.api": 4, "app.viewer": 4}
 TOP = 5  # modules directly in app/ other than settings
 
 

@@ -1,0 +1,116 @@
+"""``cmp-lab reproduce``: every experiment of the paper, its figures (:mod:`.figures`), metrics
+(:mod:`.metrics`) and a comparison table (:mod:`.table`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from app.reproduce.metrics import _finite, metrics
+from app.reproduce.table import table
+from cmp.arm import ArmParams
+from cmp.experiments import (
+    HIGH_GAIN_1KHZ,
+    LAWS,
+    ReachingResult,
+    ReachingScenario,
+    WallResult,
+    run_reaching,
+    run_wall,
+)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (default ./reproduction)")
+    p.add_argument("--iterations", type=int, default=40, help="learning iterations in all (default 40)")
+    p.add_argument("--bump-at", type=int, default=26, help="iteration at which the dynamics change (default 26)")
+    p.add_argument("--inertia-scale", type=float, default=5.0, help="rotational inertia factor at the bump (5)")
+    p.add_argument("--mass-scale", type=float, default=1.0, help="mass factor at the bump (1; try 5)")
+    p.add_argument("--radius", type=float, default=1.0, help="target circle radius [m] (1)")
+    p.add_argument("--n-targets", type=int, default=8, help="number of targets (8)")
+    p.add_argument("--angle-offset-deg", type=float, default=0.0, help="angle of the first target [deg] (0)")
+    p.add_argument("--link-mass", type=float, default=1.0, help="mass of each link [kg] (1)")
+    p.add_argument("--gravity", action=argparse.BooleanOptionalAction, default=False, help="gravity in the plane")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="perturb the scenario at random (angle offset, radius +-10%%, link mass x0.5-2)",
+    )
+    p.add_argument("--no-bump", action="store_true", help="no change of dynamics (for long runs)")
+    p.add_argument(
+        "--law",
+        choices=sorted(LAWS),
+        default="cmp-lab",
+        help="learning law: cmp-lab (ours, the default) or paper (Eqs. 8-10 as printed: no posture, no lead, "
+        "fixed gain, no Q-filter, lambda 0.995)",
+    )
+    p.add_argument("--compare-laws", action="store_true", help="run both laws and print them side by side")
+    p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+
+
+def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
+    radius, offset, mass = args.radius, args.angle_offset_deg, args.link_mass
+    if args.seed is not None:
+        rng = np.random.default_rng(args.seed)
+        offset += rng.uniform(0, 360.0 / args.n_targets)
+        radius *= rng.uniform(0.9, 1.1)
+        mass *= float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+    arm = ArmParams(link_mass=mass, gravity=args.gravity)
+    cmp_params = LAWS[law or args.law]
+    return ReachingScenario(radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=cmp_params)
+
+
+def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingScenario, ReachingResult, WallResult]:
+    scenario = scenario_from_args(args, law)
+    t0 = time.perf_counter()
+    start = bar.n
+
+    def progress(done: int, total: int) -> None:
+        bar.update(start + done - bar.n)
+
+    bump = None if args.no_bump else (args.bump_at or None)
+    reaching = run_reaching(scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, progress=progress)
+    bar.set_description("wall test")
+    weights = reaching.tp_weights_pre_bump[0]
+    wall = run_wall(replace(scenario), target=0, tp_weights=weights)
+    wall_1khz = run_wall(replace(scenario), target=0, tp_weights=weights, baseline_sim=HIGH_GAIN_1KHZ)
+    bar.update(2)
+    bar.set_description("learning")
+    seconds = time.perf_counter() - t0
+    return metrics(reaching, wall, scenario, seconds, law, wall_1khz), scenario, reaching, wall
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    if args.quick:
+        args.n_targets, args.iterations, args.bump_at = min(args.n_targets, 3), min(args.iterations, 12), 9
+    laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
+    columns: dict[str, dict] = {}
+    args.out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
+        for law in laws:
+            m, scenario, reaching, wall = _one_law(args, law, bar)
+            columns[law] = m
+            if law == args.law:
+                (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+                if not args.no_figures:
+                    from app.reproduce.figures import save_all
+
+                    save_all(args.out, scenario, reaching, wall)
+            else:
+                (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+    print(table(columns, args.inertia_scale, args.mass_scale))
+    seconds = columns[args.law]["seconds"]
+    print(
+        f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"
+        + ("" if args.no_figures else " and fig1-3.png")
+    )
+    return 0
