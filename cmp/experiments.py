@@ -326,18 +326,19 @@ def _max_factor(base: Gains) -> float:
 def stable_factor(
     arm: PlanarArm, postures: np.ndarray, base: Gains, sim: SimParams, margin: float = GAIN_MARGIN
 ) -> float:
-    """The largest s (bisection in log s) for which stiffer(base, s).times(margin) keeps the sampled
-    loop stable at every posture (:func:`cmp.stability.spectral_radius` < 1)."""
+    """The largest s >= 1 (bisection in log s, to 1 %) for which stiffer(base, s).times(margin) keeps
+    the sampled loop stable at every posture (:func:`cmp.stability.spectral_radius` < 1); 1 when
+    even the CMP's own gains lack the margin (a light arm)."""
 
     def stable(s: float) -> bool:
         return spectral_radius(arm, postures, stiffer(base, s).times(margin), sim.dt, sim.substeps) < 1.0
 
-    lo, hi = 1e-3, _max_factor(base.times(margin))
+    lo, hi = 1.0, _max_factor(base.times(margin))
+    if hi <= lo or not stable(lo):
+        return lo
     if stable(hi):
         return hi
-    if not stable(lo):
-        return lo
-    for _ in range(40):
+    while hi / lo > 1.01:
         mid = float(np.sqrt(lo * hi))
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
     return lo
@@ -368,7 +369,7 @@ def tune_high_gain(
     """
     baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
     path = baseline.joint_path(arm, q0)
-    postures = path.q[:: max(1, len(path.q) // 20)] if path is not None else np.atleast_2d(q0)
+    postures = path.q[:: max(1, len(path.q) // 10)] if path is not None else np.atleast_2d(q0)
     s_max = _max_factor(base) if margin is None else stable_factor(arm, postures, base, sim, margin)
     # never softer than the CMP's own feedback (a light arm may lack the margin even there)
     s_max = min(max(s_max, 1.0), _max_factor(base))

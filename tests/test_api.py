@@ -229,3 +229,21 @@ def test_every_response_says_how_long_the_lab_took(client):
         m = re.fullmatch(r"app;dur=(\d+\.\d\d)", r.headers.get("server-timing", ""))
         assert m is not None, (r.status_code, r.headers)
         assert 0.0 <= float(m.group(1)) < 30_000
+
+
+def test_the_null_space_gains_and_the_new_tp_parameters_travel_end_to_end(client):
+    """PATCH gains.kq shows in the state and the exported CMP; the CMP JSON carries the adaptive lead and the
+    null-space learning switch, and a CMP without them (an older one) loads with today's defaults."""
+    r = client.patch("/api/config", json={"gains": {"kq": 35.0, "kn": 3.0}})
+    assert r.status_code == 200
+    g = client.get("/api/state").json()["gains"]
+    assert (g["kq"], g["kn"]) == (35.0, 3.0)
+    cmp_ = client.get("/api/cmp").json()
+    assert cmp_["gains"]["kq"] == 35.0
+    tp = cmp_["tp"]["params"]
+    assert {"adaptive_lead", "lead_max", "learn_null_space"} <= tp.keys()
+    for key in ("adaptive_lead", "lead_max", "learn_null_space"):
+        del tp[key]
+    del cmp_["gains"]["kq"]
+    assert client.put("/api/cmp", json=cmp_).status_code == 200
+    assert client.patch("/api/config", json={"gains": {"kq": -1.0}}).status_code == 422

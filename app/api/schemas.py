@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, StrictBool
 from pydantic import Strict as StrictType
 
 from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
@@ -38,6 +38,7 @@ class GainsPatch(Strict):
     kd: Finite | None = param(Gains, "kd")
     ki: Finite | None = param(Gains, "ki")
     kn: Finite | None = param(Gains, "kn")
+    kq: Finite | None = param(Gains, "kq")
     alpha_t: Finite | None = param(TPParams, "alpha_t", description="TP learning gain on position, Eq. (10)")
     beta_t: Finite | None = param(TPParams, "beta_t", description="TP learning gain on velocity, Eq. (10)")
     n_kernels: Count | None = within(TP_KERNELS)
@@ -147,6 +148,11 @@ class TPParamsModel(BasisModel):
     )
     leakage: Finite = param(TPParams, "leakage", default_of(TPParams, "leakage"))
     dc_leakage: Finite = param(TPParams, "dc_leakage", default_of(TPParams, "dc_leakage"))
+    adaptive_lead: StrictBool = Field(default_of(TPParams, "adaptive_lead"), description="lead adapted to the arm")
+    lead_max: Finite = param(TPParams, "lead_max", default_of(TPParams, "lead_max"))
+    learn_null_space: StrictBool = Field(
+        default_of(TPParams, "learn_null_space"), description="the TP learns the null-space error too"
+    )
 
 
 class TPModel(Strict):
@@ -162,6 +168,7 @@ class GainsModel(Strict):
     kd: Finite = param(Gains, "kd", ...)
     ki: Finite = param(Gains, "ki", ...)
     kn: Finite = param(Gains, "kn", ...)
+    kq: Finite = param(Gains, "kq", default_of(Gains, "kq"))
 
 
 class SimModel(Strict):

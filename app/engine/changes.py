@@ -66,9 +66,10 @@ class GainsChange(Change):
     kd: float | None = None
     ki: float | None = None
     kn: float | None = None
+    kq: float | None = None
 
     def __post_init__(self) -> None:
-        self._floats("kp", "kd", "ki", "kn")
+        self._floats("kp", "kd", "ki", "kn", "kq")
 
     def apply(self, gains: Gains) -> Gains:
         return replace(gains, **self.given())

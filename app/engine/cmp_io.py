@@ -6,6 +6,7 @@ Loading goes through the library's own constructors, so every check the library 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,11 +66,14 @@ def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
                 "learning_bandwidth": tp.params.learning_bandwidth,
                 "leakage": tp.params.leakage,
                 "dc_leakage": tp.params.dc_leakage,
+                "adaptive_lead": tp.params.adaptive_lead,
+                "lead_max": tp.params.lead_max,
+                "learn_null_space": tp.params.learn_null_space,
                 **_basis(tp.params.basis),
                 **_regression(tp.params.regression),
             },
         },
-        "gains": {"kp": c.params.gains.kp, "kd": c.params.gains.kd, "ki": c.params.gains.ki, "kn": c.params.gains.kn},
+        "gains": dataclasses.asdict(c.params.gains),
         "sim": {"dt": c.params.sim.dt, "substeps": c.params.sim.substeps},
     }
 
@@ -129,8 +133,16 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
         learning_bandwidth=tpp.get("learning_bandwidth", TPParams.learning_bandwidth),
         leakage=tpp.get("leakage", TPParams.leakage),
         dc_leakage=tpp.get("dc_leakage", TPParams.dc_leakage),
+        # the adaptive lead and null-space learning: absent in older CMPs, which get today's defaults
+        adaptive_lead=tpp.get("adaptive_lead", TPParams.adaptive_lead),
+        lead_max=tpp.get("lead_max", TPParams.lead_max),
+        learn_null_space=tpp.get("learn_null_space", TPParams.learn_null_space),
     )
     g = data["gains"]
     return LoadedCMP(
-        dmp, tp_params, np.array(tp["w"], float), np.array(tp["P"], float), Gains(g["kp"], g["kd"], g["ki"], g["kn"])
+        dmp,
+        tp_params,
+        np.array(tp["w"], float),
+        np.array(tp["P"], float),
+        Gains(g["kp"], g["kd"], g["ki"], g["kn"], g.get("kq", Gains.kq)),
     )

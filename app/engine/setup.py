@@ -219,7 +219,7 @@ class Setup:
     # --- describing ------------------------------------------------------------------------------
     def gains_state(self) -> GainsState:
         g = self.gains
-        return GainsState(g.kp, g.kd, g.ki, g.kn)
+        return GainsState(g.kp, g.kd, g.ki, g.kn, g.kq)
 
     def tp_state(self) -> TPState:
         t = self.tp_params

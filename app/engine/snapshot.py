@@ -27,7 +27,8 @@ class GainsState:
     kp: float  # [N/m], Eq. (8)
     kd: float  # [N s/m], Eq. (8)
     ki: float  # [N s^2/m], Eq. (8)
-    kn: float  # [N m s/rad], Eq. (8)
+    kn: float  # [N m s/rad], Eq. (8), null-space damping
+    kq: float  # [N m/rad], null-space stiffness towards the joint path (departure)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ GAIN_SLIDERS: dict[str, tuple[str, type, float]] = {  # name: (label, its parame
     "kd": ("Kd [N s/m]", Gains, 1.0),
     "ki": ("Ki [N s²/m]", Gains, 0.5),
     "kn": ("Kn [N m s/rad]", Gains, 0.1),
+    "kq": ("Kq [N m/rad]", Gains, 1.0),
     "alpha_t": ("α_t", TPParams, 1.0),
     "beta_t": ("β_t", TPParams, 0.5),
 }
