@@ -22,9 +22,11 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.api.access import BodyLimit, TokenGuard, cors_origins
 from app.api.library_routes import router as library_router
 from app.api.routes import router
+from app.api.site_guard import WRITE_HEADER, SiteGuard
 from app.api.timing import ServerTiming
 from app.engine.engine import Engine
 from app.engine.errors import EngineFault, EngineStopped
+from app.origins import Sites
 from app.settings import Settings, resolve_token
 from app.store import lab_state
 from app.store.library import Library
@@ -89,7 +91,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.token = resolve_token(settings.host, settings.token)
     app.include_router(router)
     app.include_router(library_router)
-    # Outermost last: CORS answers preflights, then the token guard, then the body limit.
+    # Outermost last: the site guard, CORS answers preflights, then the token guard, the body limit.
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if app.state.token is not None:
         app.add_middleware(TokenGuard, token=app.state.token)
@@ -97,8 +99,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         CORSMiddleware,
         allow_origins=cors_origins(settings.host, settings.port, settings.viewer_port if settings.viewer else None),
         allow_methods=["GET", "PUT", "POST", "PATCH", "DELETE"],
-        allow_headers=["content-type", "authorization", "x-cmp-lab-token"],
+        allow_headers=["content-type", "authorization", "x-cmp-lab-token", WRITE_HEADER.lower()],
         expose_headers=["server-timing"],
+    )
+    # Outside CORS: a foreign Host, a write from a foreign page or one a page could forge is a 403.
+    app.add_middleware(
+        SiteGuard,
+        sites=Sites.of(settings.host, settings.allowed_hosts),
+        port=settings.port,
+        viewer_port=lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
     )
     app.add_middleware(ServerTiming)  # outermost: times everything the lab does for a request
 

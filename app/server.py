@@ -15,6 +15,7 @@ from pathlib import Path
 import uvicorn
 
 from app.main import create_app
+from app.origins import split_host
 from app.settings import TOKEN_ENV, Settings
 from cmp.errors import ParameterError
 from cmp.params import bounds_of
@@ -50,6 +51,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--token", default=None, help=f"write token when --host is not loopback (default ${TOKEN_ENV} or generated)"
     )
     parser.add_argument(
+        "--allowed-host",
+        action="append",
+        default=[],
+        type=host_name,
+        metavar="NAME[:PORT]",
+        help="one more name this lab answers to and whose pages may change it (repeatable; "
+        "default: localhost, 127.0.0.1, [::1] and --host only; see README, Access)",
+    )
+    parser.add_argument(
         "--engine-nice",
         type=int,
         default=Settings.engine_nice,
@@ -58,6 +68,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"Linux: lower the learning thread's CPU priority by this much, so that requests and the viewer "
         f"come first on a busy machine (default {Settings.engine_nice}; 0: same priority)",
     )
+
+
+def host_name(value: str) -> str:
+    try:
+        split_host(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
 
 
 def port_free(host: str, port: int) -> bool:
@@ -98,5 +116,6 @@ def settings_of(args: argparse.Namespace) -> Settings:
         state_interval=args.state_interval,
         token=args.token,
         engine_nice=args.engine_nice,
+        allowed_hosts=tuple(args.allowed_host),
         announce=True,
     )

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
-from support import FAST, SEED, Y0
+from support import FAST, SEED, Y0, lab_client
 
 from app.engine.engine import Engine
 from app.main import create_app
@@ -43,5 +42,5 @@ def engine():
 @pytest.fixture
 def client():
     """A TestClient of the fast lab, inside its lifespan (engine running)."""
-    with TestClient(create_app(FAST)) as c:
+    with lab_client(create_app(FAST)) as c:
         yield c

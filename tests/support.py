@@ -22,6 +22,15 @@ Y0 = (1.0, 1.5)  # [m], the paper's start of every reach
 SEED = (2.4, -1.7, -0.5)  # [rad], the elbow-up seed of the inverse kinematics
 FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 """A lab for tests: no real-time pacing, no viewer, two targets, fast pace."""
+SCRIPT = {"X-CMP-Lab": "1"}
+"""What a script sends with every request so that its writes pass (README, *Access*)."""
+
+
+def lab_client(app, **kwargs):
+    """A TestClient that talks to the app as a script does: to its own address, with :data:`SCRIPT`."""
+    from fastapi.testclient import TestClient
+
+    return TestClient(app, base_url=f"http://127.0.0.1:{app.state.settings.port}", headers=SCRIPT, **kwargs)
 
 
 def fast(**changes) -> Settings:

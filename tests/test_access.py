@@ -7,8 +7,7 @@ import socket
 
 import httpx
 import pytest
-from fastapi.testclient import TestClient
-from support import fast
+from support import SCRIPT, fast, lab_client
 
 from app import server
 from app.background import BackgroundServer
@@ -49,14 +48,14 @@ def test_loopback_detection(host, loop):
 
 def test_on_loopback_writes_need_no_token():
     """Bound to 127.0.0.1 the lab asks for no token."""
-    with TestClient(create_app(fast(n_targets=1))) as client:
+    with lab_client(create_app(fast(n_targets=1))) as client:
         assert client.app.state.token is None
         assert client.patch("/api/config", json=PATCH).status_code == 200
 
 
 def test_beyond_loopback_writes_need_the_token_and_reads_stay_open():
     """Bound to 0.0.0.0: GETs pass; a write without or with a wrong token is 401 and changes nothing."""
-    with TestClient(create_app(fast(n_targets=1, host="0.0.0.0", token="s3cret-token"))) as client:
+    with lab_client(create_app(fast(n_targets=1, host="0.0.0.0", token="s3cret-token"))) as client:
         kp = client.get("/api/state").json()["gains"]["kp"]
         assert client.get("/api/history").status_code == 200 and client.get("/api/cmp").status_code == 200
         r = client.patch("/api/config", json=PATCH)
@@ -87,7 +86,7 @@ def test_token_from_the_environment_or_generated_and_printed(monkeypatch, capsys
 
 def test_cors_allows_only_the_labs_own_origins():
     """A request from the lab's own page gets CORS headers; one from another site does not, and its preflight fails."""
-    with TestClient(create_app(fast(n_targets=1, port=8000))) as client:
+    with lab_client(create_app(fast(n_targets=1, port=8000))) as client:
         own = client.get("/api/state", headers={"Origin": "http://127.0.0.1:8000"})
         assert own.headers.get("access-control-allow-origin") == "http://127.0.0.1:8000"
         assert client.get("/api/state", headers={"Origin": "http://localhost:8000"}).headers.get(
@@ -103,7 +102,7 @@ def test_cors_allows_only_the_labs_own_origins():
 
 def test_oversized_bodies_are_413_with_the_limit_and_change_nothing():
     """A 2.5 MB body (declared or chunked) is refused with 413 naming the 2 MB limit; the lab is unchanged."""
-    with TestClient(create_app(fast(n_targets=1))) as client:
+    with lab_client(create_app(fast(n_targets=1))) as client:
         before = client.get("/api/state").json()
         big = b'{"targets": [' + b"[1.8, 1.2]," * 250_000 + b"[1.8, 1.2]]}"
         assert len(big) > 2 * 1024 * 1024
@@ -130,10 +129,10 @@ def test_a_slow_upload_does_not_block_the_engine_or_other_clients():
         slow = socket.create_connection(("127.0.0.1", port), timeout=10)
         try:
             slow.sendall(
-                b"PATCH /api/config HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                b"PATCH /api/config HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                 b"Content-Length: 100000\r\n\r\n" + b'{"gains": {"kp": 1'
             )
-            with httpx.Client(base_url=url, timeout=20) as client:
+            with httpx.Client(base_url=url, timeout=20, headers=SCRIPT) as client:
                 for _ in range(3):
                     assert client.post("/api/learning/step").status_code == 200
                 assert client.get("/api/state").json()["iteration"] == 3

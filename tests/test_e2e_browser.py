@@ -12,7 +12,7 @@ import threading
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
 
 from app.viewer.gui import GAIN_SLIDERS
 
@@ -184,7 +184,7 @@ def slider_value(page, label: str) -> float:
 def test_two_tabs_and_a_rest_client_see_the_same_state(browser, lab):
     """Two tabs and a REST client at once: a gain moved in one tab reaches the engine and the other
     tab, a REST change reaches both tabs, both show the engine's iteration, nothing fails."""
-    client = httpx.Client(base_url=lab["api"], timeout=10)
+    client = httpx.Client(base_url=lab["api"], timeout=10, headers=SCRIPT)
     failures: list[str] = []
     stop = threading.Event()
 

@@ -13,7 +13,7 @@ import threading
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
 
 TIMEOUT_MS = 30_000
 # Issue 5 asks for ten tabs. Ten software-WebGL tabs at once take 60-80 s to connect on 2 shared
@@ -37,7 +37,7 @@ def lab():
     """The whole lab (uvicorn + engine + viser) on free ports, fast pace, 4 targets."""
     require_chromium()
     with running_lab(pace="fast", n_targets=4) as (app, port):
-        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10)
+        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10, headers=SCRIPT)
         yield {"api": client, "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
         client.close()
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
-from support import FAST, poll_state, wait_for
+from support import FAST, lab_client, poll_state, wait_for
 
 from app.engine import checkpoint, serialize
 from app.engine import commands as c
@@ -131,7 +130,7 @@ def test_exception_in_a_command_handler_is_error_state_not_a_dead_thread(engine,
 # --- the same through REST: never a 500 ------------------------------------------------------------
 def test_divergence_through_rest_is_a_clear_status_and_never_a_500():
     """REST: wild gains -> status 'diverged', history marks it with the reason; every reply < 500."""
-    with TestClient(create_app(FAST), raise_server_exceptions=False) as client:
+    with lab_client(create_app(FAST), raise_server_exceptions=False) as client:
         codes = [client.post("/api/learning/step").status_code]
         codes.append(client.patch("/api/config", json={"gains": WILD}).status_code)
         codes.append(client.post("/api/learning/start").status_code)

@@ -21,12 +21,13 @@ from schemathesis.specs.openapi.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
-from support import fast
+from support import SCRIPT, fast
 
 from app.main import create_app
 
 LIBRARY = Path(tempfile.mkdtemp(prefix="cmp-lab-fuzz-library-"))  # never the user's own library
-FUZZ = fast(n_targets=1, command_timeout=20.0, library=LIBRARY)
+# In-process requests name the host "testserver", and they come from a script (no Origin).
+FUZZ = fast(n_targets=1, command_timeout=20.0, library=LIBRARY, allowed_hosts=("testserver",))
 EXAMPLES = 40  # [-], per operation; the whole file stays well under a minute on 2 cores
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 
@@ -62,6 +63,6 @@ def remove_library_and_report(request):
 )
 def test_no_server_errors_and_responses_match_the_schema(case):
     """Generated requests to every operation: never a 5xx, always a documented, schema-conforming reply."""
-    response = case.call(timeout=30)
+    response = case.call(timeout=30, headers=SCRIPT)
     SENT[response.status_code] = SENT.get(response.status_code, 0) + 1
     case.validate_response(response, checks=CHECKS)

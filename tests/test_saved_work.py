@@ -8,8 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
-from support import FAST, fast, poll
+from support import FAST, SCRIPT, fast, lab_client, poll
 
 from app.engine import commands as c
 from app.engine import progress
@@ -22,7 +21,7 @@ from app.store import lab_state
 
 @pytest.fixture
 def lib_client(tmp_path):
-    with TestClient(create_app(fast(library=tmp_path / "lib"))) as client:
+    with lab_client(create_app(fast(library=tmp_path / "lib"))) as client:
         yield client
 
 
@@ -134,7 +133,7 @@ def test_state_survives_a_restart(tmp_path):
     path = tmp_path / "state.json"
     settings = fast(state_file=path, state_interval=0.2, library=tmp_path / "lib")
     targets = [[1.8, 1.2], [0.5, 2.0], [1.2, 0.8]]
-    with TestClient(create_app(settings)) as client:
+    with lab_client(create_app(settings)) as client:
         client.put("/api/targets", json={"targets": targets, "active_target": 2})
         client.patch("/api/config", json={"gains": {"kp": 1e7, "kd": 0.0}})  # iteration 1 diverges
         client.post("/api/learning/step")
@@ -149,7 +148,7 @@ def test_state_survives_a_restart(tmp_path):
     assert before["iteration"] == 4 and history[0]["diverged"] and not history[-1]["diverged"]
     assert len(history[0]["targets"]) == 1 and history[0]["targets"][0]["diverged"]  # stopped at target 0
     assert path.exists()
-    with TestClient(create_app(settings)) as client:
+    with lab_client(create_app(settings)) as client:
         after = client.get("/api/state").json()
         for key in ("gains", "robot", "wall", "pace", "speed", "active_target", "preset", "iteration"):
             assert after[key] == before[key], key
@@ -367,7 +366,7 @@ def test_progress_only_the_lab_can_refuse_puts_the_preset_back(saved_state):
 def test_state_is_saved_periodically_while_running(tmp_path):
     """With a short interval the state file appears and follows a change without a shutdown."""
     path = tmp_path / "state.json"
-    with TestClient(create_app(fast(state_file=path, state_interval=0.1))) as client:
+    with lab_client(create_app(fast(state_file=path, state_interval=0.1))) as client:
         client.patch("/api/config", json={"gains": {"kp": 140.0}})
         poll(lambda: path.exists() and json.loads(path.read_text())["gains"]["kp"] == 140.0, 20)
 
@@ -376,7 +375,7 @@ def test_an_unreadable_state_file_is_moved_aside_and_the_lab_starts(tmp_path, ca
     """A corrupt state file does not stop the lab: it is kept as .unreadable and reported."""
     path = tmp_path / "state.json"
     path.write_text("{half a file")
-    with TestClient(create_app(fast(state_file=path))) as client:
+    with lab_client(create_app(fast(state_file=path))) as client:
         assert client.get("/api/state").json()["status"] == "idle"
     assert (tmp_path / "state.json.unreadable").read_text() == "{half a file"
     assert "not valid JSON" in capsys.readouterr().err
@@ -425,7 +424,7 @@ def test_a_lab_killed_with_sigkill_restarts_from_its_last_saved_state(tmp_path):
         ready(url)
         httpx.patch(url + "/api/config", json={"gains": {"kp": 125.0}}, timeout=30).raise_for_status()
         httpx.put(url + "/api/targets", json={"targets": [[1.8, 1.2], [0.6, 2.0]]}, timeout=30).raise_for_status()
-        httpx.post(url + "/api/learning/start", timeout=30).raise_for_status()
+        httpx.post(url + "/api/learning/start", timeout=30, headers=SCRIPT).raise_for_status()
 
         def learned_and_saved() -> bool:  # a save holds the gains, learned weights and a few iterations
             saved = json.loads(state.read_text()) if state.exists() else None
@@ -449,7 +448,8 @@ def test_a_lab_killed_with_sigkill_restarts_from_its_last_saved_state(tmp_path):
         assert n >= 3 and s["iteration"] == n and s["status"] == "paused"
         history = httpx.get(url + "/api/history", timeout=30).json()["iterations"]
         assert history == saved["history"] and [h["iteration"] for h in history] == list(range(1, n + 1))
-        httpx.post(url + "/api/learning/step", timeout=60).raise_for_status()  # learning goes on at n + 1
+        # Learning goes on at n + 1.
+        httpx.post(url + "/api/learning/step", timeout=60, headers=SCRIPT).raise_for_status()
         assert httpx.get(url + "/api/state", timeout=30).json()["iteration"] == n + 1
         history = httpx.get(url + "/api/history", timeout=30).json()["iterations"]
         assert history[:n] == saved["history"] and history[n]["iteration"] == n + 1

@@ -7,8 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
-from support import FAST
+from support import FAST, lab_client
 
 from app.main import create_app
 
@@ -17,7 +16,7 @@ KEPT = ("targets", "active_target", "gains", "robot", "wall", "pace", "speed", "
 
 @pytest.fixture(scope="module")
 def client():
-    with TestClient(create_app(FAST)) as c:
+    with lab_client(create_app(FAST)) as c:
         yield c
 
 

@@ -4,7 +4,8 @@ Scene handles and GUI widgets are created once (:mod:`app.viewer.scene`, :mod:`a
 :mod:`app.viewer.plots`); the render loop only updates them, inside ``server.atomic()`` so that
 each frame arrives whole. User actions (widgets, dragged targets, a taught path) become engine
 commands (:mod:`app.viewer.actions`), refused for a tab that has not unlocked the lab when a
-token is in force (:mod:`app.viewer.access`); the viewer holds no learning state. Every browser
+token is in force (:mod:`app.viewer.access`); a page of another site cannot connect at all
+(:mod:`app.viewer.handshake`). The viewer holds no learning state. Every browser
 tab sees the same shared scene.
 
 After construction everything here runs on viser's event loop, the one thread that changes
@@ -28,11 +29,13 @@ import viser
 from app.engine import commands as c
 from app.engine.engine import Engine
 from app.engine.snapshot import Playback
+from app.origins import Sites
 from app.settings import Settings, resolve_token
 from app.store.library import Library
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
 from app.viewer.gui import Panels
+from app.viewer.handshake import HandshakeGuard, guarded_viser_server
 from app.viewer.library import LibraryPanel
 from app.viewer.loop import ViewerLoop
 from app.viewer.plots import Plots
@@ -61,7 +64,9 @@ class Viewer:
     def __init__(self, engine: Engine, settings: Settings, token: str | None = None):
         self.engine, self.settings = engine, settings
         self.token = token if token is not None else resolve_token(settings.host, settings.token)
-        self.server = viser.ViserServer(host=settings.host, port=settings.viewer_port, verbose=False)
+        # Foreign Hosts and Origins are refused in the websocket handshake (app.viewer.handshake).
+        self.guard = HandshakeGuard(Sites.of(settings.host, settings.allowed_hosts), settings.port)
+        self.server = guarded_viser_server(self.guard, settings.host, settings.viewer_port)
         self.port = self.server.get_port()
         self.frames = 0  # render-loop frames drawn so far (for benchmarks)
         self.draw_without_clients = False  # tests draw frames with no browser connected
