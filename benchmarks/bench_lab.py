@@ -31,7 +31,7 @@ import uvicorn
 
 from app.main import create_app
 from app.settings import Settings
-from benchmarks.common import CHROMIUM, user_chromium
+from benchmarks.common import CHROMIUM, SCRIPT, user_chromium
 from benchmarks.common import CHROMIUM_FLAGS as FLAGS
 
 
@@ -76,7 +76,7 @@ def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
         page.wait_for_function(
             "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/arm/ee']", timeout=30000
         )
-        httpx.post(lab.api + "/api/learning/start")
+        httpx.post(lab.api + "/api/learning/start", headers=SCRIPT)
         time.sleep(2.0)  # past the first playback's start
         frames0, t0 = viewer.frames, time.monotonic()
         moves, animation_frames = page.evaluate(
@@ -119,7 +119,7 @@ def fast_pace_throughput(seconds: float, chromium: str) -> dict[str, float]:
         page.wait_for_function(
             "() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/arm/ee']", timeout=30000
         )
-        httpx.post(lab.api + "/api/learning/start")
+        httpx.post(lab.api + "/api/learning/start", headers=SCRIPT)
         time.sleep(1.0)
         s0 = httpx.get(lab.api + "/api/state").json()
         frames0, t0 = viewer.frames, time.monotonic()
@@ -162,7 +162,7 @@ def rest_latency(n: int, chromium: str | None = None) -> dict[str, tuple[float, 
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     out = {}
     try:
-        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as client:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10, headers=SCRIPT) as client:
             deadline = time.monotonic() + 60
             while True:
                 try:

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import httpx
 
-from benchmarks.common import CHROMIUM, CHROMIUM_FLAGS, user_chromium
+from benchmarks.common import CHROMIUM, CHROMIUM_FLAGS, SCRIPT, user_chromium
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -198,7 +198,8 @@ def run_load(
 
     ``rate``: requests per second of each client (0: back to back, the server's capacity).
     ``incremental``: history polls read only what is new (else the whole history each time)."""
-    with httpx.Client(base_url=url, timeout=30.0, headers=headers or {}) as c:
+    headers = {**SCRIPT, **(headers or {})}
+    with httpx.Client(base_url=url, timeout=30.0, headers=headers) as c:
         assert c.post("/api/learning/start").status_code == 200
         s0 = c.get("/api/state").json()
     report = LoadReport(duration, clients, rate=rate)
@@ -207,7 +208,7 @@ def run_load(
     threads = [
         threading.Thread(
             target=_client,
-            args=(url, duration, go, seed, report, lock, headers or {}, rate, incremental),
+            args=(url, duration, go, seed, report, lock, headers, rate, incremental),
             daemon=True,
         )
         for seed in range(clients)

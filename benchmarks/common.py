@@ -13,6 +13,7 @@ import tempfile
 import time
 from collections.abc import Callable
 
+SCRIPT = {"X-CMP-Lab": "1"}  # what a script sends with every request so that its writes pass (README, Access)
 CHROMIUM = "/usr/bin/chromium"  # Debian's, as the browser tests use
 CHROMIUM_FLAGS = [  # headless, no GPU; without the networking flags it keeps dialling out (../shared/BROWSER.md)
     "--headless",

@@ -20,7 +20,7 @@ import httpx
 from app.background import BackgroundServer, free_port
 from app.main import create_app
 from app.settings import Settings
-from benchmarks.common import CHROMIUM, CHROMIUM_FLAGS
+from benchmarks.common import CHROMIUM, CHROMIUM_FLAGS, SCRIPT
 
 OUT = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 TIMEOUT_MS = 60_000
@@ -44,7 +44,7 @@ def take(out: Path, targets: int, iterations: int, chromium: str) -> Path:
             frame = page.frame_locator("#viewer")
             frame.get_by_role("button", name="Start").wait_for(timeout=TIMEOUT_MS)
             frame.locator("body").evaluate(HIDE_NOTIFICATIONS)
-            httpx.post(url + "/api/learning/start", timeout=30).raise_for_status()
+            httpx.post(url + "/api/learning/start", timeout=30, headers=SCRIPT).raise_for_status()
             deadline = time.monotonic() + TIMEOUT_MS / 1e3
             while httpx.get(url + "/api/state", timeout=30).json()["iteration"] < iterations:
                 if time.monotonic() > deadline:

@@ -16,21 +16,20 @@ from pathlib import Path
 import pytest
 
 from app.settings import Settings
-from benchmarks.common import CHROMIUM_FLAGS
+from benchmarks.common import CHROMIUM_FLAGS, SCRIPT
 
 Y0 = (1.0, 1.5)  # [m], the paper's start of every reach
 SEED = (2.4, -1.7, -0.5)  # [rad], the elbow-up seed of the inverse kinematics
 FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 """A lab for tests: no real-time pacing, no viewer, two targets, fast pace."""
-SCRIPT = {"X-CMP-Lab": "1"}
-"""What a script sends with every request so that its writes pass (README, *Access*)."""
 
 
 def lab_client(app, **kwargs):
     """A TestClient that talks to the app as a script does: to its own address, with :data:`SCRIPT`."""
     from fastapi.testclient import TestClient
 
-    return TestClient(app, base_url=f"http://127.0.0.1:{app.state.settings.port}", headers=SCRIPT, **kwargs)
+    kwargs.setdefault("headers", SCRIPT)
+    return TestClient(app, base_url=f"http://127.0.0.1:{app.state.settings.port}", **kwargs)
 
 
 def fast(**changes) -> Settings:
@@ -84,12 +83,14 @@ class ViserTab:
     page would send when a user clicks, types or drags. The server cannot tell it from a page.
     """
 
-    def __init__(self, port: int, timeout: float = 20.0):
+    def __init__(self, port: int, timeout: float = 20.0, origin: str | None = None):
         import viser
         from websockets.sync.client import connect
 
         self.messages: list[dict] = []
-        self._ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        self._ws = connect(
+            f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None, origin=origin
+        )
         self._reader = threading.Thread(target=self._read, name="viser-tab", daemon=True)
         self._reader.start()
         from viser import _messages as m
