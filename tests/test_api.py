@@ -144,14 +144,19 @@ def test_put_targets_rejects_invalid_targets(client, body, words):
 
 
 def test_reset_tp_and_reset_all(client):
-    """Reset 'tp' clears history but keeps config; reset 'all' restores the preset."""
-    client.patch("/api/config", json={"gains": {"kp": 150.0}})
+    """Reset 'tp' clears history but keeps config; reset 'all' restores the preset but keeps the
+    gains, unless keep_gains is false."""
+    client.patch("/api/config", json={"gains": {"kp": 150.0, "alpha_t": 15.0}, "robot": {"inertia_scale": 2.0}})
     client.post("/api/learning/step")
     r = client.post("/api/learning/reset", json={"scope": "tp"})
     assert r.status_code == 200 and r.json() == {"status": "idle", "iteration": 0}
     assert client.get("/api/state").json()["gains"]["kp"] == 150.0
     assert client.post("/api/learning/reset").status_code == 200
-    assert client.get("/api/state").json()["gains"]["kp"] != 150.0
+    s = client.get("/api/state").json()
+    assert s["gains"]["kp"] == 150.0 and s["gains"]["alpha_t"] == 15.0 and s["robot"]["inertia_scale"] == 1.0
+    assert client.post("/api/learning/reset", json={"scope": "all", "keep_gains": False}).status_code == 200
+    g = client.get("/api/state").json()["gains"]
+    assert g["kp"] == 100.0 and g["alpha_t"] == 20.0
     assert client.post("/api/learning/reset", json={"scope": "some"}).status_code == 422
 
 

@@ -135,8 +135,9 @@ def test_demonstration_becomes_the_active_dmp(engine):
     """A demonstrated open path is closed and learned; the fit error is small."""
     s = np.linspace(0, 1, 100)
     path = np.stack([1.0 + 0.6 * s, 1.5 + 0.3 * np.sin(np.pi * s)], axis=1)
-    err = engine.call(c.LearnDemonstration(0.01, tuple(map(tuple, path))))
-    assert 0 <= err < 0.02
+    taught = engine.call(c.LearnDemonstration(0.01, tuple(map(tuple, path))))
+    assert taught.target == 0 and 0 <= taught.fit_error_m < 0.02
+    assert taught.feasibility.return_s > 0 and "smoothed" in taught.feasibility.message()
     assert engine.snapshot().demonstration is not None
 
 

@@ -8,7 +8,7 @@ import pytest
 from fastapi.testclient import TestClient
 from support import poll_state, wait_for
 
-from app.engine import checkpoint, serialize
+from app.engine import checkpoint, lab, serialize
 from app.engine import commands as c
 from app.engine.engine import Engine
 from app.engine.errors import EngineFault
@@ -32,29 +32,33 @@ def tp_weights(engine: Engine) -> list[np.ndarray]:
 
 
 def test_simulation_divergence_is_marked_rolled_back_and_paused(engine):
-    """Wild gains after 3 good iterations: iteration 4 is 'diverged' with the reason, the TPs are those of
-    iteration 3, status 'diverged' says so; restoring the gains and starting learns on."""
-    for _ in range(3):
+    """Wild gains after 3 good iterations: iterations 4-6 diverge and recover by themselves (rolled
+    back to the weights that last executed well, those of iteration 2), iteration 7 pauses with
+    status 'diverged' and the reason; restoring the gains and starting learns on."""
+    for _ in range(2):
         engine.call(c.Step())
     good = tp_weights(engine)
+    engine.call(c.Step())
     kp, kd = engine.snapshot().gains.kp, engine.snapshot().gains.kd
     engine.call(c.Configure(gains=c.freeze(WILD)))
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "diverged")
-    assert engine.alive and s.iteration == 4
+    assert engine.alive and s.iteration == 4 + lab.MAX_RETRIES
+    assert [h.diverged for h in s.history] == [False] * 3 + [True] * (1 + lab.MAX_RETRIES)
     last = s.history[-1]
-    assert last.iteration == 4 and last.diverged
     reasons = [t.diverged for t in last.targets if t.diverged]
     assert reasons and all(isinstance(r, str) and r for r in reasons)
-    assert "diverged" in s.error and "rolled back to iteration 3" in s.error and "gains" in s.error
+    assert "diverged" in s.error and "rolled back to iteration 2" in s.error and "gains" in s.error
+    assert f"automatic recovery {lab.MAX_RETRIES} of {lab.MAX_RETRIES}" in s.notice
     for w_now, w_good in zip(tp_weights(engine), good):
         assert np.array_equal(w_now, w_good)
     # The user changes the gains and continues: learning resumes from the good weights.
     engine.call(c.Configure(gains=c.freeze({"kp": kp, "kd": kd})))
     engine.call(c.Start())
-    s = wait_for(engine, lambda s: s.iteration >= 6)
+    paused_at = s.iteration
+    s = wait_for(engine, lambda s: s.iteration >= paused_at + 2)
     engine.call(c.Pause())
-    assert s.error is None and not any(h.diverged for h in s.history[4:6])
+    assert s.error is None and not any(h.diverged for h in s.history[paused_at:])
 
 
 def test_learning_divergence_is_caught_and_the_weights_rolled_back(engine, monkeypatch):

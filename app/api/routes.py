@@ -18,6 +18,7 @@ from app.api.schemas import (
     ConfigPatch,
     DemonstrationIn,
     DemonstrationOut,
+    FeasibilityOut,
     PresetBody,
     ResetBody,
     TargetsPut,
@@ -121,8 +122,10 @@ async def step(request: Request, wait: bool = True) -> Accepted:
 
 @router.post("/learning/reset")
 async def reset(request: Request, body: ResetBody | None = None) -> Accepted:
-    """``scope="tp"`` zeroes the TPs and history; ``"all"`` (default) reloads the preset."""
-    await engine(request).call_async(c.Reset((body or ResetBody()).scope))
+    """``scope="tp"`` zeroes the TPs and history; ``"all"`` (default) reloads the preset and keeps
+    the current gains unless ``keep_gains`` is false."""
+    body = body or ResetBody()
+    await engine(request).call_async(c.Reset(body.scope, body.keep_gains))
     return accepted(request)
 
 
@@ -163,10 +166,37 @@ def get_iteration(n: int, request: Request) -> Response:
 
 @router.post("/demonstrations")
 async def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
-    """Learn the active target's DMP from a demonstrated path (closed into one period)."""
-    err = await engine(request).call_async(c.LearnDemonstration(body.dt, tuple(body.positions)))
+    """Learn the active target's DMP from a demonstrated path, closed into one period, smoothed
+    and slowed where the arm could not follow it; the reply says what was changed."""
+    taught = await engine(request).call_async(c.LearnDemonstration(body.dt, tuple(body.positions)))
     s = engine(request).snapshot()
-    return DemonstrationOut(fit_error_m=err, target=s.targets[s.active_target])
+    f, lim = taught.feasibility, taught.feasibility.limits
+    return DemonstrationOut(
+        fit_error_m=taught.fit_error_m,
+        target=s.targets[taught.target],
+        target_index=taught.target,
+        message=f.message(),
+        feasibility=FeasibilityOut(
+            return_s=f.return_s,
+            harmonics=f.harmonics,
+            cutoff_hz=f.cutoff_hz,
+            smoothing_m=f.smoothing_m,
+            slow_factor=f.slow_factor,
+            period_s=f.period_s,
+            peak_speed_m_s=f.v_peak,
+            peak_acceleration_m_s2=f.a_peak,
+            max_speed_m_s=None if lim is None else lim.v_max,
+            max_acceleration_m_s2=None if lim is None else lim.a_max,
+        ),
+    )
+
+
+@router.post("/demonstrations/undo")
+async def undo_demonstration(request: Request) -> Response:
+    """Put back the DMP (and target) of the target the last demonstration replaced; TP weights
+    are kept. 422 when there is nothing to undo. Returns the new state."""
+    await engine(request).call_async(c.UndoDemonstration())
+    return state_response(request)
 
 
 @router.get("/cmp", response_model=dict)

@@ -60,6 +60,7 @@ class TargetsPut(Strict):
 
 class ResetBody(Strict):
     scope: Literal["tp", "all"] = Field("all", description="'tp': zero the TPs; 'all': back to the preset")
+    keep_gains: bool = Field(True, description="with 'all': keep the current gains (false: the preset's gains too)")
 
 
 class PresetBody(Strict):
@@ -76,9 +77,29 @@ class DemonstrationIn(Strict):
     )
 
 
+class FeasibilityOut(BaseModel):
+    """What was done to the taught path to make it learnable (see app.engine.feasibility)."""
+
+    return_s: float = Field(..., description="return added to close the path [s] (0: it was closed)")
+    harmonics: int = Field(
+        ..., description="harmonics kept (-6 dB): min(N/2, sqrt(2 h ln 2), Q-filter band x period) of the kernels"
+    )
+    cutoff_hz: float = Field(..., description="the low-pass cut-off (-6 dB) in the final period [Hz]")
+    smoothing_m: float = Field(..., description="RMS distance of the smoothed path from the drawn one [m]")
+    slow_factor: float = Field(..., description="how much the period was stretched [-] (1: not slowed)")
+    period_s: float = Field(..., description="the final period [s]")
+    peak_speed_m_s: float = Field(..., description="peak speed of the smoothed path before slowing [m/s]")
+    peak_acceleration_m_s2: float = Field(..., description="its peak acceleration before slowing [m/s^2]")
+    max_speed_m_s: float | None = Field(..., description="speed limit under the current gains [m/s]; null: Kp = 0")
+    max_acceleration_m_s2: float | None = Field(..., description="acceleration limit [m/s^2]; null: Kp = 0")
+
+
 class DemonstrationOut(BaseModel):
-    fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the closed path [m]")
+    fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the feasible path [m]")
     target: list[float] = Field(..., min_length=2, max_length=2, description="the active target now [m]")
+    target_index: int = Field(..., description="the target (0-based, as active_target) that learned the path")
+    message: str = Field(..., description="what was changed, in one sentence")
+    feasibility: FeasibilityOut
 
 
 class WallExperimentIn(Strict):

@@ -43,9 +43,11 @@ class Step(Command):
 
 @dataclass(frozen=True)
 class Reset(Command):
-    """``scope="tp"``: zero the torque primitives and the history; ``"all"``: back to the preset."""
+    """``scope="tp"``: zero the torque primitives and the history; ``"all"``: back to the preset,
+    keeping the user's gains unless ``keep_gains`` is False."""
 
     scope: str = "all"
+    keep_gains: bool = True
 
 
 @dataclass(frozen=True)
@@ -84,10 +86,16 @@ class MoveTarget(Command):
 
 @dataclass(frozen=True)
 class LearnDemonstration(Command):
-    """Learn the active target's DMP from a demonstrated path; replies with the fit error [m]."""
+    """Learn the active target's DMP from a demonstrated path made feasible; replies with an
+    :class:`app.engine.demonstration.Taught` (fit error, what was changed)."""
 
     dt: float
     positions: tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class UndoDemonstration(Command):
+    """Put back the DMP the last demonstration replaced; replies with its target index."""
 
 
 @dataclass(frozen=True)

@@ -2,19 +2,34 @@
 
 A dragged or scripted path rarely ends where it started. It is closed into one period by a
 minimum-jerk return to its start (duration proportional to the gap, at the path's mean speed),
-resampled at the control step, and smoothed by a short circular moving average so that the
-central differences of :meth:`cmp.trajectory.Trajectory.from_periodic_positions` stay sane.
+resampled at the control step, then made feasible (:mod:`app.engine.feasibility`): smoothed to
+the harmonics the primitives resolve and slowed to what the arm tracks under the current gains.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
 import numpy as np
 
+from app.engine.feasibility import Feasibility, Limits, harmonic_cutoff, lowpass_periodic, peaks, slow_factor
 from cmp.errors import ParameterError
+from cmp.kernels import VonMisesBasis
 from cmp.trajectory import Trajectory, minimum_jerk
 
 MIN_PERIOD = 0.4  # [s]
 MAX_PERIOD = 30.0  # [s]
+
+
+@dataclass(frozen=True)
+class Taught:
+    """What learning a demonstration did: the target it went to, the DMP's fit error [m] to the
+    feasible path, and what the feasibility step changed."""
+
+    target: int
+    fit_error_m: float
+    feasibility: Feasibility
 
 
 def close_path(dt: float, positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -42,18 +57,20 @@ def resample_periodic(dt_in: float, y: np.ndarray, dt_out: float) -> np.ndarray:
     return np.stack([np.interp(t_out, t_in, closed[:, d]) for d in range(y.shape[1])], axis=1)
 
 
-def smooth_periodic(y: np.ndarray, window: int) -> np.ndarray:
-    """Circular moving average over ``window`` samples (odd)."""
-    if window <= 1:
-        return y
-    k = np.ones(window) / window
-    pad = window // 2
-    ext = np.vstack([y[-pad:], y, y[:pad]])
-    return np.stack([np.convolve(ext[:, d], k, mode="valid") for d in range(y.shape[1])], axis=1)
+def demonstration_trajectory(
+    dt: float,
+    positions,
+    control_dt: float,
+    reach: float,
+    bases: Sequence[VonMisesBasis],
+    bandwidth: float | None,
+    limits_of: Callable[[Trajectory], Limits | None],
+) -> tuple[Trajectory, Feasibility]:
+    """Validate, close, resample, smooth and slow a demonstrated path into one period at control_dt.
 
-
-def demonstration_trajectory(dt: float, positions, control_dt: float, reach: float) -> Trajectory:
-    """Validate, close, resample and smooth a demonstrated path into one period at control_dt."""
+    bases: the DMP's and the TP's kernels. bandwidth: the TP's Q-filter band
+    [Hz] or None. limits_of: the arm's :class:`Limits` along a smoothed period (None: none).
+    """
     y = np.asarray(positions, float)
     if y.ndim != 2 or y.shape[1] != 2 or len(y) < 4:
         raise ParameterError(f"positions must be at least 4 points [x, y], got shape {y.shape}")
@@ -71,5 +88,29 @@ def demonstration_trajectory(dt: float, positions, control_dt: float, reach: flo
             f"the closed demonstration lasts {period:.2f} s; it must be in [{MIN_PERIOD}, {MAX_PERIOD}] s"
         )
     y_c = resample_periodic(dt, closed, control_dt)
-    y_c = smooth_periodic(y_c, 5)
-    return Trajectory.from_periodic_positions(control_dt, y_c)
+    period = len(y_c) * control_dt
+    m_c = harmonic_cutoff(bases, period, bandwidth)
+    smooth = lowpass_periodic(y_c, control_dt, m_c)
+    v, a = peaks(smooth)
+    limits = limits_of(smooth)
+    s = slow_factor(v, a, limits)
+    if s * period > MAX_PERIOD:
+        raise ParameterError(
+            f"the demonstration is too fast for the arm under these gains: it would have to be slowed "
+            f"{s:.1f}x to {s * period:.0f} s (at most {MAX_PERIOD:.0f} s); drag it more slowly or raise Kp"
+        )
+    n_out = max(len(y_c), int(np.ceil(s * len(y_c))))
+    traj = lowpass_periodic(y_c, control_dt, m_c, n_out) if n_out > len(y_c) else smooth
+    moved = float(np.sqrt(np.mean(np.sum((smooth.y - y_c) ** 2, axis=1))))
+    report = Feasibility(
+        return_s=(len(closed) - len(y)) * dt,
+        harmonics=int(np.floor(m_c)),
+        cutoff_hz=m_c / traj.period,
+        smoothing_m=moved,
+        slow_factor=n_out / len(y_c),
+        period_s=traj.period,
+        v_peak=v,
+        a_peak=a,
+        limits=limits,
+    )
+    return traj, report

@@ -178,6 +178,7 @@ class Engine:
         match cmd:
             case c.Start():
                 self._running, self._error = True, None
+                lab.retries = 0  # the user's start: the automatic recoveries may begin again
             case c.Pause():
                 self._running, self._batch = False, None  # what is under way is dropped
             case c.Step():
@@ -223,6 +224,8 @@ class Engine:
         started = time.monotonic() if live else None
         if self._lab.last_divergence is not None:
             self._running, self._error, self._error_kind = False, self._lab.last_divergence, "diverged"
+        if self._lab.recovery is not None:  # diverged, rolled back and learning on: say so
+            self._notice, self._lab.recovery = self._lab.recovery, None
         finished = self._stepping if done else []
         if finished:
             self._stepping = []

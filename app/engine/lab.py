@@ -11,22 +11,26 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import replace
 from types import MappingProxyType
 
 import numpy as np
 
+from app.engine.advice import advice
 from app.engine.batch import BatchInFlight
 from app.engine.checkpoint import Checkpoint, learning_diverged
+from app.engine.demonstration import Taught
 from app.engine.progress import Progress, check_progress
 from app.engine.setup import Setup
 from app.engine.snapshot import HistoryEntry, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
-from cmp.learning import ideal_torques
-from cmp.simulation import Execution, execute_batch_stepwise
+from cmp.learning import LearningState, batch_steps, ideal_torques
+from cmp.simulation import Execution
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
+MAX_RETRIES = 3  # [-], divergences recovered automatically before learning pauses (see _diverge)
 
 
 class Lab:
@@ -45,12 +49,21 @@ class Lab:
 
     def reset_learning(self, zero_tp: bool = True) -> None:
         """Zero every TP (fresh regression state) and forget the history."""
+        n = len(self.setup.targets)
         if zero_tp:
             self.setup.zero_tps()
+            self.with_wall = [0] * n  # iterations each target's TP learned with the wall on
+        else:  # the TPs are kept (by index): so is what they learned
+            kept = getattr(self, "with_wall", [])
+            self.with_wall = (kept + [0] * n)[:n]
+        self.weights_of = 0  # the iteration whose learning made the TP weights (a rollback goes back)
         self.iteration, self.cursor = 0, 0
         self.generation += 1  # executions under way no longer count (see finish_rest)
         self.checkpoint: Checkpoint | None = None  # TP state at the start of the running iteration
+        self.before: Checkpoint | None = None  # and of the iteration before it, whose weights executed well
         self.last_divergence: str | None = None  # why the last execution's iteration was stopped
+        self.recovery: str | None = None  # what the last automatic recovery did (see _diverge)
+        self.retries = 0  # [-], automatic recoveries since the user last started, reset or configured
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
         self.restored_iteration = 0  # iterations restored from a state file (their time series are not)
@@ -74,6 +87,7 @@ class Lab:
 
     def configure(self, gains: dict, robot: dict, wall: dict) -> str | None:
         """Apply partial updates all or nothing (see :meth:`Setup.configure`); a notice or None."""
+        self.retries = 0  # the user changed something: the automatic recoveries may begin again
         if not self.setup.configure(gains, robot, wall):
             return None
         self.reset_learning(zero_tp=False)
@@ -82,24 +96,32 @@ class Lab:
     def bump_inertia(self, factor: float) -> None:
         self.setup.bump_inertia(factor)
 
-    def learn_demonstration(self, dt: float, positions) -> float:
-        error = self.setup.learn_demonstration(dt, positions)
-        self.torques = None
-        return error
+    def learn_demonstration(self, dt: float, positions) -> Taught:
+        taught = self.setup.learn_demonstration(dt, positions)
+        self.torques, self.latest_active = None, None
+        self.previous[taught.target].clear()  # the paths of another movement
+        return taught
+
+    def undo_demonstration(self) -> int:
+        j = self.setup.undo_demonstration()
+        self.torques, self.latest_active = None, None
+        self.previous[j].clear()
+        return j
 
     def load_cmp(self, target: int | None, loaded) -> None:
         self.setup.load_cmp(target, loaded)
         self.torques = None
 
     def wall_setup(self, target: int | None) -> WallSetup:
-        return self.setup.wall_setup(target)
+        ws = self.setup.wall_setup(target)
+        return replace(ws, iteration=self.iteration, learned_with_wall=self.with_wall[ws.target])
 
     # --- learning --------------------------------------------------------------------------------
     def run_next(self) -> tuple[Execution, bool]:
         """Execute (and learn from) the next target; returns it and whether the iteration is complete."""
         j, s = self.cursor, self.setup
         if j == 0:
-            self.checkpoint = Checkpoint.take(self.iteration, s.cmps)
+            self._take_checkpoint()
         self.last_divergence = None
         ex = s.cmps[j].execute(s.arm, s.q0(j), s.active_wall(), gains=s.gains)
         return ex, self._record(j, ex, s.arm)
@@ -126,14 +148,10 @@ class Lab:
         if len(js) < 2 or len({c.reference.n_samples for c in prims}) > 1:
             return None
         if self.cursor == 0:
-            self.checkpoint = Checkpoint.take(self.iteration, s.cmps)
+            self._take_checkpoint()
         self.last_divergence = None
-        tp = prims[0].tp.params
-        steps = execute_batch_stepwise(
-            s.arm, np.array([s.q0(j) for j in js]), [c.reference for c in prims],
-            np.stack([c.feedforward() for c in prims]), [s.gains] * len(js), prims[0].params.sim,
-            [s.active_wall()] * len(js), (tp.alpha_t, tp.beta_t),
-        )  # fmt: skip
+        q0 = np.array([s.q0(j) for j in js])
+        steps = batch_steps(prims, s.arm, q0, [s.active_wall()] * len(js), [s.gains] * len(js))
         return BatchInFlight(tuple(js), tuple(prims), s.arm, self.generation, steps)
 
     def finish_rest(self, batch: BatchInFlight) -> tuple[Execution, bool] | None:
@@ -168,6 +186,8 @@ class Lab:
         if reason is None:
             c.learn(ex)
             reason = learning_diverged(c)
+            if self.setup.wall_enabled:
+                self.with_wall[j] += 1
         if show or j == self.setup.active or reason is not None:
             points = frozen(arm.points_along(ex.q))
             self.latest = Playback(j, self.iteration + 1, ex, points, None, 1.0)
@@ -186,21 +206,54 @@ class Lab:
             self._close_iteration()
         return True
 
+    def _take_checkpoint(self) -> None:
+        s = self.setup
+        self.before, self.checkpoint = self.checkpoint, Checkpoint.take(self.weights_of, s.cmps)
+
     def _diverge(self, j: int, reason: str) -> None:
-        """Stop the iteration at target j: mark it diverged and put back the last good TP weights."""
+        """Stop the iteration at target j: mark it diverged and put back the last good TP weights.
+
+        Up to :data:`MAX_RETRIES` times learning then goes on by itself: the weights go back
+        one iteration further, to those that last executed without diverging (the ones this
+        iteration began with came from an update that made them diverge), and every target's
+        learning gain is halved, so the update that overshot is made again at half its size.
+        After that learning pauses with advice that names values (:func:`app.engine.advice.advice`).
+        """
         cp = self.checkpoint
+        retry = self.retries < MAX_RETRIES
+        if retry and self.before is not None and self.before.matches(self.setup.cmps):
+            cp = self.before
         restored = cp is not None and cp.matches(self.setup.cmps)
         if cp is not None and restored:
             cp.restore(self.setup.cmps)
+            self.weights_of = cp.iteration
             back = f"TP weights rolled back to iteration {cp.iteration}"
         else:
             back = "TP weights kept (the targets changed since the iteration began)"
         it = self.iteration + 1
         self._close_iteration()
-        self.last_divergence = (
-            f"iteration {it} diverged at target {j}: {reason}; {back}; learning paused: "
-            "change the gains (lower Kp or alpha_t, raise Kd) and Start to continue"
-        )
+        self.checkpoint = self.before = None
+        what = f"iteration {it} diverged at target {j}: {reason}; {back}"
+        if restored and retry:
+            self.retries += 1
+            gain = self._halve_learning_gains()
+            self.recovery = (
+                f"{what}; learning gain halved (now {gain:.2g} at most); learning goes on "
+                f"(automatic recovery {self.retries} of {MAX_RETRIES})"
+            )
+            return
+        self.recovery = None
+        self.last_divergence = f"{what}; learning paused: {advice(self.setup, j)}"
+
+    def _halve_learning_gains(self) -> float:
+        """Every target's adapted learning gain halved (within its bounds); the largest now."""
+        top = 0.0
+        for c in self.setup.cmps:
+            lo = c.tp.params.gain_bounds[0]
+            gain = max(lo, c.learning_gain / 2.0)
+            c.restore_learning_state(LearningState(gain))  # no last errors: the next update is not adapted
+            top = max(top, gain)
+        return top
 
     def _close_iteration(self) -> None:
         self.iteration += 1
@@ -215,6 +268,8 @@ class Lab:
                 any(p.diverged for p in per),
             )
         )
+        if not any(self.reasons):
+            self.weights_of = self.iteration
         self.archive[self.iteration] = tuple(self.current)
         self.archive.pop(self.iteration - self.max_stored, None)
         for j, (e, r) in enumerate(zip(self.current, self.reasons)):
@@ -242,6 +297,7 @@ class Lab:
             raise
         self.reset_learning(zero_tp=False)
         self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
+        self.weights_of = p.iteration
 
     # --- describing ------------------------------------------------------------------------------
     def snapshot_parts(self) -> dict:

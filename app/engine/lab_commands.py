@@ -7,6 +7,8 @@ part here (:meth:`app.engine.engine.Engine._dispatch`).
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 from app.engine import commands as c
 from app.engine.cmp_io import export_cmp
 from app.engine.lab import Lab
@@ -21,7 +23,10 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.Reset(scope="tp"):
             lab.reset_learning()
         case c.Reset(scope="all"):
+            kept = s.gains_state()
             lab.load_preset(s.preset)
+            if cmd.keep_gains:
+                lab.configure(asdict(kept), {}, {})
         case c.Reset():
             raise ValueError(f"reset scope must be 'tp' or 'all', got {cmd.scope!r}")
         case c.ApplyPreset():
@@ -36,6 +41,8 @@ def apply(lab: Lab, cmd: c.Command) -> object:
             lab.move_target(cmd.index, cmd.position)
         case c.LearnDemonstration():
             return lab.learn_demonstration(cmd.dt, cmd.positions)
+        case c.UndoDemonstration():
+            return lab.undo_demonstration()
         case c.ExportCMP():
             j = s.active if cmd.target is None else cmd.target
             if not 0 <= j < len(s.cmps):

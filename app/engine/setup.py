@@ -10,13 +10,14 @@ Owned by the engine thread, like the Lab.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from app.engine import presets
-from app.engine.demonstration import demonstration_trajectory
+from app.engine.demonstration import Taught, demonstration_trajectory
+from app.engine.feasibility import Limits, limits_along, reference_motion
 from app.engine.snapshot import GainsState, RobotState, WallState, frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import check_wall_clear_of_base
@@ -25,8 +26,20 @@ from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.torque_primitive import TorquePrimitive
-from cmp.trajectory import reach_and_return
+from cmp.torque_primitive import TorquePrimitive, TPParams
+from cmp.trajectory import Trajectory, reach_and_return
+
+MAX_UNDO = 10  # [-], demonstrations that can be undone in a row
+
+
+@dataclass(frozen=True, eq=False)
+class Undo:
+    """What a demonstration replaced: target j's DMP, its target point and the shown taught path."""
+
+    target: int
+    dmp: PeriodicDMP
+    position: tuple[float, float]
+    demonstration: np.ndarray | None
 
 
 class Setup:
@@ -43,6 +56,8 @@ class Setup:
         self.active = 0
         self.cmps = [self._new_cmp(self._reach_dmp(t)) for t in self.targets]
         self.demonstration: np.ndarray | None = None  # the active target's taught path, for the viewer
+        self.undo: list[Undo] = []  # what each demonstration replaced, the latest last
+        self._reference: tuple[float, float, float] | None = None  # see reference_motion
 
     # --- building primitives -----------------------------------------------------------------
     def _reach_dmp(self, target) -> PeriodicDMP:
@@ -53,8 +68,35 @@ class Setup:
     def params(self) -> CMPParams:
         return CMPParams(self.gains, self.tp_params, self.scenario.cmp.sim)
 
+    def _samples(self, dmp: PeriodicDMP) -> tuple[int, int]:
+        """(K, K_ref): samples per period of this DMP and of the preset's movement."""
+        dt = self.scenario.cmp.sim.dt
+        return int(round(dmp.period / dt)), int(round(self.scenario.period / dt))
+
+    def tp_params_for(self, dmp: PeriodicDMP, lab: TPParams | None = None) -> TPParams:
+        """The lab's TP parameters for a CMP of this DMP's period: the forgetting factor lambda
+        becomes lambda^(K_ref / K), so that lambda^K, how much of the last execution the TP's
+        regression remembers, is the preset's at every period (departure 1 of
+        :mod:`cmp.torque_primitive` states it for K_ref = 200).
+
+        Without it a taught period of 15 s (K = 1500) keeps lambda^K = 3e-7: a kernel's
+        covariance grows by 1/lambda at each of the ~1500 samples it is inactive, so the faint
+        first samples of its next activation take nearly whole updates, and learning diverged
+        within 20 iterations on every taught path of 9 s or longer (benchmarks/taught_paths.py).
+        """
+        p = lab or self.tp_params
+        k, k_ref = self._samples(dmp)
+        if k == k_ref:
+            return p
+        return replace(p, regression=replace(p.regression, lam=p.regression.lam ** (k_ref / k)))
+
     def _new_cmp(self, dmp: PeriodicDMP, tp: TorquePrimitive | None = None) -> CompliantMovementPrimitive:
-        return CompliantMovementPrimitive(dmp, self.arm.n, self.params(), tp=tp)
+        """A CMP of the lab's parameters for dmp's period; with ``tp``, a copy of its weights."""
+        p = self.tp_params_for(dmp)
+        own = TorquePrimitive(self.arm.n, p)
+        if tp is not None:
+            own.set_state(tp.w, tp.P)
+        return CompliantMovementPrimitive(dmp, self.arm.n, replace(self.params(), tp=p), tp=own)
 
     def active_wall(self):
         """The wall when it is on, else None (what an execution runs against)."""
@@ -63,7 +105,7 @@ class Setup:
     def zero_tps(self) -> None:
         """A fresh TP (zero weights, initial regression state) for every target."""
         for c in self.cmps:
-            c.tp = TorquePrimitive(self.arm.n, self.tp_params)
+            c.tp = TorquePrimitive(self.arm.n, self.tp_params_for(c.dmp))
 
     def q0(self, j: int) -> np.ndarray:
         """Initial posture of target j: IK of its DMP's start (y0 unless a demonstration moved it)."""
@@ -76,8 +118,9 @@ class Setup:
         """Give every TP the parameters new_tp (same basis), keeping weights and covariances."""
         self.tp_params = new_tp
         for c in self.cmps:
-            if c.tp.params != new_tp:
-                tp = TorquePrimitive(self.arm.n, new_tp)
+            own = self.tp_params_for(c.dmp)
+            if c.tp.params != own:
+                tp = TorquePrimitive(self.arm.n, own)
                 tp.set_state(c.tp.w, c.tp.P)
                 c.tp = tp
 
@@ -114,6 +157,7 @@ class Setup:
             recount = len(checked) != len(old)
             self.active = min(self.active, len(checked) - 1)
             self.demonstration = None
+            self.undo = []
         moved = False
         if active is not None:
             if not 0 <= active < len(self.targets):
@@ -128,6 +172,7 @@ class Setup:
             raise ParameterError(f"target index must be in [0, {len(self.targets) - 1}], got {index}")
         self.targets[index] = self._check_target(position)
         self.cmps[index] = self._new_cmp(self._reach_dmp(self.targets[index]), tp=self.cmps[index].tp)
+        self.undo = [u for u in self.undo if u.target != index]
         if index == self.active:
             self.demonstration = None
 
@@ -162,23 +207,53 @@ class Setup:
         elif new_tp != self.tp_params:
             self._retune(new_tp)
         for c in self.cmps:
-            c.params = self.params()
+            c.params = replace(self.params(), tp=c.tp.params)
         return rebased
 
     def bump_inertia(self, factor: float) -> None:
         self.arm = self.arm.with_params(inertia_scale=self.arm.params.inertia_scale * factor)
 
-    def learn_demonstration(self, dt: float, positions) -> float:
-        """The active target's DMP from a demonstration; its TP is kept. Returns the fit error [m]."""
-        demo = demonstration_trajectory(dt, positions, self.scenario.cmp.sim.dt, self.arm.params.reach)
-        dmp = PeriodicDMP.fit(demo, self.scenario.dmp)
-        self.arm.inverse_kinematics(dmp.y0, self.scenario.q0_seed)  # raises if the start is unreachable
+    def limits_along(self, traj: Trajectory) -> Limits | None:
+        """What the arm, as it is now, tracks under the current gains along traj (None: Kp = 0)."""
+        if self._reference is None:
+            self._reference = reference_motion(self.scenario)
+        return limits_along(self.scenario, self.arm, self.gains, self._reference, traj)
+
+    def learn_demonstration(self, dt: float, positions) -> Taught:
+        """The active target's DMP from a demonstration made feasible (:mod:`app.engine.feasibility`);
+        its TP weights are kept. What it replaced is kept for :meth:`undo_demonstration`."""
+        sc = self.scenario
+        bases, bandwidth = (sc.dmp.basis, self.tp_params.basis), self.tp_params.learning_bandwidth
+        demo, report = demonstration_trajectory(
+            dt, positions, sc.cmp.sim.dt, self.arm.params.reach, bases, bandwidth, self.limits_along
+        )
+        # The global least-squares fit of Eq. (4)'s targets: the paper's recursive fit (locally
+        # weighted) misses a many-stroke path by 2-9 cm with 50 kernels, this one by < 1 mm.
+        dmp = PeriodicDMP.fit(demo, replace(sc.dmp, method="least_squares"))
+        self.arm.inverse_kinematics(dmp.y0, sc.q0_seed)  # raises if the start is unreachable
         j = self.active
+        self.undo.append(Undo(j, self.cmps[j].dmp, self.targets[j], self.demonstration))
+        del self.undo[:-MAX_UNDO]
         self.cmps[j] = self._new_cmp(dmp, tp=self.cmps[j].tp)
         far = demo.y[np.argmax(np.linalg.norm(demo.y - demo.y[0], axis=1))]
         self.targets[j] = (float(far[0]), float(far[1]))
         self.demonstration = frozen(demo.y)
-        return dmp.fit_error(demo)
+        return Taught(j, dmp.fit_error(demo), report)
+
+    def undo_demonstration(self) -> int:
+        """Put back the DMP (and target) that the last demonstration replaced; returns its target.
+
+        The TP weights are kept, as a demonstration keeps them. ParameterError if there is none.
+        """
+        if not self.undo:
+            raise ParameterError("there is no demonstration to undo")
+        u = self.undo.pop()
+        if u.target >= len(self.cmps):
+            raise ParameterError(f"target {u.target} of the last demonstration no longer exists")
+        self.cmps[u.target] = self._new_cmp(u.dmp, tp=self.cmps[u.target].tp)
+        self.targets[u.target] = u.position
+        self.active, self.demonstration = u.target, u.demonstration
+        return u.target
 
     def load_cmp(self, target: int | None, loaded) -> None:
         """Install a CMP loaded from JSON in one target; the TP basis must match the lab's."""
@@ -194,11 +269,16 @@ class Setup:
         tp = TorquePrimitive(self.arm.n, loaded.tp_params)
         tp.set_state(loaded.tp_w, loaded.tp_P)
         self.arm.inverse_kinematics(loaded.dmp.y0, self.scenario.q0_seed)
+        # a CMP of another period carries lambda^(K_ref / K) (tp_params_for): the lab's is lambda
+        k, k_ref = self._samples(loaded.dmp)
+        lp = loaded.tp_params
+        lab_tp = replace(lp, regression=replace(lp.regression, lam=lp.regression.lam ** (k / k_ref)))
         self.gains = loaded.gains
-        self._retune(loaded.tp_params)
+        self._retune(lab_tp)
+        self.undo = [u for u in self.undo if u.target != j]
         self.cmps[j] = self._new_cmp(loaded.dmp, tp=tp)
         for c in self.cmps:
-            c.params = self.params()
+            c.params = replace(self.params(), tp=c.tp.params)
         y = self.cmps[j].reference.y
         far = y[np.argmax(np.linalg.norm(y - y[0], axis=1))]
         self.targets[j] = (float(far[0]), float(far[1]))

@@ -1,9 +1,17 @@
 """The collision test of Fig. 3 (right) on the lab's current CMP, run outside the engine thread.
 
 The engine hands over a :class:`WallSetup` of copies (parameters, weights, the DMP, which the
-lab never mutates); this module builds its own arm (its own ``pin.Data``) and runs the
-library's :func:`cmp.experiments.collision_test`: the CMP in free space, the softest
-high-gain controller that tracks at least as well, then both against the same wall.
+lab never mutates) of one target's CMP as learned after a given iteration, with the arm's
+current dynamics (inertia and mass scales, gravity) and the current gains; this module builds its
+own arm (its own ``pin.Data``) and runs the library's :func:`cmp.experiments.collision_test`: the
+CMP in free space, the softest high-gain controller that tracks at least as well, then both
+against the same wall. The reply says which iteration, target and conditions it used, and warns
+when they make the comparison mean something else (a TP learned against the wall, or none).
+
+The high-gain baseline's gains are the library's search, never the user's: when that search
+fails (no stable baseline tracks as well, or its trial gains leave their bounds) the reply
+still has the CMP's runs, ``high_gain`` is null and ``baseline_error`` says why, in words that
+do not present the baseline's trial gains as the user's.
 """
 
 from __future__ import annotations
@@ -15,7 +23,8 @@ import numpy as np
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.controller import Gains
-from cmp.experiments import collision_test
+from cmp.errors import ParameterError
+from cmp.experiments import collision_test, wall_across_path
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams
@@ -40,6 +49,8 @@ class WallSetup:
     gains: Gains
     sim: SimParams
     q0: np.ndarray
+    iteration: int = 0  # completed iterations: the TP is the one learned after this one
+    learned_with_wall: int = 0  # how many of those iterations ran with the lab's wall on
 
 
 def _summary(ex: Execution) -> dict[str, Any]:
@@ -54,27 +65,81 @@ def _summary(ex: Execution) -> dict[str, Any]:
     }
 
 
+def conditions(setup: WallSetup) -> dict[str, Any]:
+    """What the test runs on, as the reply and the panel say it (target 0-based, as the API's)."""
+    g, a = setup.gains, setup.arm
+    return {
+        "iteration": setup.iteration,
+        "target": setup.target,
+        "goal": list(setup.goal),
+        "robot": {"inertia_scale": a.inertia_scale, "mass_scale": a.mass_scale, "gravity": a.gravity},
+        "gains": {"kp": g.kp, "kd": g.kd, "ki": g.ki, "kn": g.kn},
+        "learned_with_wall_iterations": setup.learned_with_wall,
+    }
+
+
+def warnings(setup: WallSetup) -> list[str]:
+    """Why the comparison may not measure compliance against a rigid controller."""
+    out = []
+    if setup.learned_with_wall:
+        out.append(
+            f"the CMP was learned with the wall present ({setup.learned_with_wall} of its "
+            f"{setup.iteration} iterations): its TP already pushes into the wall, so the CMP's "
+            "impulse measures that learned push, not the compliance of an unforeseen contact. "
+            "Reset TP and learn without the wall first"
+        )
+    if setup.iteration == 0:
+        out.append("nothing is learned yet (iteration 0): the CMP is the low-gain feedback alone")
+    return out
+
+
+def _wall(setup: WallSetup, fraction: float, stiffness: float, damping: float):
+    return wall_across_path(setup.dmp.y0, setup.goal, fraction, stiffness=stiffness, damping=damping)
+
+
 def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, damping: float) -> dict[str, Any]:
     """CMP against high gain on a wall across the reach; the result as JSON-able data."""
     arm = PlanarArm(setup.arm)
     tp = TorquePrimitive(arm.n, setup.tp_params)
     tp.set_state(setup.tp_w, setup.tp_P)
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
-    r = collision_test(cmp_, arm, setup.q0, setup.goal, fraction, stiffness, damping)
-    wall, cmp_wall, hg_wall, gains_hg = r.wall, r.cmp, r.high_gain, r.high_gain_gains
+    head = {"target": setup.target, "conditions": conditions(setup), "warnings": warnings(setup)}
+    try:
+        r = collision_test(cmp_, arm, setup.q0, setup.goal, fraction, stiffness, damping)
+    except ParameterError as exc:  # the baseline search (the user's values were validated before)
+        wall = _wall(setup, fraction, stiffness, damping)
+        cmp_free, cmp_wall = cmp_.execute(arm, setup.q0), cmp_.execute(arm, setup.q0, wall=wall)
+        return {
+            **head,
+            "wall": _wall_json(wall),
+            "cmp": {**_summary(cmp_wall), "free_rms_error_m": cmp_free.rms_error},
+            "high_gain": None,
+            "baseline_error": (
+                "no high-gain baseline to compare with: the search for the softest stiff feedback that "
+                f"tracks as well as the CMP ({cmp_free.rms_error * 1e3:.2f} mm RMS) found none at its "
+                f"trial gains (the library said: {exc}). Those are the baseline's gains, not yours."
+            ),
+            "impulse_ratio": None,
+        }
+    gains_hg = r.high_gain_gains
     return {
-        "target": setup.target,
-        "wall": {
-            "point": list(wall.point),
-            "normal": list(wall.normal),
-            "stiffness": wall.stiffness,
-            "damping": wall.damping,
-        },
-        "cmp": {**_summary(cmp_wall), "free_rms_error_m": r.cmp_free.rms_error},
+        **head,
+        "wall": _wall_json(r.wall),
+        "cmp": {**_summary(r.cmp), "free_rms_error_m": r.cmp_free.rms_error},
         "high_gain": {
-            **_summary(hg_wall),
+            **_summary(r.high_gain),
             "free_rms_error_m": r.high_gain_free.rms_error,
             "gains": {"kp": gains_hg.kp, "kd": gains_hg.kd, "ki": gains_hg.ki, "kn": gains_hg.kn},
         },
+        "baseline_error": None,
         "impulse_ratio": r.ratio,
+    }
+
+
+def _wall_json(wall) -> dict[str, Any]:
+    return {
+        "point": list(wall.point),
+        "normal": list(wall.normal),
+        "stiffness": wall.stiffness,
+        "damping": wall.damping,
     }

@@ -22,12 +22,34 @@ PLOT_POINTS = 1000  # force samples drawn per curve
 
 
 def force_curves(result: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """t [s] and |F| [N] of the CMP and the high-gain runs on one time grid (they use different steps)."""
+    """t [s] and |F| [N] of the CMP and the high-gain runs on one time grid (they use different
+    steps); the high-gain curve is NaN (not drawn) when there is no baseline."""
     cmp_, hg = result["cmp"], result["high_gain"]
-    t_end = max(cmp_["t"][-1], hg["t"][-1])
-    t = np.linspace(0.0, t_end, PLOT_POINTS)
-    curves = [np.interp(t, r["t"], np.linalg.norm(np.asarray(r["force"]), axis=1)) for r in (cmp_, hg)]
-    return t, curves[0], curves[1]
+    runs = [cmp_] if hg is None else [cmp_, hg]
+    t = np.linspace(0.0, max(r["t"][-1] for r in runs), PLOT_POINTS)
+    curves = [np.interp(t, r["t"], np.linalg.norm(np.asarray(r["force"]), axis=1)) for r in runs]
+    return t, curves[0], curves[1] if hg is not None else np.full(PLOT_POINTS, np.nan)
+
+
+def describe(result: dict[str, Any]) -> str:
+    """The panel's text: what was run on (target 0-based, as in the API), the result, the warnings."""
+    k, r, g = result["conditions"], result["conditions"]["robot"], result["conditions"]["gains"]
+    head = (
+        f"Target {k['target']} (as the API counts, from 0), TP after iteration {k['iteration']}; "
+        f"inertia ×{r['inertia_scale']:g}, mass ×{r['mass_scale']:g}, gravity {'on' if r['gravity'] else 'off'}, "
+        f"your Kp {g['kp']:g}, Kd {g['kd']:g}."
+    )
+    cmp_, hg = result["cmp"], result["high_gain"]
+    if hg is None:
+        body = f"Impulse **CMP {cmp_['impulse_Ns']:.2f} N s**. {result['baseline_error']}"
+    else:
+        body = (
+            f"Impulse **CMP {cmp_['impulse_Ns']:.2f} N s** vs **high gain {hg['impulse_Ns']:.2f} N s** "
+            f"(×{result['impulse_ratio']:.1f}); peak force {cmp_['max_force_N']:.0f} N vs {hg['max_force_N']:.0f} N "
+            f"(baseline's own gains: Kp {hg['gains']['kp']:.3g}, Kd {hg['gains']['kd']:.3g})."
+        )
+    warn = "".join(f"\n\n⚠️ {w}." for w in result["warnings"])
+    return f"{head}\n\n{body}{warn}"
 
 
 class CollisionTest:
@@ -70,12 +92,7 @@ class CollisionTest:
             return None
         finally:
             self.button.disabled = False
-        cmp_, hg = result["cmp"], result["high_gain"]
-        self.info.content = (
-            f"Target {result['target'] + 1}: impulse **CMP {cmp_['impulse_Ns']:.2f} N s** vs "
-            f"**high gain {hg['impulse_Ns']:.2f} N s** (×{result['impulse_ratio']:.1f}); "
-            f"peak force {cmp_['max_force_N']:.0f} N vs {hg['max_force_N']:.0f} N."
-        )
+        self.info.content = describe(result)
         self.plot.data = force_curves(result)
         self.plot.visible = True
         self.last = result

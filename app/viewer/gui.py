@@ -52,7 +52,9 @@ class Panels:
             gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE).on_click(a.sends(c.Pause))
             gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT).on_click(a.sends(c.Step))
             gui.add_button("Reset TP", color="gray").on_click(a.sends(lambda: c.Reset("tp")))
-            gui.add_button("Reset all", color="red").on_click(a.sends(lambda: c.Reset("all")))
+            gui.add_button("Reset all", color="red", hint="back to the preset; the gains are kept").on_click(
+                a.sends(lambda: c.Reset("all"))
+            )
             self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
             self.pace.on_update(a.on_change(lambda v: c.Configure(pace=str(v))))
             self.speed = gui.add_slider("Speed ×", 0.25, 16.0, 0.25, float(s.speed))
@@ -90,11 +92,24 @@ class Panels:
             self.teach_info = gui.add_markdown(
                 "Tick *Record*, drag the purple ball, release: the path becomes the active target's DMP."
             )
+            gui.add_button(
+                "Undo demonstration", icon=viser.Icon.ARROW_BACK_UP, hint="the active path from before the last one"
+            ).on_click(a.on_click(self._undo))
         with gui.add_folder("Presets", expand_by_default=False):
             self.preset = gui.add_dropdown("Preset", tuple(PRESETS), initial_value=s.preset)
             self.preset_info = gui.add_markdown(PRESETS[s.preset].description)
             self.preset.on_update(a.on_local(self.preset, self._describe_preset))
             gui.add_button("Load preset").on_click(a.sends(lambda: c.ApplyPreset(self.preset.value)))
+
+    def _undo(self) -> None:
+        reply = self.actions.send(c.UndoDemonstration())
+        if reply is not None:
+            reply.add_done_callback(self._undone)
+
+    def _undone(self, reply) -> None:  # on the engine thread; a refusal is notified by Actions
+        if reply.exception() is None:
+            text = f"Undone: target {reply.result()} has its path from before the last demonstration back."
+            self.actions.loop.post(setattr, self.teach_info, "content", text)
 
     def _describe_preset(self, event: viser.GuiEvent) -> None:
         self.preset_info.content = PRESETS[self.preset.value].description

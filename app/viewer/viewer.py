@@ -229,9 +229,11 @@ class Viewer:
 
         def done(f) -> None:  # on the engine thread
             if f.exception() is None:
+                taught = f.result()
                 self._teach_text(
-                    f"Learned a {len(positions) * TEACH_DT:.1f} s demonstration: "
-                    f"DMP fit error {f.result() * 1e3:.1f} mm. Start to learn its TP."
+                    f"Target {taught.target} learned a {len(positions) * TEACH_DT:.1f} s demonstration, "
+                    f"{taught.feasibility.message()}. DMP fit error {taught.fit_error_m * 1e3:.1f} mm. "
+                    "Start to learn its TP; *Undo demonstration* puts the previous path back."
                 )
             else:
                 self._teach_text(f"Not learned: {f.exception()}")

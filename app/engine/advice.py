@@ -1,0 +1,72 @@
+"""What to tell the user when learning diverged and the automatic recoveries did not help.
+
+Two causes are told apart by the arm's model, as a control engineer would tell them apart:
+
+- **The feedback loop itself is unstable** at these gains and the control period: the spectral
+  radius of the sampled loop of Eq. (8) (:func:`cmp.stability.spectral_radius`) reaches 1 along
+  the target's path. Learning cannot help; the advice is half the largest common scaling of the
+  feedback gains a user sets (Kp, Kd, Kn) that keeps the radius below 1 (bisection): a gain margin of 2.
+- **The loop is stable, the learning is not**: the TP's update overshoots even at the lowest
+  adapted learning gain. The update is proportional to alpha_t and beta_t (Eq. 10), so the
+  advice is to scale both down to the preset's, or by 1/4 if they are at or below it already.
+
+Every advice names values the user can type, and the tests follow each one to convergence.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cmp.controller import Gains
+from cmp.stability import spectral_radius
+
+if TYPE_CHECKING:
+    from app.engine.setup import Setup
+
+
+def loop_radius(setup: Setup, j: int, gains: Gains) -> float:
+    """The largest spectral radius of the sampled feedback loop along target j's joint path."""
+    c, sim = setup.cmps[j], setup.scenario.cmp.sim
+    path = c.joint_path(setup.arm, setup.q0(j))
+    qs = setup.q0(j)[None, :] if path is None else path.q[:: max(1, len(path.q) // 40)]
+    return spectral_radius(setup.arm, qs, gains, sim.dt, sim.substeps)
+
+
+def feedback_times(gains: Gains, f: float) -> Gains:
+    """Kp, Kd and Kn x f: the gains a user sets (Ki, an acceleration gain, and Kq kept)."""
+    return Gains(gains.kp * f, gains.kd * f, gains.ki, gains.kn * f, gains.kq)
+
+
+def stable_factor(setup: Setup, j: int, gains: Gains) -> float:
+    """The largest f in (0, 1] (to 1 % of it) with feedback_times(gains, f) stable (bisection)."""
+    lo, hi = 0.0, 1.0
+    while hi - lo > 0.01 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if loop_radius(setup, j, feedback_times(gains, mid)) < 1.0 else (lo, mid)
+    return lo
+
+
+def advice(setup: Setup, j: int) -> str:
+    """One sentence: what to change so that learning target j converges (module docstring)."""
+    g = setup.gains
+    try:
+        rho = loop_radius(setup, j, g)
+    except Exception:  # noqa: BLE001 - a path through a singularity: no analysis, plain advice
+        rho = float("nan")
+    dt_ms = setup.scenario.cmp.sim.dt * 1e3
+    if np.isfinite(rho) and rho >= 1.0:
+        f = 0.5 * stable_factor(setup, j, g)
+        return (
+            f"the feedback loop is unstable at these gains with the {dt_ms:.0f} ms control period "
+            f"(spectral radius {rho:.2f} > 1 along target {j}'s path); set Kp {g.kp * f:.3g}, "
+            f"Kd {g.kd * f:.3g}, Kn {g.kn * f:.3g} (all x{f:.2f}) and Start"
+        )
+    t, ref = setup.tp_params, setup.scenario.cmp.tp
+    scale = min(ref.alpha_t / t.alpha_t if t.alpha_t else 1.0, ref.beta_t / t.beta_t if t.beta_t else 1.0)
+    scale = scale if scale < 1.0 else 0.25
+    return (
+        f"learning overshoots at these TP gains even at the lowest adapted learning gain; "
+        f"set alpha_t {t.alpha_t * scale:.3g} and beta_t {t.beta_t * scale:.3g} and Start"
+    )
