@@ -9,7 +9,8 @@ with sudden stops and a rougher hand.
 
 Run ``python -m benchmarks.taught_paths`` for the table of the report: for each path the
 feasibility step's changes, the DMP's fit error, and the taught target's error after 30
-iterations at the default gains (REST, as a user would).
+iterations at the default gains (REST, as a user would). ``--sweep`` (with ``--jerky``) counts
+how many of 20 random paths of 3-15 s end below 2 mm.
 """
 
 from __future__ import annotations
@@ -64,35 +65,60 @@ CASES = (  # (name, seed, duration [s], jerky)
 )
 
 
-def main(iterations: int = 30) -> None:
+def run(path: np.ndarray, iterations: int = 30) -> tuple[dict, list[float], int]:
+    """Teach ``path`` through REST in a fresh 2-target lab and step ``iterations`` times: the
+    reply, the taught target's RMS error per iteration [m] and the number of diverged iterations."""
     from fastapi.testclient import TestClient
 
     from app.main import create_app
     from app.settings import Settings
 
+    settings = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
+    with TestClient(create_app(settings)) as client:
+        r = client.post("/api/demonstrations", json={"dt": TEACH_DT, "positions": path.tolist()})
+        if r.status_code != 200:
+            return r.json(), [], 0
+        for _ in range(iterations):
+            client.post("/api/learning/step")
+        h = client.get("/api/history").json()["iterations"]
+        j = r.json()["target_index"]
+        return r.json(), [e["targets"][j]["rms_error_m"] for e in h], sum(e["diverged"] for e in h)
+
+
+def sweep(n: int = 20, iterations: int = 30, jerky: bool = False) -> None:
+    """n random paths (seeds 100..., durations uniform in 3-15 s): how many end below 2 mm."""
+    rng = np.random.default_rng(0)
+    ok = 0
+    for seed in range(100, 100 + n):
+        duration = float(rng.uniform(3.0, 15.0))
+        reply, err, n_div = run(hand_drawn_path(seed, duration, jerky=jerky), iterations)
+        good = bool(err) and err[-1] < 0.002 and n_div == 0
+        ok += good
+        slow = reply.get("feasibility", {}).get("slow_factor", float("nan"))
+        final = err[-1] * 1e3 if err else float("nan")
+        print(f"seed {seed} {duration:5.1f} s  slowed x{slow:.2f}  final {final:.2f} mm  diverged {n_div}  {good}")
+        sys.stdout.flush()
+    print(f"{ok} of {n} below 2 mm without divergence after {iterations} iterations")
+
+
+def main(iterations: int = 30) -> None:
     print("| path | fit error [mm] | feasibility | error it. 1 [mm] | error it. 30 [mm] | diverged |")
     print("| --- | --- | --- | --- | --- | --- |")
     for name, seed, duration, jerky in CASES:
-        settings = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
-        with TestClient(create_app(settings)) as client:
-            path = hand_drawn_path(seed, duration, n_via=7 if jerky else None, jerky=jerky)
-            r = client.post("/api/demonstrations", json={"dt": TEACH_DT, "positions": path.tolist()})
-            if r.status_code != 200:
-                print(f"| {name} | refused: {r.json()} |")
-                continue
-            demo = r.json()
-            for _ in range(iterations):
-                client.post("/api/learning/step")
-            h = client.get("/api/history").json()["iterations"]
-            j = client.get("/api/state").json()["active_target"]
-            err = [e["targets"][j]["rms_error_m"] * 1e3 for e in h]
-            n_div = sum(e["diverged"] for e in h)
-            print(
-                f"| {name} | {demo['fit_error_m'] * 1e3:.2f} | {demo.get('message', '')} | "
-                f"{err[0]:.1f} | {err[-1]:.2f} | {n_div} |"
-            )
+        path = hand_drawn_path(seed, duration, n_via=7 if jerky else None, jerky=jerky)
+        demo, err, n_div = run(path, iterations)
+        if not err:
+            print(f"| {name} | refused: {demo} |")
+            continue
+        print(
+            f"| {name} | {demo['fit_error_m'] * 1e3:.2f} | {demo['message']} | "
+            f"{err[0] * 1e3:.1f} | {err[-1] * 1e3:.2f} | {n_div} |"
+        )
         sys.stdout.flush()
 
 
 if __name__ == "__main__":
-    main()
+    if "--sweep" in sys.argv:
+        sweep(jerky="--jerky" in sys.argv)
+    else:
+        main()

@@ -173,12 +173,16 @@ def test_dropping_a_wall_shows_the_wall_and_a_contact_force(page, lab):
 
 
 def test_collision_test_button_shows_impulses_in_the_page(page, lab):
-    """'Run collision test' in the Wall panel shows the CMP and high-gain impulses."""
+    """'Run collision test' in the Wall panel shows the CMP and high-gain impulses, and numbers
+    the target as the API's active_target does (from 0)."""
     button = page.get_by_role("button", name="Run collision test")
     if not button.is_visible():  # the Wall folder is still open after the wall test
         open_folder(page, "Wall")
     button.click(timeout=TIMEOUT_MS)
-    poll(lambda: re.search(r"impulse CMP [0-9.]+ N s vs high gain [0-9.]+ N s", page.inner_text("body")), timeout=60)
+    poll(lambda: re.search(r"Impulse CMP [0-9.]+ N s vs high gain [0-9.]+ N s", page.inner_text("body")), timeout=60)
+    s = state(lab)
+    text = page.inner_text("body")
+    assert f"Target {s['active_target']} (as the API counts, from 0), TP after iteration" in text
 
 
 # --- two tabs and a REST client at once -------------------------------------------------------------

@@ -77,6 +77,10 @@ def test_a_taught_path_becomes_the_dmp(lab):
     viewer.learn_path(path)
     poll(lambda: engine.snapshot().demonstration is not None)
     poll(lambda: "fit error" in viewer.panels.teach_info.content)
+    assert "smoothed (cut-off" in viewer.panels.teach_info.content
+    viewer.panels._undo()  # what the Undo demonstration button does
+    poll(lambda: "Undone: target 0" in viewer.panels.teach_info.content)
+    assert engine.snapshot().demonstration is None
 
 
 def test_playback_step_follows_real_time_and_loops_in_fast_pace():
@@ -101,6 +105,9 @@ def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
     assert result is not None
     assert result["high_gain"]["impulse_Ns"] > result["cmp"]["impulse_Ns"] > 0
     assert "CMP" in test.info.content and "high gain" in test.info.content
+    j, it = engine.snapshot().active_target, engine.snapshot().iteration
+    assert result["target"] == j
+    assert f"Target {j} (as the API counts, from 0), TP after iteration {it}" in test.info.content
     t, f_cmp, f_hg = test.plot.data
     assert test.plot.visible and len(t) == len(f_cmp) == len(f_hg) and max(f_hg) > 0
     assert not test.button.disabled

@@ -56,6 +56,7 @@ class Lab:
         else:  # the TPs are kept (by index): so is what they learned
             kept = getattr(self, "with_wall", [])
             self.with_wall = (kept + [0] * n)[:n]
+        self.on_path = [0] * n  # iterations each target's TP learned on its current DMP
         self.weights_of = 0  # the iteration whose learning made the TP weights (a rollback goes back)
         self.iteration, self.cursor = 0, 0
         self.generation += 1  # executions under way no longer count (see finish_rest)
@@ -76,7 +77,14 @@ class Lab:
 
     # --- changes to the setup, and what they do to learning ---------------------------------------
     def set_targets(self, targets, active: int | None) -> None:
+        before = list(self.setup.targets)
         recount, moved = self.setup.set_targets(targets, active)
+        if targets is not None:  # a target that stayed keeps what it learned on its path
+            n = len(self.setup.targets)
+            self.on_path = [
+                self.on_path[i] if i < len(before) and before[i] == t and i < len(self.on_path) else 0
+                for i, t in enumerate(self.setup.targets)
+            ][:n]
         if recount:
             self.reset_learning(zero_tp=False)
         if moved:
@@ -84,6 +92,7 @@ class Lab:
 
     def move_target(self, index: int, position) -> None:
         self.setup.move_target(index, position)
+        self.on_path[index] = 0
 
     def configure(self, gains: dict, robot: dict, wall: dict) -> str | None:
         """Apply partial updates all or nothing (see :meth:`Setup.configure`); a notice or None."""
@@ -100,21 +109,25 @@ class Lab:
         taught = self.setup.learn_demonstration(dt, positions)
         self.torques, self.latest_active = None, None
         self.previous[taught.target].clear()  # the paths of another movement
+        self.on_path[taught.target] = 0
         return taught
 
     def undo_demonstration(self) -> int:
         j = self.setup.undo_demonstration()
         self.torques, self.latest_active = None, None
         self.previous[j].clear()
+        self.on_path[j] = 0
         return j
 
     def load_cmp(self, target: int | None, loaded) -> None:
         self.setup.load_cmp(target, loaded)
+        self.on_path[self.setup.active if target is None else target] = 0
         self.torques = None
 
     def wall_setup(self, target: int | None) -> WallSetup:
         ws = self.setup.wall_setup(target)
-        return replace(ws, iteration=self.iteration, learned_with_wall=self.with_wall[ws.target])
+        j = ws.target
+        return replace(ws, iteration=self.iteration, learned_with_wall=self.with_wall[j], on_path=self.on_path[j])
 
     # --- learning --------------------------------------------------------------------------------
     def run_next(self) -> tuple[Execution, bool]:
@@ -186,6 +199,7 @@ class Lab:
         if reason is None:
             c.learn(ex)
             reason = learning_diverged(c)
+            self.on_path[j] += 1
             if self.setup.wall_enabled:
                 self.with_wall[j] += 1
         if show or j == self.setup.active or reason is not None:

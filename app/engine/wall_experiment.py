@@ -51,6 +51,7 @@ class WallSetup:
     q0: np.ndarray
     iteration: int = 0  # completed iterations: the TP is the one learned after this one
     learned_with_wall: int = 0  # how many of those iterations ran with the lab's wall on
+    on_path: int = 0  # how many of them learned on this DMP (a demonstration or a move starts again)
 
 
 def _summary(ex: Execution) -> dict[str, Any]:
@@ -75,6 +76,7 @@ def conditions(setup: WallSetup) -> dict[str, Any]:
         "robot": {"inertia_scale": a.inertia_scale, "mass_scale": a.mass_scale, "gravity": a.gravity},
         "gains": {"kp": g.kp, "kd": g.kd, "ki": g.ki, "kn": g.kn},
         "learned_with_wall_iterations": setup.learned_with_wall,
+        "learned_on_this_path_iterations": setup.on_path,
     }
 
 
@@ -90,6 +92,11 @@ def warnings(setup: WallSetup) -> list[str]:
         )
     if setup.iteration == 0:
         out.append("nothing is learned yet (iteration 0): the CMP is the low-gain feedback alone")
+    elif setup.on_path == 0:
+        out.append(
+            "the TP has not learned this path yet (its DMP changed after the last iteration, by a "
+            "demonstration or a moved target): it pushes the torques of another movement. Step first"
+        )
     return out
 
 
