@@ -6,22 +6,12 @@ import time
 
 import numpy as np
 import pytest
-from support import wait_for
+from support import FAST, fast, wait_for
 
 from app.engine import commands as c
+from app.engine.changes import GainsChange, RobotChange, WallChange
 from app.engine.engine import Engine
 from app.engine.errors import EngineStopped
-from app.settings import Settings
-
-FAST = Settings(realtime=False, viewer=False, n_targets=2, pace="fast")
-
-
-@pytest.fixture
-def engine():
-    e = Engine(FAST)
-    e.start()
-    yield e
-    e.stop()
 
 
 def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):
@@ -34,8 +24,8 @@ def test_initial_snapshot_is_idle_with_the_paper_scenario(engine):
 
 def test_commands_are_applied_in_the_order_they_were_queued(engine):
     """Two configure commands queued back to back leave the second one's value."""
-    f1 = engine.submit(c.Configure(gains=c.freeze({"kp": 150.0})))
-    f2 = engine.submit(c.Configure(gains=c.freeze({"kp": 170.0})))
+    f1 = engine.submit(c.Configure(gains=GainsChange(kp=150.0)))
+    f2 = engine.submit(c.Configure(gains=GainsChange(kp=170.0)))
     f1.result(10), f2.result(10)
     assert engine.snapshot().gains.kp == 170.0
 
@@ -75,7 +65,7 @@ def test_old_snapshot_is_unchanged_by_later_commands(engine):
     """A snapshot held by a reader keeps its values after the lab changes."""
     before = engine.snapshot()
     kd = before.gains.kd
-    engine.call(c.Configure(gains=c.freeze({"kd": kd + 13.0}), wall=c.freeze({"enabled": True})))
+    engine.call(c.Configure(gains=GainsChange(kd=kd + 13.0), wall=WallChange(enabled=True)))
     after = engine.snapshot()
     assert before.gains.kd == kd and not before.wall.enabled
     assert after.gains.kd == kd + 13.0 and after.wall.enabled and after.version > before.version
@@ -85,14 +75,14 @@ def test_invalid_command_is_rejected_without_changing_state(engine):
     """An out-of-range gain raises through the reply and leaves every setting as it was."""
     before = engine.snapshot()
     with pytest.raises(ValueError):
-        engine.call(c.Configure(gains=c.freeze({"kp": -1.0}), robot=c.freeze({"inertia_scale": 2.0})))
+        engine.call(c.Configure(gains=GainsChange(kp=-1.0), robot=RobotChange(inertia_scale=2.0)))
     s = engine.snapshot()
     assert s.gains == before.gains and s.robot == before.robot and s.status == "idle"
 
 
 def test_divergence_becomes_error_state_and_start_recovers(engine):
     """Absurd gains make an execution diverge: status 'diverged' with a message; the thread lives on."""
-    engine.call(c.Configure(gains=c.freeze({"kp": 1e7, "kd": 0.0})))
+    engine.call(c.Configure(gains=GainsChange(kp=1e7, kd=0.0)))
     engine.call(c.Start())
     s = wait_for(engine, lambda s: s.status == "diverged")
     assert "diverged" in s.error and engine.alive
@@ -173,7 +163,7 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
     """In live pace a new speed applies to the execution playing: same step now, new speed."""
     from app.viewer.viewer import playback_step
 
-    e = Engine(Settings(viewer=False, n_targets=1, pace="live", speed=0.25))
+    e = Engine(fast(n_targets=1, pace="live", speed=0.25, realtime=True))
     e.start()
     try:
         e.call(c.Start())
@@ -189,13 +179,22 @@ def test_speed_change_retimes_the_live_playback_from_its_current_step():
         e.stop()
 
 
+def run_rest(lab):
+    """The rest of the iteration as one batch, run to its end and learned from (as fast pace does)."""
+    batch = lab.begin_rest()
+    batch.advance(until=float("inf"))
+    result = lab.finish_rest(batch)
+    assert result is not None  # nothing changed the lab in between
+    return result
+
+
 def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
-    """Lab.run_rest (one batch) and repeated Lab.run_next learn the same TPs and errors."""
+    """One batch of the whole iteration and repeated Lab.run_next learn the same TPs and errors."""
     from app.engine.lab import Lab
 
     batched, single = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
     for _ in range(2):
-        _, done = batched.run_rest()
+        _, done = run_rest(batched)
         assert done
         done = False
         while not done:
@@ -209,7 +208,7 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
 
 
 def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
-    """begin_rest + advance in slices of one control step + finish_rest equals run_rest."""
+    """begin_rest + advance in slices of one control step + finish_rest equals one whole batch."""
     from app.engine.lab import Lab
 
     sliced, whole = Lab("paper", n_targets=3), Lab("paper", n_targets=3)
@@ -219,7 +218,7 @@ def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
         slices += 1
     assert slices == len(sliced.setup.cmps[0].phi) + 1  # one per control step, and one to collect the executions
     sliced.finish_rest(batch)
-    whole.run_rest()
+    run_rest(whole)
     for a, b in zip(sliced.setup.cmps, whole.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)
     assert sliced.history[0].mean_rms_error_m == whole.history[0].mean_rms_error_m
@@ -257,18 +256,19 @@ def test_a_gain_change_under_way_is_learned_from_and_applies_to_the_next_batch()
     changed, plain = Lab("paper", n_targets=2), Lab("paper", n_targets=2)
     batch = changed.begin_rest()
     batch.advance(until=0.0)
-    changed.configure({"kd": 35.0}, {}, {})
+    changed.configure(GainsChange(kd=35.0))
     batch.advance(until=float("inf"))
     assert changed.finish_rest(batch) is not None
-    plain.run_rest()
+    run_rest(plain)
     assert changed.iteration == plain.iteration == 1
     for a, b in zip(changed.setup.cmps, plain.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)  # the executions ran with the old Kd
     assert changed.setup.gains.kd == 35.0 and next(iter(changed.setup.cmps)).params.gains.kd == 35.0
 
 
-def _gated_batches(engine, monkeypatch):
-    """Make the engine's fast-pace batches stall after their first control step until released."""
+def _gated_batches(engine, monkeypatch, begun: list | None = None):
+    """Make the engine's fast-pace batches stall after their first control step until released;
+    each batch begun is appended to ``begun``."""
     import threading
 
     started, released = threading.Event(), threading.Event()
@@ -278,6 +278,8 @@ def _gated_batches(engine, monkeypatch):
         batch = begin()
         if batch is None:
             return None
+        if begun is not None:
+            begun.append(batch)
         steps = batch.steps
 
         def gated():
@@ -301,7 +303,7 @@ def test_fast_pace_applies_a_command_while_an_iteration_is_under_way(engine, mon
     started, released = _gated_batches(engine, monkeypatch)
     engine.call(c.Start())
     assert started.wait(10)
-    engine.call(c.Configure(gains=c.freeze({"kd": 30.0})), timeout=5.0)  # answered while stalled
+    engine.call(c.Configure(gains=GainsChange(kd=30.0)), timeout=5.0)  # answered while stalled
     s = engine.snapshot()
     assert s.gains.kd == 30.0 and s.iteration == 0 and s.status == "learning"
     released.set()
@@ -309,17 +311,20 @@ def test_fast_pace_applies_a_command_while_an_iteration_is_under_way(engine, mon
 
 
 def test_a_reset_mid_iteration_drops_the_executions_under_way(engine, monkeypatch):
-    """Reset while a batch is under way: nothing of it is learned, and learning can start again."""
-    started, released = _gated_batches(engine, monkeypatch)
+    """Reset while a batch is under way: the batch runs to its end when learning resumes, but it is
+    not learned from; a new batch executes the iteration that the next step completes."""
+    begun: list = []
+    started, released = _gated_batches(engine, monkeypatch, begun)
     engine.call(c.Start())
     assert started.wait(10)
     engine.call(c.Reset("tp"), timeout=5.0)
-    released.set()
-    time.sleep(0.2)
     s = engine.snapshot()
     assert s.status == "idle" and s.iteration == 0 and s.history == ()
     assert not np.any(engine.call(c.ExportCMP(0))["tp"]["w"])
-    assert engine.call(c.Step()) == 1
+    released.set()
+    assert engine.call(c.Step()) == 1  # the step first finishes the batch of before the reset
+    assert len(begun) == 2 and begun[0].executions is not None  # that one ran out, and a new one was learned
+    assert len(engine.snapshot().history) == 1
 
 
 def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, monkeypatch):
@@ -334,7 +339,7 @@ def test_an_async_wait_that_times_out_leaves_the_command_to_complete(engine, mon
     released.set()
     s = wait_for(engine, lambda s: s.iteration == 1 and s.status == "paused")
     assert s.error is None and engine.alive
-    assert asyncio.run(engine.call_async(c.Configure(gains=c.freeze({"kd": 21.0})))) is None
+    assert asyncio.run(engine.call_async(c.Configure(gains=GainsChange(kd=21.0)))) is None
     assert engine.snapshot().gains.kd == 21.0
 
 
@@ -357,5 +362,5 @@ def test_reading_a_cmp_publishes_no_new_snapshot(engine):
     engine.call(c.ExportCMP(0))
     engine.call(c.PrepareWallExperiment(None))
     assert engine.snapshot().version == v
-    engine.call(c.Configure(gains=c.freeze({"kd": 22.0})))
+    engine.call(c.Configure(gains=GainsChange(kd=22.0)))
     assert engine.snapshot().version > v

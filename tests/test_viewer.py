@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import poll
+from support import fast, poll
 
 from app.engine import commands as c
+from app.engine.changes import GainsChange, WallChange
 from app.engine.engine import Engine
-from app.settings import Settings
 from app.viewer.viewer import Viewer, playback_step
 
-SETTINGS = Settings(viewer_port=0, realtime=False, n_targets=2, pace="fast")
+SETTINGS = fast(viewer=True)
 
 
 @pytest.fixture
@@ -56,7 +56,7 @@ def test_status_text_shows_iteration_and_error(lab):
 def test_engine_changes_are_written_into_the_widgets(lab):
     """A gain set through the engine appears in its slider, without a command sent back."""
     engine, viewer = lab
-    engine.call(c.Configure(gains=c.freeze({"kp": 222.0})))
+    engine.call(c.Configure(gains=GainsChange(kp=222.0)))
     poll(lambda: viewer.panels.gains["kp"].value == 222.0)
     assert engine.snapshot().gains.kp == 222.0
 
@@ -64,7 +64,7 @@ def test_engine_changes_are_written_into_the_widgets(lab):
 def test_wall_appears_in_the_scene(lab):
     """Enabling the wall in the engine makes the wall box visible."""
     engine, viewer = lab
-    engine.call(c.Configure(wall=c.freeze({"enabled": True})))
+    engine.call(c.Configure(wall=WallChange(enabled=True)))
     poll(lambda: viewer.scene.wall.visible)
 
 
@@ -96,6 +96,7 @@ def test_playback_step_follows_real_time_and_loops_in_fast_pace():
     assert 0 <= playback_step(fast, 12.345) < 100
 
 
+@pytest.mark.slow
 def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
     """The Wall panel's collision test runs through the engine: CMP vs high-gain impulses, force plot."""
     engine, viewer = lab

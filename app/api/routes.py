@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 
-from app.api.schema_types import ERROR_RESPONSES
+from app.api.schema_types import ERROR_RESPONSES, MAX_TARGETS
 from app.api.schemas import (
     Accepted,
     CMPModel,
@@ -26,10 +26,14 @@ from app.api.schemas import (
 )
 from app.engine import commands as c
 from app.engine import serialize
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import build_cmp
 from app.engine.engine import Engine
-from app.engine.wall_experiment import run_wall_experiment
+from app.engine.wall_experiment import WallTest, run_wall_experiment
+from cmp.arm import ArmParams
+from cmp.params import bounds_of, default_of
 
+INERTIA = bounds_of(ArmParams, "inertia_scale")  # a factor beyond the scale's own range never applies
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
 JSON = "application/json"
 
@@ -64,11 +68,13 @@ async def get_state(request: Request) -> Response:
 async def patch_config(body: ConfigPatch, request: Request) -> Response:
     """Change any subset of gains, robot, wall, pace and speed; returns the new state."""
     dump = body.model_dump(exclude_none=True)
+    gains = dump.get("gains")  # the REST body's gains: Eq. (8)'s and the TP's learning rates
     await engine(request).call_async(
         c.Configure(
-            gains=c.freeze(dump.get("gains")),
-            robot=c.freeze(dump.get("robot")),
-            wall=c.freeze(dump.get("wall")),
+            gains=GainsChange.of(gains),
+            tp=TPChange.of(gains),
+            robot=RobotChange.of(dump.get("robot")),
+            wall=WallChange.of(dump.get("wall")),
             pace=body.pace,
             speed=body.speed,
         )
@@ -79,7 +85,13 @@ async def patch_config(body: ConfigPatch, request: Request) -> Response:
 @router.post("/robot/bump-inertia")
 async def bump_inertia(
     request: Request,
-    factor: float = Query(5.0, ge=1e-3, le=1e3, allow_inf_nan=False, description="in [0.001, 1000] [-]"),
+    factor: float = Query(
+        default_of(c.BumpInertia, "factor"),
+        ge=INERTIA.lo,
+        le=INERTIA.hi,
+        allow_inf_nan=False,
+        description=f"in {INERTIA.describe()} [-]",
+    ),
 ) -> Response:
     """Multiply the arm's rotational inertia by ``factor`` (the paper's change of dynamics)."""
     await engine(request).call_async(c.BumpInertia(factor))
@@ -200,7 +212,7 @@ async def undo_demonstration(request: Request) -> Response:
 
 
 @router.get("/cmp", response_model=dict)
-async def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=63)) -> Response:
+async def get_cmp(request: Request, target: int | None = Query(None, ge=0, le=MAX_TARGETS - 1)) -> Response:
     """The CMP of one target (default the active one): DMP and TP weights and all parameters."""
     return Response(serialize.dumps(await engine(request).call_async(c.ExportCMP(target))), media_type=JSON)
 
@@ -219,4 +231,4 @@ def wall_experiment(request: Request, body: WallExperimentIn | None = None) -> d
     """The collision test now (CMP vs high gain): impulses [N s] and force time series [N]."""
     body = body or WallExperimentIn()
     setup = engine(request).call(c.PrepareWallExperiment(body.target))
-    return run_wall_experiment(setup, body.fraction, body.stiffness, body.damping)
+    return run_wall_experiment(setup, WallTest(body.fraction, body.stiffness, body.damping))

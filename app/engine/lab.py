@@ -9,7 +9,6 @@ makes the learned state meaningless. It describes itself as the fields of a :cla
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import replace
 from types import MappingProxyType
@@ -18,6 +17,7 @@ import numpy as np
 
 from app.engine.advice import advice
 from app.engine.batch import BatchInFlight
+from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
 from app.engine.progress import Progress, check_progress
@@ -94,10 +94,18 @@ class Lab:
         self.setup.move_target(index, position)
         self.on_path[index] = 0
 
-    def configure(self, gains: dict, robot: dict, wall: dict) -> str | None:
-        """Apply partial updates all or nothing (see :meth:`Setup.configure`); a notice or None."""
+    def configure(
+        self,
+        gains: GainsChange | None = None,
+        tp: TPChange | None = None,
+        robot: RobotChange | None = None,
+        wall: WallChange | None = None,
+    ) -> str | None:
+        """Apply typed partial changes all or nothing (see :meth:`Setup.configure`; None: no
+        change of that group); a notice for the user or None."""
         self.retries = 0  # the user changed something: the automatic recoveries may begin again
-        if not self.setup.configure(gains, robot, wall):
+        changes = (gains or GainsChange(), tp or TPChange(), robot or RobotChange(), wall or WallChange())
+        if not self.setup.configure(*changes):
             return None
         self.reset_learning(zero_tp=False)
         return f"TP now has {self.setup.tp_params.basis.n} kernels: torque primitives and history reset"
@@ -138,17 +146,6 @@ class Lab:
         self.last_divergence = None
         ex = s.cmps[j].execute(s.arm, s.q0(j), s.active_wall(), gains=s.gains)
         return ex, self._record(j, ex, s.arm)
-
-    def run_rest(self) -> tuple[Execution, bool]:
-        """Execute the rest of the iteration's targets as one batch (fast pace), then learn from
-        each in order as :meth:`run_next` would; the same numbers, one ABA call per physics step."""
-        batch = self.begin_rest()
-        if batch is None:
-            return self.run_next()  # nothing to batch, or periods that differ
-        batch.advance(math.inf)
-        result = self.finish_rest(batch)
-        assert result is not None  # nothing changed the lab in between
-        return result
 
     def begin_rest(self) -> BatchInFlight | None:
         """The rest of the iteration as a batch to advance step by step (None: run_next instead).
@@ -322,6 +319,7 @@ class Lab:
             targets=tuple(s.targets),
             active_target=j,
             gains=s.gains_state(),
+            tp=s.tp_state(),
             robot=s.robot_state(),
             wall=s.wall_state(),
             last_rms_error_m=self.history[-1].mean_rms_error_m if self.history else None,

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from app.engine import commands as c
+from app.engine.changes import GainsChange, TPChange
 from app.engine.cmp_io import export_cmp
 from app.engine.lab import Lab
 
@@ -23,10 +24,10 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.Reset(scope="tp"):
             lab.reset_learning()
         case c.Reset(scope="all"):
-            kept = s.gains_state()
+            gains, tp = GainsChange.of(asdict(s.gains_state())), TPChange.of(asdict(s.tp_state()))
             lab.load_preset(s.preset)
-            if cmd.keep_gains:
-                lab.configure(asdict(kept), {}, {})
+            if cmd.keep_gains:  # the user's gains and learning rates stay; robot, wall, targets go back
+                lab.configure(gains, tp)
         case c.Reset():
             raise ValueError(f"reset scope must be 'tp' or 'all', got {cmd.scope!r}")
         case c.ApplyPreset():

@@ -16,23 +16,40 @@ do not present the baseline's trial gains as the user's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from cmp.arm import ArmParams, PlanarArm
+from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.experiments import collision_test, wall_across_path
 from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.params import bounded, check_bounds
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import Execution, SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 
-FRACTION = 0.6  # [-], default wall position along the reach
-STIFFNESS = 1e5  # [N/m], default wall stiffness
-DAMPING = 200.0  # [N s/m], default wall damping
+
+def _as_in(cls: Any, name: str) -> Any:
+    """A dataclass field with the default and range of field ``name`` of ``cls``."""
+    f = next(f for f in fields(cls) if f.name == name)
+    return field(default=f.default, metadata=f.metadata)
+
+
+@dataclass(frozen=True)
+class WallTest:
+    """The wall of the collision test: across the reach at ``fraction``, as stiff and damped as a
+    :class:`cmp.contact.Wall` may be (the same defaults and ranges)."""
+
+    fraction: float = bounded(0.6, 0.05, 0.95, "", "the wall's place along the reach from y0 to the target")
+    stiffness: float = _as_in(Wall, "stiffness")  # [N/m]
+    damping: float = _as_in(Wall, "damping")  # [N s/m]
+
+    def __post_init__(self) -> None:
+        check_bounds(self, "wall test: ")
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,11 +117,11 @@ def warnings(setup: WallSetup) -> list[str]:
     return out
 
 
-def _wall(setup: WallSetup, fraction: float, stiffness: float, damping: float):
-    return wall_across_path(setup.dmp.y0, setup.goal, fraction, stiffness=stiffness, damping=damping)
+def _wall(setup: WallSetup, test: WallTest) -> Wall:
+    return wall_across_path(setup.dmp.y0, setup.goal, test.fraction, stiffness=test.stiffness, damping=test.damping)
 
 
-def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, damping: float) -> dict[str, Any]:
+def run_wall_experiment(setup: WallSetup, test: WallTest) -> dict[str, Any]:
     """CMP against high gain on a wall across the reach; the result as JSON-able data."""
     arm = PlanarArm(setup.arm)
     tp = TorquePrimitive(arm.n, setup.tp_params)
@@ -112,9 +129,9 @@ def run_wall_experiment(setup: WallSetup, fraction: float, stiffness: float, dam
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
     head = {"target": setup.target, "conditions": conditions(setup), "warnings": warnings(setup)}
     try:
-        r = collision_test(cmp_, arm, setup.q0, setup.goal, fraction, stiffness, damping)
+        r = collision_test(cmp_, arm, setup.q0, setup.goal, test.fraction, test.stiffness, test.damping)
     except ParameterError as exc:  # the baseline search (the user's values were validated before)
-        wall = _wall(setup, fraction, stiffness, damping)
+        wall = _wall(setup, test)
         cmp_free, cmp_wall = cmp_.execute(arm, setup.q0), cmp_.execute(arm, setup.q0, wall=wall)
         return {
             **head,
