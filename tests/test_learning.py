@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from cmp.arm import PlanarArm
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, ideal_torques, relative_rms

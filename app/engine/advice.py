@@ -8,7 +8,9 @@ Two causes are told apart by the arm's model, as a control engineer would tell t
   feedback gains a user sets (Kp, Kd, Kn) that keeps the radius below 1 (bisection): a gain margin of 2.
 - **The loop is stable, the learning is not**: the TP's update overshoots even at the lowest
   adapted learning gain. The update is proportional to alpha_t and beta_t (Eq. 10), so the
-  advice is to scale both down to the preset's, or by 1/4 if they are at or below it already.
+  advice is to bring each down to the preset's, or both to 1/4 if they are there already, and
+  to Reset TP: the weights left after repeated divergence (each rollback keeps the last that
+  executed without diverging, at errors of a metre) diverge again at any gain.
 
 Every advice names values the user can type, and the tests follow each one to convergence.
 """
@@ -64,9 +66,10 @@ def advice(setup: Setup, j: int) -> str:
             f"Kd {g.kd * f:.3g}, Kn {g.kn * f:.3g} (all x{f:.2f}) and Start"
         )
     t, ref = setup.tp_params, setup.scenario.cmp.tp
-    scale = min(ref.alpha_t / t.alpha_t if t.alpha_t else 1.0, ref.beta_t / t.beta_t if t.beta_t else 1.0)
-    scale = scale if scale < 1.0 else 0.25
+    alpha, beta = min(t.alpha_t, ref.alpha_t), min(t.beta_t, ref.beta_t)
+    if (alpha, beta) == (t.alpha_t, t.beta_t):  # at or below the preset's already: a quarter
+        alpha, beta = t.alpha_t / 4, t.beta_t / 4
     return (
-        f"learning overshoots at these TP gains even at the lowest adapted learning gain; "
-        f"set alpha_t {t.alpha_t * scale:.3g} and beta_t {t.beta_t * scale:.3g} and Start"
+        "learning overshoots at these TP gains even at the lowest adapted learning gain, and the "
+        f"weights it left are no start; Reset TP, set alpha_t {alpha:.3g} and beta_t {beta:.3g}, and Start"
     )
