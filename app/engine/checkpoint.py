@@ -53,7 +53,7 @@ class Checkpoint:
             c.tp.set_state(t.w, t.P)
             e = t.learning.last_error
             fits = e is None or len(e) == len(c.phi)
-            c.restore_learning_state(t.learning if fits else LearningState(t.learning.gain))
+            c.restore_learning_state(t.learning if fits else LearningState(t.learning.gain, None, t.learning.lead))
 
 
 def learning_diverged(c: CompliantMovementPrimitive) -> str | None:

@@ -262,7 +262,8 @@ class Lab:
         for c in self.setup.cmps:
             lo = c.tp.params.gain_bounds[0]
             gain = max(lo, c.learning_gain / 2.0)
-            c.restore_learning_state(LearningState(gain))  # no last errors: the next update is not adapted
+            lead = c.learning_state().lead  # the adapted lead stays; no last errors: the next gain is not adapted
+            c.restore_learning_state(LearningState(gain, None, lead))
             top = max(top, gain)
         return top
 

@@ -92,7 +92,10 @@ def history_json(history: tuple[HistoryEntry, ...], published: serialize.Bodies)
 
 
 def learning_json(p: Progress) -> list[dict[str, Any]]:
-    return [{"gain": s.gain, "last_error": None if s.last_error is None else s.last_error.tolist()} for s in p.learning]
+    return [
+        {"gain": s.gain, "last_error": None if s.last_error is None else s.last_error.tolist(), "lead": s.lead}
+        for s in p.learning
+    ]
 
 
 def _number(v: Any, where: str) -> float:
@@ -136,7 +139,9 @@ def from_json(data: dict[str, Any], n_targets: int) -> Progress:
         if not isinstance(s, dict):
             raise ParameterError(f"learning[{j}] must be an object")
         e = None if s["last_error"] is None else np.array(s["last_error"], float)
-        states.append(LearningState(_number(s["gain"], f"learning[{j}].gain"), e))
+        lead = s.get("lead")  # the adapted phase lead [s]; files from before it was adapted have none
+        lead = None if lead is None else _number(lead, f"learning[{j}].lead")
+        states.append(LearningState(_number(s["gain"], f"learning[{j}].gain"), e, lead))
     p = Progress(data["iteration"], tuple(_entry(d, i) for i, d in enumerate(history)), tuple(states))
     check_progress(p, n_targets)
     return p
