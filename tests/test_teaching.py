@@ -112,17 +112,19 @@ def test_a_learning_divergence_recovers_by_itself(client):
     assert not h[-1]["diverged"] and h[-1]["mean_rms_error_m"] < min(0.01, h[0]["mean_rms_error_m"] / 10)
 
 
-def test_an_unstable_loop_pauses_with_advice_that_works(client):
-    """Kd = 200 makes the 10 ms feedback loop unstable: after the automatic recoveries learning
-    pauses, naming gains; set to them, 30 iterations converge below 2 mm without divergence."""
-    client.patch("/api/config", json={"gains": {"kd": 200.0}})
+@pytest.mark.parametrize("gains", [{"kd": 200.0}, {"kp": 1e7, "kd": 0.0}])
+def test_an_unstable_loop_pauses_with_advice_that_works(client, gains):
+    """Kd = 200 (over-damped for the 10 ms step) or Kp = 1e7 undamped make the feedback loop
+    unstable: after the automatic recoveries learning pauses, naming gains (a stable scaling, or
+    the preset's when no scaling is stable); set to them, 30 iterations converge below 2 mm."""
+    client.patch("/api/config", json={"gains": gains})
     h = steps(client, 4)
     s = client.get("/api/state").json()
     assert s["status"] == "diverged" and all(e["diverged"] for e in h)
     m = re.search(r"set Kp ([0-9.e+-]+), Kd ([0-9.e+-]+), Kn ([0-9.e+-]+)", s["error"])
     assert m and "unstable" in s["error"], s["error"]
     kp, kd, kn = map(float, m.groups())
-    assert kd < 200.0
+    assert (kp, kd) != (gains.get("kp", 100.0), gains["kd"])
     client.patch("/api/config", json={"gains": {"kp": kp, "kd": kd, "kn": kn}})
     h = steps(client, 30)[4:]
     assert not any(e["diverged"] for e in h) and h[-1]["mean_rms_error_m"] < 0.002

@@ -5,7 +5,8 @@ Two causes are told apart by the arm's model, as a control engineer would tell t
 - **The feedback loop itself is unstable** at these gains and the control period: the spectral
   radius of the sampled loop of Eq. (8) (:func:`cmp.stability.spectral_radius`) reaches 1 along
   the target's path. Learning cannot help; the advice is half the largest common scaling of the
-  feedback gains a user sets (Kp, Kd, Kn) that keeps the radius below 1 (bisection): a gain margin of 2.
+  feedback gains a user sets (Kp, Kd, Kn) that keeps the radius below 1 (bisection): a gain
+  margin of 2. Without damping no scaling is stable; the advice is then the preset's gains.
 - **The loop is stable, the learning is not**: the TP's update overshoots even at the lowest
   adapted learning gain. The update is proportional to alpha_t and beta_t (Eq. 10), so the
   advice is to bring each down to the preset's, or both to 1/4 if they are there already, and
@@ -32,7 +33,7 @@ def loop_radius(setup: Setup, j: int, gains: Gains) -> float:
     """The largest spectral radius of the sampled feedback loop along target j's joint path."""
     c, sim = setup.cmps[j], setup.scenario.cmp.sim
     path = c.joint_path(setup.arm, setup.q0(j))
-    qs = setup.q0(j)[None, :] if path is None else path.q[:: max(1, len(path.q) // 40)]
+    qs = setup.q0(j)[None, :] if path is None else path.q[:: max(1, len(path.q) // 20)]
     return spectral_radius(setup.arm, qs, gains, sim.dt, sim.substeps)
 
 
@@ -41,12 +42,21 @@ def feedback_times(gains: Gains, f: float) -> Gains:
     return Gains(gains.kp * f, gains.kd * f, gains.ki, gains.kn * f, gains.kq)
 
 
-def stable_factor(setup: Setup, j: int, gains: Gains) -> float:
-    """The largest f in (0, 1] (to 1 % of it) with feedback_times(gains, f) stable (bisection)."""
-    lo, hi = 0.0, 1.0
-    while hi - lo > 0.01 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if loop_radius(setup, j, feedback_times(gains, mid)) < 1.0 else (lo, mid)
+def stable_factor(setup: Setup, j: int, gains: Gains) -> float | None:
+    """The largest stable f of feedback_times(gains, f) on the grid f = 2^-k (k = 1..14), refined
+    towards the unstable 2^-(k-1) by bisection to 2 %; None when none is stable (an undamped
+    loop: scaling adds no damping; stability need not hold at small f, as Kq is not scaled)."""
+
+    def stable(f: float) -> bool:
+        return loop_radius(setup, j, feedback_times(gains, f)) < 1.0
+
+    lo = next((2.0**-k for k in range(1, 15) if stable(2.0**-k)), None)
+    if lo is None:
+        return None
+    hi = 2.0 * lo
+    while hi / lo > 1.02:
+        mid = float(np.sqrt(lo * hi))
+        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
     return lo
 
 
@@ -59,12 +69,18 @@ def advice(setup: Setup, j: int) -> str:
         rho = float("nan")
     dt_ms = setup.scenario.cmp.sim.dt * 1e3
     if np.isfinite(rho) and rho >= 1.0:
-        f = 0.5 * stable_factor(setup, j, g)
-        return (
+        unstable = (
             f"the feedback loop is unstable at these gains with the {dt_ms:.0f} ms control period "
-            f"(spectral radius {rho:.2f} > 1 along target {j}'s path); set Kp {g.kp * f:.3g}, "
-            f"Kd {g.kd * f:.3g}, Kn {g.kn * f:.3g} (all x{f:.2f}) and Start"
+            f"(spectral radius {rho:.3g} > 1 along target {j}'s path)"
         )
+        f = stable_factor(setup, j, g)
+        if f is not None:
+            f *= 0.5  # a gain margin of 2
+            return f"{unstable}; set Kp {g.kp * f:.3g}, Kd {g.kd * f:.3g}, Kn {g.kn * f:.3g} (all x{f:.2g}) and Start"
+        p = setup.scenario.cmp.gains
+        if loop_radius(setup, j, Gains(p.kp, p.kd, g.ki, p.kn, g.kq)) < 1.0:
+            return f"{unstable} and too little damped to scale; set Kp {p.kp:g}, Kd {p.kd:g}, Kn {p.kn:g} and Start"
+        return f"{unstable}; lower Kp and raise Kd, then Start"
     t, ref = setup.tp_params, setup.scenario.cmp.tp
     alpha, beta = min(t.alpha_t, ref.alpha_t), min(t.beta_t, ref.beta_t)
     if (alpha, beta) == (t.alpha_t, t.beta_t):  # at or below the preset's already: a quarter
