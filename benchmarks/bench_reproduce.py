@@ -17,9 +17,10 @@ import time
 import numpy as np
 
 from benchmarks.common import machine, table
-from cmp.experiments import ReachingScenario, run_reaching, run_wall
+from cmp.experiments import ReachingScenario, run_reaching
 from cmp.learning import CMPParams
 from cmp.torque_primitive import TPParams
+from cmp.wall_test import run_wall
 
 
 def reproduce(batched: bool) -> tuple[float, dict]:

@@ -33,7 +33,8 @@ def _measure(setting: str, law: str, long: int | None) -> dict:
     import numpy as np
 
     from app import reproduce
-    from cmp.experiments import run_reaching, run_wall
+    from cmp.experiments import run_reaching
+    from cmp.wall_test import run_wall
 
     parser = argparse.ArgumentParser()
     reproduce.add_arguments(parser)

@@ -21,9 +21,10 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.execution import Execution
 from cmp.joint_path import JointPath, PostureParams, resolve
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, SimParams, execute, execute_batch_stepwise
+from cmp.simulation import SimParams, execute, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive, TPParams, lead_step, secant_gain
 
 

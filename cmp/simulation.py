@@ -19,6 +19,7 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import BatchGains, Gains, control_and_learning_errors
 from cmp.errors import ParameterError
+from cmp.execution import Execution
 from cmp.joint_path import JointPath
 from cmp.params import bounded, check_bounds
 from cmp.torque_primitive import TPParams
@@ -45,59 +46,6 @@ class SimParams:
     def h(self) -> float:
         """Physics step [s]."""
         return self.dt / self.substeps
-
-
-@dataclass(frozen=True, eq=False)
-class Execution:
-    """What one execution recorded at each of its K control steps (read-only arrays).
-
-    Attributes:
-        t: [s] (K,). y_d, y: desired and actual end-effector positions [m] (K, 2).
-        yd_d, yd: velocities [m/s] (K, 2). q, v: joint angles [rad] and speeds [rad/s] (K, n).
-        a: joint accelerations by ABA at the start of each step [rad/s^2] (K, n).
-        tau: applied torques of Eq. (8) [N m] (K, n). tau_f: their TP part [N m] (K, n).
-        e_learn: errors of Eq. (10) (K, n). force: contact force on the arm, mean over the
-        step [N] (K, 2). impulse: integral of |force| [N s]. q_end: joint angles at the end of
-        the last step [rad] (n,).
-        diverged: None, or why the execution stopped early (arrays then end there).
-    """
-
-    t: np.ndarray
-    y_d: np.ndarray
-    y: np.ndarray
-    yd_d: np.ndarray
-    yd: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    tau: np.ndarray
-    tau_f: np.ndarray
-    e_learn: np.ndarray
-    force: np.ndarray
-    impulse: float
-    diverged: str | None = None
-    q_end: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        for name in ("t", "y_d", "y", "yd_d", "yd", "q", "v", "a", "tau", "tau_f", "e_learn", "force"):
-            getattr(self, name).setflags(write=False)
-        if self.q_end is not None:
-            self.q_end.setflags(write=False)
-
-    @property
-    def tracking_error(self) -> np.ndarray:
-        """|y_d - y| at every step [m], shape (K,)."""
-        return np.linalg.norm(self.y_d - self.y, axis=1)
-
-    @property
-    def rms_error(self) -> float:
-        """RMS of |y_d - y| over the movement [m]."""
-        return float(np.sqrt(np.mean(self.tracking_error**2))) if len(self.t) else float("nan")
-
-    @property
-    def max_error(self) -> float:
-        """Max of |y_d - y| over the movement [m]."""
-        return float(self.tracking_error.max()) if len(self.t) else float("nan")
 
 
 def _contact(arm: PlanarArm, wall: Wall, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -322,4 +270,4 @@ def _divergence(v: np.ndarray, tau: np.ndarray, sim: SimParams) -> str | None:
     return None
 
 
-__all__ = ["Execution", "SimParams", "execute", "execute_batch", "execute_batch_stepwise"]
+__all__ = ["SimParams", "execute", "execute_batch", "execute_batch_stepwise"]

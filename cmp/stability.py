@@ -10,7 +10,7 @@ feed-forward torque cancelling the motion's own dynamics, the error x = (dq, dq'
 and one control step maps x_k to x_(k+1) = (Phi - Gamma [K_P K_D]) x_k, with Phi and Gamma the
 exact transition of the substeps (v += h M^-1 tau, q += h v). The loop is stable when the
 spectral radius of that matrix is below 1. The largest radius over the postures of a path is
-how the high-gain baseline is bounded (:func:`cmp.experiments.tune_high_gain`); it uses the
+how the high-gain baseline is bounded (:func:`cmp.wall_test.tune_high_gain`); it uses the
 arm's model, as a control engineer's analysis would, never the learning law.
 """
 

@@ -5,7 +5,8 @@ import pytest
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.errors import ParameterError
-from cmp.experiments import ReachingScenario, default_seed, run_reaching, run_wall, wall_across_path
+from cmp.experiments import ReachingScenario, default_seed, run_reaching
+from cmp.wall_test import run_wall, wall_across_path
 
 ITERATIONS, BUMP_AT, N_TARGETS = 10, 5, 2
 
@@ -179,8 +180,8 @@ def test_high_gain_baseline_at_the_cmps_control_period_is_the_stiffest_with_the_
     """At 0.01 s no feedback-only controller with a gain margin of 2 tracks like the CMP: the baseline is
     then the stiffest one that keeps the margin (every gain x2 still stable, x2 a little stiffer is
     not), stiffer than the CMP's own gains, and it still hits the wall harder (Fig. 3 right)."""
-    from cmp.experiments import GAIN_MARGIN, stiffer
     from cmp.stability import spectral_radius
+    from cmp.wall_test import GAIN_MARGIN, stiffer
 
     w = wall_result
     sc = ReachingScenario()
@@ -203,7 +204,7 @@ def test_high_gain_baseline_at_the_cmps_control_period_is_the_stiffest_with_the_
 def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result):
     """The second, labelled comparison: at a 1 kHz control loop feedback alone can match the CMP's free-space
     accuracy, and then pushes into the wall with many times the CMP's impulse."""
-    from cmp.experiments import HIGH_GAIN_1KHZ
+    from cmp.wall_test import HIGH_GAIN_1KHZ
 
     w = run_wall(ReachingScenario(), target=0, iterations=12, baseline_sim=HIGH_GAIN_1KHZ)
     assert w.control_period == 0.001 and w.accuracy_matched and w.gain_margin is None
@@ -216,7 +217,7 @@ def test_high_gain_search_never_leaves_the_valid_gains():
     """Whatever the CMP's gains, the baseline's gains are valid Gains (no internal gain surfaces as an
     error), and for gains already near the limit the search stays within it."""
     from cmp.controller import Gains
-    from cmp.experiments import HIGH_GAIN_1KHZ, tune_high_gain
+    from cmp.wall_test import HIGH_GAIN_1KHZ, tune_high_gain
 
     sc = ReachingScenario(n_targets=1)
     arm = PlanarArm(sc.arm)
@@ -256,7 +257,7 @@ def test_high_gain_tuning_finds_the_narrow_stable_window_of_a_light_arm():
     and the gains it returns are the softest on its grid: 2 % softer is no longer accurate enough."""
     from cmp.arm import PlanarArm
     from cmp.controller import Gains
-    from cmp.experiments import HIGH_GAIN_1KHZ, stiffer, tune_high_gain
+    from cmp.wall_test import HIGH_GAIN_1KHZ, stiffer, tune_high_gain
 
     sc = ReachingScenario(arm=ArmParams(link_mass=0.5))
     arm = PlanarArm(sc.arm)

@@ -10,8 +10,9 @@ from cmp.arm import ArmParams, PlanarArm
 from cmp.contact import Wall, impulse
 from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.execution import Execution
 from cmp.reference_forms import learning_error, pseudo_inverse
-from cmp.simulation import Execution, SimParams, execute
+from cmp.simulation import SimParams, execute
 from cmp.trajectory import Trajectory, reach_and_return
 
 SEED = np.array([2.4, -1.7, -0.5])

@@ -12,8 +12,8 @@ from collections.abc import Generator
 from dataclasses import dataclass
 
 from cmp.arm import PlanarArm
+from cmp.execution import Execution
 from cmp.learning import CompliantMovementPrimitive
-from cmp.simulation import Execution
 
 
 @dataclass(eq=False)

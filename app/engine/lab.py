@@ -26,8 +26,8 @@ from app.engine.snapshot import HistoryEntry, Playback, TargetResult, TorqueCurv
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
+from cmp.execution import Execution
 from cmp.learning import LearningState, batch_steps, ideal_torques
-from cmp.simulation import Execution
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 MAX_RETRIES = 3  # [-], divergences recovered automatically before learning pauses (see _diverge)

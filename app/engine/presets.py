@@ -10,7 +10,8 @@ from dataclasses import dataclass, replace
 
 from cmp.arm import ArmParams
 from cmp.contact import Wall
-from cmp.experiments import ReachingScenario, wall_across_path
+from cmp.experiments import ReachingScenario
+from cmp.wall_test import wall_across_path
 
 
 @dataclass(frozen=True)

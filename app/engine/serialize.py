@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from app.engine.snapshot import HistoryEntry, Snapshot
-from cmp.simulation import Execution
+from cmp.execution import Execution
 
 
 def state(s: Snapshot) -> dict[str, Any]:

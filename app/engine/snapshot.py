@@ -12,7 +12,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from cmp.simulation import Execution
+from cmp.execution import Execution
 
 
 def frozen(a) -> np.ndarray:

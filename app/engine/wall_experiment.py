@@ -3,7 +3,7 @@
 The engine hands over a :class:`WallSetup` of copies (parameters, weights, the DMP, which the
 lab never mutates) of one target's CMP as learned after a given iteration, with the arm's
 current dynamics (inertia and mass scales, gravity) and the current gains; this module builds its
-own arm (its own ``pin.Data``) and runs the library's :func:`cmp.experiments.collision_test`: the
+own arm (its own ``pin.Data``) and runs the library's :func:`cmp.wall_test.collision_test`: the
 CMP in free space, the softest high-gain controller that tracks at least as well, then both
 against the same wall. The reply says which iteration, target and conditions it used, and warns
 when they make the comparison mean something else (a TP learned against the wall, or none).
@@ -25,12 +25,13 @@ from cmp.arm import ArmParams, PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
-from cmp.experiments import collision_test, wall_across_path
+from cmp.execution import Execution
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.params import bounded, check_bounds
 from cmp.periodic_dmp import PeriodicDMP
-from cmp.simulation import Execution, SimParams
+from cmp.simulation import SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
+from cmp.wall_test import collision_test, wall_across_path
 
 
 def _as_in(cls: Any, name: str) -> Any:

@@ -14,15 +14,8 @@ import numpy as np
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
 from cmp.arm import ArmParams
-from cmp.experiments import (
-    HIGH_GAIN_1KHZ,
-    LAWS,
-    ReachingResult,
-    ReachingScenario,
-    WallResult,
-    run_reaching,
-    run_wall,
-)
+from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_wall
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

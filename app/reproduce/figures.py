@@ -11,7 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cmp.arm import PlanarArm  # noqa: E402
-from cmp.experiments import ReachingResult, ReachingScenario, WallResult  # noqa: E402
+from cmp.experiments import ReachingResult, ReachingScenario  # noqa: E402
+from cmp.wall_test import WallResult  # noqa: E402
 
 BLUE, RED, GREEN = "#1f5fbf", "#d62728", "#2ca02c"
 

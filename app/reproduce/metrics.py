@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cmp.experiments import ReachingResult, ReachingScenario, WallResult
+from cmp.experiments import ReachingResult, ReachingScenario
+from cmp.wall_test import WallResult
 
 
 def _finite(x):

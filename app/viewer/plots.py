@@ -11,7 +11,7 @@ import viser
 import viser.uplot as up
 
 from app.engine.snapshot import Playback, Snapshot, TorqueCurves
-from cmp.simulation import Execution
+from cmp.execution import Execution
 
 JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085")
 
