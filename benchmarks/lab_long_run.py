@@ -20,6 +20,8 @@ import time
 
 import httpx
 
+from benchmarks.common import SCRIPT
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -38,7 +40,7 @@ def main() -> int:
     cmd += ["--viewer-port", str(vport)] if args.viewer else ["--no-viewer"]
     lab = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
     try:
-        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30)
+        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30, headers=SCRIPT)
         deadline = time.monotonic() + 60
         while True:
             try:

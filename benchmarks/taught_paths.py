@@ -72,9 +72,11 @@ def run(path: np.ndarray, iterations: int = 30) -> tuple[dict, list[float], int]
 
     from app.main import create_app
     from app.settings import Settings
+    from benchmarks.common import SCRIPT
 
     settings = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
-    with TestClient(create_app(settings)) as client:
+    # As a script talks to the lab: to its own address, with X-CMP-Lab (README, Access).
+    with TestClient(create_app(settings), base_url=f"http://127.0.0.1:{settings.port}", headers=SCRIPT) as client:
         r = client.post("/api/demonstrations", json={"dt": TEACH_DT, "positions": path.tolist()})
         if r.status_code != 200:
             return r.json(), [], 0

@@ -5,7 +5,7 @@ the wall present, and reports a failed baseline search as the baseline's, never 
 from __future__ import annotations
 
 import pytest
-from fastapi.testclient import TestClient
+from support import lab_client
 
 from app.engine import wall_experiment
 from app.main import create_app
@@ -17,7 +17,7 @@ FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 
 @pytest.fixture
 def client():
-    with TestClient(create_app(FAST)) as c:
+    with lab_client(create_app(FAST)) as c:
         yield c
 
 

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
+from support import lab_client
 
 from app.main import create_app
 from app.settings import Settings
@@ -19,7 +19,7 @@ FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
 
 @pytest.fixture
 def client():
-    with TestClient(create_app(FAST)) as c:
+    with lab_client(create_app(FAST)) as c:
         yield c
 
 
