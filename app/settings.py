@@ -14,7 +14,6 @@ import secrets
 from dataclasses import dataclass
 from pathlib import Path
 
-from app.origins import split_host
 from cmp.params import bounded, check_bounds
 
 TOKEN_ENV = "CMP_LAB_TOKEN"  # the write token when --token is not given
@@ -47,14 +46,12 @@ class Settings:
     )
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
     max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)
-    allowed_hosts: tuple[str, ...] = ()  # more names of this lab ("name" or "name:port"), see app.origins
+    allowed_hosts: tuple[str, ...] = ()  # more names of this lab ("name" or "name:port"; app.origins checks them)
 
     def __post_init__(self) -> None:
         if self.pace not in ("live", "fast"):
             raise ValueError(f"pace must be 'live' or 'fast', got {self.pace!r}")
         check_bounds(self)
-        for h in self.allowed_hosts:
-            split_host(h)  # a malformed name is a ValueError now, not a refused request later
 
 
 def is_loopback(host: str) -> bool:

@@ -127,6 +127,8 @@ def test_host_names_and_origins_are_parsed_strictly():
     assert server.settings_of(args).allowed_hosts == ("lab.example", "lab2.example:9000")
     with pytest.raises(SystemExit):
         parser.parse_args(["--allowed-host", "lab.example:notaport"])
+    with pytest.raises(ValueError, match="no valid port"):
+        create_app(fast(allowed_hosts=("lab.example:notaport",)))
 
 
 def test_scripts_over_a_real_socket_work_and_a_rebound_host_does_not():
