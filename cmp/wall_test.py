@@ -195,16 +195,14 @@ def collision_test(
     ``baseline_sim`` (e.g. :data:`HIGH_GAIN_1KHZ`) it runs at that step, accuracy-matched, with
     no margin bound beyond valid gains.
     """
-    cmp_free = cmp_.execute(arm, q0)
+    wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
+    cmp_free, cmp_wall = drain(batch_steps([cmp_, cmp_], arm, q0, [None, wall]))  # free and walled, one batch
     sim = baseline_sim or cmp_.params.sim
     margin = GAIN_MARGIN if baseline_sim is None else None
     gains_hg, baseline, matched, reached = tune_high_gain(
         cmp_.dmp, arm, q0, cmp_free.rms_error, cmp_.params.gains, sim, margin=margin
     )
-    hg_free = baseline.execute(arm, q0, gains=gains_hg, use_tp=False)
-    wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
-    cmp_wall = cmp_.execute(arm, q0, wall=wall)
-    hg_wall = baseline.execute(arm, q0, wall=wall, gains=gains_hg, use_tp=False)
+    hg_free, hg_wall = drain(batch_steps([baseline, baseline], arm, q0, [None, wall], [gains_hg, gains_hg]))
     return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg, sim.dt, matched, reached)
 
 
