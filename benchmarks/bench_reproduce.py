@@ -1,7 +1,8 @@
 """The paper's whole reproduction: batched vs one target at a time vs the naive baseline.
 
 Measures the compute of `cmp-lab reproduce` without figures (8 targets x 40 iterations, the
-inertia bump at 26, the RNEA comparison and the wall test with its high-gain tuning), checks
+inertia bump at 26, the inverse-dynamics comparison and both wall tests with their high-gain
+tuning: at the CMP's 0.01 s and at 1 kHz), checks
 that the batched and the one-at-a-time runs print the same metrics, and times the naive
 per-step implementation (benchmarks/naive.py, fixed learning gain, 8 targets x 40 iterations,
 no wall test) on the same machine in the same invocation.
@@ -20,18 +21,20 @@ from benchmarks.common import machine, table
 from cmp.experiments import ReachingScenario, run_reaching
 from cmp.learning import CMPParams
 from cmp.torque_primitive import TPParams
-from cmp.wall_test import run_wall
+from cmp.wall_test import HIGH_GAIN_1KHZ, run_wall
 
 
 def reproduce(batched: bool) -> tuple[float, dict]:
     t0 = time.perf_counter()
     r = run_reaching(ReachingScenario(), 40, 26, batched=batched)
     w = run_wall(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0])
+    w1 = run_wall(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0], baseline_sim=HIGH_GAIN_1KHZ)
     seconds = time.perf_counter() - t0
     printed = {
         "mean_rms_mm": [f"{x * 1e3:.2f}" for x in r.mean_rms],
         "tp_vs_rnea_pct": f"{np.median(r.tp_vs_rnea) * 100:.1f}",
         "wall_ratio": f"{w.ratio:.1f}",
+        "wall_1khz_ratio": f"{w1.ratio:.1f}",
         "readapt": r.readapt_iterations(),
     }
     return seconds, printed
@@ -50,9 +53,12 @@ def main() -> None:
     naive = naive_reaching(args.naive_iterations)
     t_naive = (time.perf_counter() - t0) * 40 / args.naive_iterations
 
-    # the naive loop runs the paper's law with the lead (fixed learning gain, no Q-filter): compare
-    # against the library with the same
-    sc_fixed = ReachingScenario(cmp=CMPParams(tp=TPParams(adaptive_gain=False, learning_bandwidth=None, leakage=0.0)))
+    # the naive loop runs Eqs. (8)-(10) as printed with a fixed lead (no joint path, no null-space
+    # learning, fixed learning gain and lead, no Q-filter): compare against the library with the same
+    tp = TPParams(
+        adaptive_gain=False, adaptive_lead=False, learning_bandwidth=None, leakage=0.0, learn_null_space=False
+    )
+    sc_fixed = ReachingScenario(cmp=CMPParams(tp=tp, posture=None))
     fixed = run_reaching(sc_fixed, args.naive_iterations, 26)
     agree = float(np.abs(fixed.rms_error - naive).max())
     rows = [
@@ -69,7 +75,12 @@ def main() -> None:
             f"{t_single / t_batch:.2f}x",
         ),
         ("batched and one-at-a-time metrics identical to the printed digits", str(same), "-", "-"),
-        ("library vs naive RMS errors (fixed gain, no Q-filter), max difference", f"{agree * 1e3:.2e} mm", "-", "-"),
+        (
+            "library vs naive RMS errors (printed law, fixed gain and lead), max difference",
+            f"{agree * 1e3:.2e} mm",
+            "-",
+            "-",
+        ),
     ]
     print(table(rows, f"Reproduction compute on {machine()}"))
 
