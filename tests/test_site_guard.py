@@ -131,6 +131,7 @@ def test_host_names_and_origins_are_parsed_strictly():
         create_app(fast(allowed_hosts=("lab.example:notaport",)))
 
 
+@pytest.mark.slow
 def test_scripts_over_a_real_socket_work_and_a_rebound_host_does_not():
     """uvicorn on a free port: httpx without Origin (the README's script) learns; a request for evil.example: 403."""
     with BackgroundServer(create_app(fast(n_targets=1))) as url:

@@ -35,7 +35,11 @@ def steps(client, n: int) -> list[dict]:
     return client.get("/api/history").json()["iterations"]
 
 
-@pytest.mark.parametrize(("seed", "duration"), [(11, 3.0), (12, 5.5), (13, 8.0), (14, 11.5), (15, 15.0)])
+@pytest.mark.parametrize(
+    ("seed", "duration"),
+    [(11, 3.0)]
+    + [pytest.param(s, d, marks=pytest.mark.slow) for s, d in [(12, 5.5), (13, 8.0), (14, 11.5), (15, 15.0)]],
+)
 def test_a_dragged_path_of_3_to_15_s_learns_below_2_mm_in_30_iterations(client, seed, duration):
     """A hand-drawn-like path (random via points, tremor, 20 Hz pointer events), taught, then 30
     steps at the default gains: no iteration diverges and the taught target ends below 2 mm."""
