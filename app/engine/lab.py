@@ -27,7 +27,7 @@ from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
 from cmp.execution import Execution
-from cmp.learning import LearningState, batch_steps, ideal_torques
+from cmp.learning import LearningState, batch_steps, ideal_path_torques, ideal_torques
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 MAX_RETRIES = 3  # [-], divergences recovered automatically before learning pauses (see _diverge)
@@ -209,7 +209,8 @@ class Lab:
             self._diverge(j, reason)
         elif j == self.setup.active:
             self.latest_active = self.latest
-            ideal = frozen(ideal_torques(arm, ex))
+            path = c.joint_path(arm, self.setup.q0(j))  # the ideal: RNEA of the desired motion, as reproduce's
+            ideal = frozen(ideal_torques(arm, ex) if path is None else ideal_path_torques(arm, path))
             self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
         if reason is None and self.cursor < len(self.setup.cmps):
             return False
