@@ -201,6 +201,7 @@ def test_high_gain_baseline_at_the_cmps_control_period_is_the_stiffest_with_the_
     assert w.cmp.diverged is None and w.high_gain.diverged is None
 
 
+@pytest.mark.slow
 def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result):
     """The second, labelled comparison: at a 1 kHz control loop feedback alone can match the CMP's free-space
     accuracy, and then pushes into the wall with many times the CMP's impulse."""
@@ -252,6 +253,7 @@ def test_batched_and_one_at_a_time_reaching_give_the_same_numbers():
     np.testing.assert_allclose(a.tp_history, b.tp_history, rtol=0, atol=1e-10)
 
 
+@pytest.mark.slow
 def test_high_gain_tuning_finds_the_narrow_stable_window_of_a_light_arm():
     """For 0.5 kg links the gains accurate enough and still stable span a narrow window; the search finds it,
     and the gains it returns are the softest on its grid: 2 % softer is no longer accurate enough."""
