@@ -8,6 +8,7 @@ pydantic or the library found it.
 from __future__ import annotations
 
 import gc
+import re
 import sys
 from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import asynccontextmanager
@@ -17,13 +18,16 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse
+from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.api.access import BodyLimit, TokenGuard, cors_origins
 from app.api.library_routes import router as library_router
 from app.api.routes import router
+from app.api.schemas import STIFFNESS_RULE
 from app.api.timing import ServerTiming
 from app.engine.engine import Engine, EngineFault, EngineStopped
+from app.engine.errors import Conflict, NoSuchTarget
 from app.settings import Settings, resolve_token
 from app.store import lab_state
 from app.store.library import Library
@@ -32,12 +36,40 @@ from cmp.errors import CMPError
 STATIC = Path(__file__).resolve().parent.parent / "static"
 
 
-def _validation_message(exc: RequestValidationError) -> str:
+def _validation_message(exc: RequestValidationError, reach: float | None = None) -> str:
     parts = []
+    far = set()  # targets whose coordinates are beyond the bound: said once each, as out of reach
     for e in exc.errors():
-        loc = ".".join(str(x) for x in e.get("loc", ()) if x != "body")
-        parts.append(f"{loc or 'body'}: {e.get('msg')}")
+        loc = e.get("loc", ())
+        if reach is not None and loc[:2] == ("body", "targets") and len(loc) == 4 and "equal" in str(e.get("msg")):
+            far.add(loc[2])
+            continue
+        if e.get("type") == "json_invalid":  # pydantic's "0: JSON decode error" says neither what nor where
+            at = e.get("loc", ("body", 0))[-1]
+            reason = (e.get("ctx") or {}).get("error", "invalid JSON")
+            parts.append(f"the body is not valid JSON ({reason} at character {at}); send a JSON object")
+            continue
+        where = ".".join(str(x) for x in loc if x != "body")
+        msg = e.get("msg")
+        if loc and loc[-1] == "stiffness" and e.get("type") == "less_than_equal":
+            msg = f"{msg}: {STIFFNESS_RULE}"
+        parts.append(f"{where or 'body'}: {msg}")
+    for i in sorted(far):
+        p = exc.body["targets"][i] if isinstance(exc.body, dict) else "?"
+        parts.insert(0, f"target {i} {p} is out of the arm's reach ({reach} m from the base)")
     return "; ".join(parts)
+
+
+def allowed_methods(app: FastAPI, path: str) -> str:
+    """The methods the OpenAPI document lists for this path (Starlette's 405 names only those
+    of the first route that matched, and none of a route included from a router)."""
+    methods: set[str] = set()
+    for template, operations in app.openapi().get("paths", {}).items():
+        if re.fullmatch(re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template)), path):
+            methods |= {m.upper() for m in operations}
+    if "GET" in methods:
+        methods.add("HEAD")
+    return ", ".join(sorted(methods))
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -77,7 +109,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             engine.stop()
             sys.setswitchinterval(previous_interval)
 
-    app = FastAPI(
+    # FastAPIOffline (package fastapi-offline) serves Swagger UI and ReDoc from its own files, not a CDN:
+    # /docs and /redoc work on a machine without internet.
+    app = FastAPIOffline(
         title="CMP Lab",
         version="0.1.0",
         lifespan=lifespan,
@@ -103,22 +137,28 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def invalid_body(request: Request, exc: RequestValidationError):
+        reach = request.app.state.engine.snapshot().reach
         return JSONResponse(
-            status_code=422, content={"message": _validation_message(exc), "detail": jsonable_errors(exc)}
+            status_code=422, content={"message": _validation_message(exc, reach), "detail": jsonable_errors(exc)}
         )
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException):
+        headers = dict(getattr(exc, "headers", None) or {})
+        message = str(exc.detail)
+        if exc.status_code == 405:
+            headers["Allow"] = allowed_methods(request.app, request.url.path)
+            message = f"method {request.method} is not allowed here; allowed: {headers['Allow']}"
         return JSONResponse(
-            status_code=exc.status_code,
-            content={"message": str(exc.detail), "detail": exc.detail},
-            headers=getattr(exc, "headers", None),
+            status_code=exc.status_code, content={"message": message, "detail": exc.detail}, headers=headers or None
         )
 
     @app.exception_handler(CMPError)
     @app.exception_handler(ValueError)
     async def invalid_value(request: Request, exc: Exception):
-        return JSONResponse(status_code=422, content={"message": str(exc), "detail": str(exc)})
+        status = 404 if isinstance(exc, NoSuchTarget) else 409 if isinstance(exc, Conflict) else 422
+        msg = plain(str(exc))
+        return JSONResponse(status_code=status, content={"message": msg, "detail": msg})
 
     @app.exception_handler(EngineFault)
     async def fault(request: Request, exc: Exception):
@@ -173,6 +213,11 @@ def announce(settings: Settings, viewer_port: int | None, token: str | None = No
             lines.append("  viewer         each tab unlocks its controls with this token (Access folder)")
     lines.append("  Ctrl-C to stop.")
     print("\n" + "\n".join(lines) + "\n", flush=True)
+
+
+def plain(message: str) -> str:
+    """A message with numpy's reprs of scalars (``np.float64(0.5)``) written as plain numbers."""
+    return re.sub(r"np\.(?:float|int|uint|bool_?)\d*\(([^()]*)\)", r"\1", message)
 
 
 def jsonable_errors(exc: RequestValidationError) -> list[dict]:

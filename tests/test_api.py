@@ -132,7 +132,6 @@ def test_put_targets_replaces_targets_and_active(client):
     "body, words",
     [
         ({"targets": [[5.0, 5.0]]}, "out of the arm's reach"),
-        ({"targets": [[1.8, 1.2]], "active_target": 3}, "active_target"),
         ({"targets": []}, "targets"),
         ({"targets": [[1.0, "x"]]}, "targets"),
     ],
@@ -162,7 +161,31 @@ def test_bump_inertia_and_presets(client):
     r = client.post("/api/presets", json={"name": "vertical-gravity"})
     assert r.status_code == 200 and r.json()["robot"]["gravity"] is True
     r = client.post("/api/presets", json={"name": "nope"})
-    assert r.status_code == 422 and "unknown preset" in r.json()["message"]
+    assert r.status_code == 422 and "paper|four-targets" in r.json()["message"]  # the schema's preset names
+    schema = client.get("/openapi.json").json()["components"]["schemas"]["PresetBody"]
+    assert set(schema["properties"]["name"]["enum"]) >= {"paper", "four-targets"}
+
+
+def test_missing_targets_are_404_and_a_bump_out_of_range_is_409(client):
+    """Schema-valid requests naming a target that does not exist: 404; a bump past the range: 409."""
+    r = client.put("/api/targets", json={"targets": [[1.8, 1.2]], "active_target": 3})
+    assert r.status_code == 404 and "no active_target 3" in r.json()["message"]
+    r = client.get("/api/cmp", params={"target": 62})
+    assert r.status_code == 404 and "there is no target 62" in r.json()["message"]
+    r = client.post("/api/experiments/wall", json={"target": 62})
+    assert r.status_code == 404
+    client.post("/api/robot/bump-inertia", params={"factor": 1000})
+    r = client.post("/api/robot/bump-inertia", params={"factor": 1000})
+    assert r.status_code == 409 and "inertia" in r.json()["message"]
+    ops = client.get("/openapi.json").json()["paths"]["/api/cmp"]["get"]["responses"]
+    assert "404" in ops and "409" in ops
+
+
+def test_405_lists_every_documented_method_in_allow(client):
+    """DELETE /api/cmp: 405 whose Allow header names GET and PUT (two routes at one path)."""
+    r = client.delete("/api/cmp")
+    assert r.status_code == 405
+    assert {m.strip() for m in r.headers["allow"].split(",")} >= {"GET", "PUT"}
 
 
 def test_demonstration_is_learned_and_invalid_ones_rejected(client):
@@ -191,7 +214,7 @@ def test_cmp_round_trip_and_validation(client):
     assert r.status_code == 422 and "shape" in r.json()["message"]
     bad = {**cmp_json, "dmp": {**cmp_json["dmp"], "omega": -1.0}}
     assert client.put("/api/cmp", json=bad).status_code == 422
-    assert client.get("/api/cmp", params={"target": 9}).status_code == 422
+    assert client.get("/api/cmp", params={"target": 9}).status_code == 404
 
 
 def test_wall_experiment_gives_impulses_and_forces(client):

@@ -1,8 +1,9 @@
 """Property-based fuzzing of the REST API from its own OpenAPI schema (schemathesis, over ASGI).
 
-Every operation gets a bounded number of generated requests, valid and invalid: none may be a
-server error (5xx), and every response must match the status codes, content types and schemas
-the OpenAPI document declares. The app runs in-process (no port, no network), with fast settings
+Every operation gets a bounded number of generated requests, valid and invalid, checked with every
+check schemathesis has (``--checks all``): none may be a server error (5xx), every response must
+match the status codes, content types and schemas the OpenAPI document declares, a schema-valid
+request must be accepted and an invalid one refused. The app runs in-process (no port, no network), with fast settings
 (no viewer, no real-time pacing, one target); schemathesis starts and stops its lifespan.
 """
 
@@ -15,12 +16,8 @@ from pathlib import Path
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
-from schemathesis.checks import not_a_server_error
-from schemathesis.specs.openapi.checks import (
-    content_type_conformance,
-    response_schema_conformance,
-    status_code_conformance,
-)
+from schemathesis.checks import CHECKS as REGISTERED_CHECKS
+from schemathesis.checks import load_all_checks
 
 from app.main import create_app
 from app.settings import Settings
@@ -28,7 +25,19 @@ from app.settings import Settings
 LIBRARY = Path(tempfile.mkdtemp(prefix="cmp-lab-fuzz-library-"))  # never the user's own library
 FUZZ = Settings(viewer=False, realtime=False, n_targets=1, pace="fast", command_timeout=20.0, library=LIBRARY)
 EXAMPLES = 40  # [-], per operation; the whole file stays well under a minute on 2 cores
-CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
+load_all_checks()
+# Every check schemathesis has (as `--checks all`): no 5xx; documented status codes, content types and
+# bodies; schema-valid data accepted (2xx, or 404 for a target or name that does not exist); invalid
+# data refused; 405 with an Allow header for undocumented methods; and the rest.
+CHECKS = REGISTERED_CHECKS.get_all()
+# Where validity depends on values in ways JSON Schema cannot say, a schema-valid body can still be
+# refused with a 422 that says why: a wall through the arm's base or with a zero normal (PATCH
+# /api/config), targets inside the base's singular region or beyond the reach annulus (PUT
+# /api/targets), a path that does not move or lasts under 0.4 s (POST /api/demonstrations), DMP and
+# TP parameters the library refuses (PUT /api/cmp, until the schema reads the cmp dataclasses'
+# ranges). There, and only there, "schema-valid data is accepted" is not checked.
+VALUE_RULES = {"PATCH /api/config", "PUT /api/targets", "POST /api/demonstrations", "PUT /api/cmp"}
+POSITIVE = next(c for c in CHECKS if getattr(c, "__name__", "") == "positive_data_acceptance")
 
 app = create_app(FUZZ)
 schema = schemathesis.openapi.from_asgi("/openapi.json", app).exclude(
@@ -62,4 +71,5 @@ def test_no_server_errors_and_responses_match_the_schema(case):
     """Generated requests to every operation: never a 5xx, always a documented, schema-conforming reply."""
     response = case.call(timeout=30)
     SENT[response.status_code] = SENT.get(response.status_code, 0) + 1
-    case.validate_response(response, checks=CHECKS)
+    excluded = [POSITIVE] if case.operation.label in VALUE_RULES else []
+    case.validate_response(response, checks=[c for c in CHECKS if c not in excluded])

@@ -139,7 +139,10 @@ def test_the_demonstration_cap_is_documented_in_openapi(client):
     [
         ([[5.0, 5.0]], "out of the arm's reach"),
         ([[1.8, 1.2], [0.0, 2.99]], "out of the arm's reach"),
-        ([[1e300, 1.0]], "less than or equal to 10"),
+        ([[1e300, 1.0]], "out of the arm's reach"),
+        ([[50.0, 50.0]], "target 0 [50.0, 50.0] is out of the arm's reach (3.0 m from the base)"),
+        ([[0.0, 0.0]], "singular region near the base: a target must be at least 0.5 m"),
+        ([[1.8, 1.2], [0.2, -0.2]], "singular region near the base"),
         ('{"targets": [[NaN, 1.0]]}', "finite"),
     ],
 )
@@ -215,7 +218,6 @@ def test_exported_cmp_carries_its_format_version(cmp_json):
         (lambda d: d["gains"].update(kp=-1.0), "gains.kp"),
         (lambda d: d["tp"]["params"].update(n_kernels=10**6), "n_kernels"),
         (lambda d: d["tp"].update(w=[[1e300] * len(r) for r in d["tp"]["w"]]), "tp.w"),
-        (lambda d: d.update(target=99), "target"),
         (lambda d: d.update(sim={"dt": -1.0, "substeps": 1}), "sim.dt"),
         (lambda d: d["tp"]["params"].update(learning_bandwidth=0.0), "learning_bandwidth"),
         (lambda d: d["tp"]["params"].update(leakage=0.5), "leakage"),
@@ -263,3 +265,64 @@ def test_the_round_trip_still_works_after_all_the_refusals(client, cmp_json):
     r = client.put("/api/cmp", json=cmp_json)
     assert r.status_code == 200
     assert client.get("/api/cmp").json()["tp"]["w"] == cmp_json["tp"]["w"]
+
+
+def test_a_cmp_for_a_target_that_does_not_exist_is_a_404(client, cmp_json):
+    """PUT /api/cmp into target 99 of a 2-target lab: 404 naming the targets there are, nothing changes."""
+    before = lab(client)
+    r = client.put("/api/cmp", json={**cmp_json, "target": 99})
+    assert r.status_code == 404 and "there is no target 99" in r.json()["message"]
+    assert lab(client) == before
+
+
+def test_a_wall_stiffer_than_the_step_integrates_is_refused_with_the_limit(client):
+    """A 1e7 N/m wall: 422 stating the limit 2 m / h^2; the schema states it too; just below it is accepted."""
+    from app.engine.workspace import max_wall_stiffness
+    from cmp.arm import ArmParams
+    from cmp.simulation import SimParams
+
+    k_max = max_wall_stiffness(ArmParams(), SimParams())
+    assert k_max == pytest.approx(2 * (1 / 3) / 1e-3**2)  # a slender 1 kg, 1 m rod struck at its tip: m / 3
+    message = send(client, "PATCH", "/api/config", {"wall": {"stiffness": 1e7}})["message"]
+    assert f"{k_max:.4g}" in message and "2 m / h^2" in message and "stably" in message
+    schema = client.get("/openapi.json").json()["components"]["schemas"]["WallPatch"]["properties"]["stiffness"]
+    limit = schema["anyOf"][0]["maximum"] if "anyOf" in schema else schema["maximum"]
+    assert limit == pytest.approx(k_max) and "2 m / h^2" in schema["description"]
+    assert client.patch("/api/config", json={"wall": {"stiffness": 0.99 * k_max}}).status_code == 200
+
+
+def test_a_lighter_arm_makes_the_same_wall_a_409(client):
+    """A wall fine for the default arm, on an arm ten times lighter: 409 saying the lighter limit."""
+    assert client.patch("/api/config", json={"wall": {"stiffness": 5e5}}).status_code == 200
+    r = client.patch("/api/config", json={"robot": {"mass_scale": 0.1}})
+    assert r.status_code == 409 and "too stiff" in r.json()["message"]
+
+
+def test_a_motionless_demonstration_is_refused(client):
+    """A demonstration that stays within 2 cm of its start: 422 saying it does not move."""
+    body = {"dt": 0.01, "positions": [[1.0, 1.5 + 1e-4 * (i % 2)] for i in range(100)]}
+    assert "does not move" in send(client, "POST", "/api/demonstrations", body)["message"]
+
+
+def test_gravity_must_be_a_boolean(client):
+    """robot.gravity 0 (a number) is refused: strict booleans."""
+    assert "gravity" in send(client, "PATCH", "/api/config", {"robot": {"gravity": 0}})["message"]
+
+
+def test_a_body_that_is_not_json_gets_a_sentence(client):
+    """A body that is not JSON: a sentence saying so, not pydantic's "0: JSON decode error"."""
+    message = send(client, "PATCH", "/api/config", "not json")["message"]
+    assert message.startswith("the body is not valid JSON") and "JSON decode error" not in message
+
+
+def test_messages_write_numbers_plainly(client):
+    """A wall through the base: the message writes its point as [0.0, 0.0], with no np.float64(...)."""
+    message = send(client, "PATCH", "/api/config", {"wall": {"point": [0.0, 0.0], "normal": [1.0, 0.0]}})["message"]
+    assert "point [0.0, 0.0]" in message and "np." not in message
+
+
+def test_plain_rewrites_numpy_scalar_reprs():
+    """app.main.plain: np.float64(0.5) and np.int64(3) become 0.5 and 3."""
+    from app.main import plain
+
+    assert plain("at [np.float64(0.5), np.int64(3)]") == "at [0.5, 3]"

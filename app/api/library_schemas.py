@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Strict as StrictType
+
+Index = Annotated[int, StrictType()]  # a JSON integer, not false or "1"
 
 
 class LibrarySave(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: int | None = Field(None, ge=0, le=63, description="target whose CMP is saved; default the active one")
+    target: Index | None = Field(None, ge=0, le=63, description="target whose CMP is saved; default the active one")
 
 
 class LibraryLoad(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: int | None = Field(None, ge=0, le=63, description="target that receives the CMP; default the active one")
+    target: Index | None = Field(None, ge=0, le=63, description="target that receives the CMP; default the active one")
 
 
 class LibraryEntry(BaseModel):

@@ -90,7 +90,7 @@ async def put_targets(body: TargetsPut, request: Request) -> Response:
     """Replace the targets (each DMP is relearned, the TPs are kept) and choose the active one."""
     if body.active_target >= len(body.targets):
         raise HTTPException(
-            422, f"active_target {body.active_target} must be < the number of targets ({len(body.targets)})"
+            404, f"there is no active_target {body.active_target}: the body has {len(body.targets)} targets"
         )
     await engine(request).call_async(c.SetTargets(tuple(body.targets), body.active_target))
     return state_response(request)

@@ -42,7 +42,8 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     for code, text in {
         400: "a body that cannot be parsed (not UTF-8 JSON) or an invalid Content-Length",
         401: "a write without the token, when the lab listens beyond localhost",
-        404: "no such iteration or library entry",
+        404: "no such target (an index beyond the lab's targets), iteration or library entry",
+        409: "a valid change that the lab's present state forbids (the message says why)",
         413: "request body larger than the limit",
         422: "invalid input: the message says what is wrong and what is allowed",
         503: "the engine is not running",

@@ -14,9 +14,20 @@ from pydantic import Strict as StrictType
 from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, Count, Finite, Point, Strict
 from app.engine import wall_experiment
 from app.engine.checkpoint import MAX_WEIGHT
+from app.engine.presets import PRESETS
+from app.engine.workspace import max_wall_stiffness
+from cmp.arm import ArmParams
+from cmp.simulation import SimParams
 from cmp.torque_primitive import TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
+StrictBool = Annotated[bool, StrictType()]  # true or false, not 0 or "yes"
+MAX_STIFFNESS = max_wall_stiffness(ArmParams(), SimParams())  # [N/m], for the default arm at the lab's step
+STIFFNESS_RULE = (
+    f"[N/m], at most {MAX_STIFFNESS:.4g} for the default arm: the stiffest wall the physics step h integrates "
+    "stably, 2 m / h^2 with m the contact mass of the last link (half of the limit 4 m / h^2); a lighter arm "
+    "(mass or inertia scaled down) allows less, and a stiffer wall is then a 409"
+)
 TPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
 DMPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
 
@@ -34,14 +45,14 @@ class GainsPatch(Strict):
 class RobotPatch(Strict):
     inertia_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="rotational inertia factor [-]")
     mass_scale: Finite | None = Field(None, ge=1e-3, le=1e3, description="mass factor [-]")
-    gravity: bool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
+    gravity: StrictBool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
 
 
 class WallPatch(Strict):
-    enabled: bool | None = None
+    enabled: StrictBool | None = None
     point: Point | None = Field(None, description="a point of the wall [m]")
     normal: Point | None = Field(None, description="normal towards the free side [-], normalised")
-    stiffness: Finite | None = Field(None, gt=0, le=1e7, description="[N/m]")
+    stiffness: Finite | None = Field(None, gt=0, le=MAX_STIFFNESS, description=STIFFNESS_RULE)
     damping: Finite | None = Field(None, ge=0, le=1e5, description="[N s/m]")
 
 
@@ -63,7 +74,10 @@ class ResetBody(Strict):
 
 
 class PresetBody(Strict):
-    name: str = Field(..., max_length=64, description="a preset name (see the state's preset)")
+    name: str = Field(
+        ..., json_schema_extra={"enum": list(PRESETS)}, pattern="^(" + "|".join(PRESETS) + ")$",
+        description="a preset name (see the state's preset)",
+    )  # fmt: skip
 
 
 class DemonstrationIn(Strict):
@@ -84,7 +98,7 @@ class DemonstrationOut(BaseModel):
 class WallExperimentIn(Strict):
     target: Count | None = Field(None, ge=0, le=63, description="target index; default the active one")
     fraction: Finite = Field(wall_experiment.FRACTION, ge=0.05, le=0.95, description="wall along the reach [-]")
-    stiffness: Finite = Field(wall_experiment.STIFFNESS, gt=0, le=1e7, description="[N/m]")
+    stiffness: Finite = Field(wall_experiment.STIFFNESS, gt=0, le=MAX_STIFFNESS, description=STIFFNESS_RULE)
     damping: Finite = Field(wall_experiment.DAMPING, ge=0, le=1e5, description="[N s/m]")
 
 

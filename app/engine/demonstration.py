@@ -15,6 +15,7 @@ from cmp.trajectory import Trajectory, minimum_jerk
 
 MIN_PERIOD = 0.4  # [s]
 MAX_PERIOD = 30.0  # [s]
+MIN_EXTENT = 0.02  # [m], least distance of a demonstration's farthest point from its start
 
 
 def close_path(dt: float, positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -61,6 +62,12 @@ def demonstration_trajectory(dt: float, positions, control_dt: float, reach: flo
         raise ParameterError(f"dt must be positive, got {dt!r}")
     if not np.all(np.isfinite(y)):
         raise ParameterError("positions must be finite")
+    extent = float(np.linalg.norm(y - y[0], axis=1).max())
+    if extent < MIN_EXTENT:
+        raise ParameterError(
+            f"the demonstration does not move: its farthest point is {extent * 1e3:.1f} mm from its start; "
+            f"a path must move at least {MIN_EXTENT * 1e3:.0f} mm to teach a movement"
+        )
     far = float(np.linalg.norm(y, axis=1).max())
     if far >= 0.98 * reach:
         raise ParameterError(f"the path leaves the arm's reach ({far:.2f} m >= {0.98 * reach:.2f} m)")

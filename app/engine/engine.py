@@ -31,6 +31,7 @@ from app.engine import commands as c
 from app.engine import serialize
 from app.engine.batch import BatchInFlight
 from app.engine.cmp_io import export_cmp
+from app.engine.errors import check_target
 from app.engine.lab import Lab
 from app.engine.snapshot import Playback, Snapshot
 from app.settings import Settings
@@ -248,9 +249,7 @@ class Engine:
             case c.LearnDemonstration():
                 return lab.learn_demonstration(cmd.dt, cmd.positions)
             case c.ExportCMP():
-                j = lab.setup.active if cmd.target is None else cmd.target
-                if not 0 <= j < len(lab.setup.cmps):
-                    raise ValueError(f"target must be in [0, {len(lab.setup.cmps) - 1}], got {j}")
+                j = check_target(lab.setup.active if cmd.target is None else cmd.target, len(lab.setup.cmps))
                 return export_cmp(lab.setup.cmps[j], j)
             case c.PrepareWallExperiment():
                 return lab.wall_setup(cmd.target)

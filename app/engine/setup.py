@@ -17,9 +17,10 @@ import numpy as np
 
 from app.engine import presets
 from app.engine.demonstration import demonstration_trajectory
+from app.engine.errors import Conflict, check_target
 from app.engine.snapshot import GainsState, RobotState, WallState, frozen
 from app.engine.wall_experiment import WallSetup
-from app.engine.workspace import check_wall_clear_of_base
+from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness, min_target_distance
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis
@@ -87,15 +88,18 @@ class Setup:
             raise ParameterError("a target must be a finite [x, y]")
         if np.linalg.norm(p) >= 0.98 * self.arm.params.reach:
             raise ParameterError(f"target {p.round(3).tolist()} is out of the arm's reach ({self.arm.params.reach} m)")
+        r_min = min_target_distance(self.arm.params)
+        if np.linalg.norm(p) < r_min:
+            raise ParameterError(
+                f"target {p.round(3).tolist()} is in the singular region near the base: a target must be at least "
+                f"{r_min:g} m (half a link) from the base (0, 0), where the folded arm's joints would spin up"
+            )
         if np.linalg.norm(p - np.asarray(self.scenario.y0)) < 0.05:
             raise ParameterError("a target must be at least 5 cm from the start y0")
         return float(p[0]), float(p[1])
 
     def _target_index(self, target: int | None) -> int:
-        j = self.active if target is None else target
-        if not 0 <= j < len(self.targets):
-            raise ParameterError(f"target must be in [0, {len(self.targets) - 1}], got {j}")
-        return j
+        return check_target(self.active if target is None else target, len(self.targets))
 
     # --- changes ---------------------------------------------------------------------------------
     def set_targets(self, targets, active: int | None) -> tuple[bool, bool]:
@@ -116,16 +120,14 @@ class Setup:
             self.demonstration = None
         moved = False
         if active is not None:
-            if not 0 <= active < len(self.targets):
-                raise ParameterError(f"active_target must be in [0, {len(self.targets) - 1}], got {active}")
+            check_target(active, len(self.targets), "active_target")
             moved = active != self.active
             if moved:
                 self.active, self.demonstration = active, None
         return recount, moved
 
     def move_target(self, index: int, position) -> None:
-        if not 0 <= index < len(self.targets):
-            raise ParameterError(f"target index must be in [0, {len(self.targets) - 1}], got {index}")
+        check_target(index, len(self.targets))
         self.targets[index] = self._check_target(position)
         self.cmps[index] = self._new_cmp(self._reach_dmp(self.targets[index]), tp=self.cmps[index].tp)
         if index == self.active:
@@ -152,6 +154,7 @@ class Setup:
         }
         new_wall = replace(self.wall, **w)
         check_wall_clear_of_base(new_wall)
+        check_wall_stiffness(new_wall.stiffness, new_arm.params, self.scenario.cmp.sim)
         # --- commit
         self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
         self.wall_enabled = bool(wall.get("enabled", self.wall_enabled))
@@ -166,7 +169,13 @@ class Setup:
         return rebased
 
     def bump_inertia(self, factor: float) -> None:
-        self.arm = self.arm.with_params(inertia_scale=self.arm.params.inertia_scale * factor)
+        scale = self.arm.params.inertia_scale * factor
+        try:
+            self.arm = self.arm.with_params(inertia_scale=scale)
+        except ParameterError as exc:
+            raise Conflict(
+                f"bumping the inertia x{factor:g} would make it x{scale:g} of the arm's own: {exc}"
+            ) from None
 
     def learn_demonstration(self, dt: float, positions) -> float:
         """The active target's DMP from a demonstration; its TP is kept. Returns the fit error [m]."""
