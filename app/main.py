@@ -202,8 +202,9 @@ def start_keeper(engine: Engine, settings: Settings) -> lab_state.StateKeeper:
 
 
 def announce(settings: Settings, viewer_port: int | None, token: str | None = None) -> None:
+    """The start banner: details first, the lab's own URL last, framed, where the eye lands."""
     host = "localhost" if settings.host in ("127.0.0.1", "0.0.0.0") else settings.host
-    lines = [f"  CMP Lab        http://{host}:{settings.port}/"]
+    lines = []
     if viewer_port is not None:
         lines.append(f"  viewer only    http://{host}:{viewer_port}/")
     lines += [f"  REST API docs  http://{host}:{settings.port}/docs"]
@@ -212,7 +213,9 @@ def announce(settings: Settings, viewer_port: int | None, token: str | None = No
         if viewer_port is not None:
             lines.append("  viewer         each tab unlocks its controls with this token (Access folder)")
     lines.append("  Ctrl-C to stop.")
-    print("\n" + "\n".join(lines) + "\n", flush=True)
+    lab = f"CMP Lab  ->  open http://{host}:{settings.port}/"
+    frame = "+" + "-" * (len(lab) + 4) + "+"
+    print("\n" + "\n".join(lines) + f"\n\n  {frame}\n  |  {lab}  |\n  {frame}\n", flush=True)
 
 
 def plain(message: str) -> str:

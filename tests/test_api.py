@@ -262,3 +262,13 @@ def test_every_response_says_how_long_the_lab_took(client):
         m = re.fullmatch(r"app;dur=(\d+\.\d\d)", r.headers.get("server-timing", ""))
         assert m is not None, (r.status_code, r.headers)
         assert 0.0 <= float(m.group(1)) < 30_000
+
+
+def test_the_readme_routes_table_names_every_route(client):
+    """Every path of the OpenAPI document appears in the README's REST table (learning verbs by their tail)."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    paths = client.get("/openapi.json").json()["paths"]
+    missing = [p for p in paths if p not in readme and p.removeprefix("/api/learning") not in readme]
+    assert missing == []

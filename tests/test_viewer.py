@@ -104,3 +104,20 @@ def test_collision_test_button_shows_both_impulses_and_the_force_plot(lab):
     t, f_cmp, f_hg = test.plot.data
     assert test.plot.visible and len(t) == len(f_cmp) == len(f_hg) and max(f_hg) > 0
     assert not test.button.disabled
+
+
+def test_the_start_banner_prints_the_labs_url_last_and_no_viser_box(capsys):
+    """With the viewer on, the last line printed at start is the framed lab URL (port of the REST
+    app); viser's own box (advertising only the viewer's port) is not printed."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+
+    settings = Settings(viewer=True, viewer_port=0, realtime=False, pace="fast", n_targets=1, announce=True)
+    with TestClient(create_app(settings)):
+        pass
+    out = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
+    start = max(i for i, line in enumerate(out) if "CMP Lab" in line)
+    assert f"http://localhost:{settings.port}/" in out[start] and out[start + 1].strip().startswith("+-")
+    assert not any("viser" in line and "HTTP" in line for line in out) and not any("╭" in line for line in out)

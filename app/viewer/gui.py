@@ -9,7 +9,7 @@ command back.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import viser
 
@@ -26,6 +26,17 @@ GAIN_SLIDERS = {  # name: (label, min, max, step)
     "kn": ("Kn [N m s/rad]", 0.0, 20.0, 0.1),
     "alpha_t": ("α_t", 0.0, 100.0, 1.0),
     "beta_t": ("β_t", 0.0, 50.0, 0.5),
+}
+
+
+START_LOOK: dict[
+    str, tuple[str, Literal["green", "gray", "red"], bool]
+] = {  # status -> the Start button's (label, color, disabled): it shows what learning does
+    "idle": ("Start", "green", False),
+    "learning": ("Running…", "gray", True),
+    "paused": ("Resume", "green", False),
+    "diverged": ("Diverged: Start again", "red", False),
+    "error": ("Error: Start again", "red", False),
 }
 
 
@@ -48,7 +59,8 @@ class Panels:
         s = actions.engine.snapshot()
         self.status = gui.add_markdown(self._status_text(s))
         with gui.add_folder("Learning"):
-            gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY).on_click(a.sends(c.Start))
+            self.start = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
+            self.start.on_click(a.sends(c.Start))
             gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE).on_click(a.sends(c.Pause))
             gui.add_button("Step", icon=viser.Icon.PLAYER_TRACK_NEXT).on_click(a.sends(c.Step))
             gui.add_button("Reset TP", color="gray").on_click(a.sends(lambda: c.Reset("tp")))
@@ -115,6 +127,9 @@ class Panels:
         text = self._status_text(s)
         if self.status.content != text:
             self.status.content = text
+        label, color, disabled = START_LOOK.get(s.status, START_LOOK["idle"])
+        if (self.start.label, self.start.color, self.start.disabled) != (label, color, disabled):
+            self.start.label, self.start.color, self.start.disabled = label, color, disabled
         pairs: list[tuple[viser.GuiInputHandle[Any], Any]] = [
             (self.pace, s.pace),
             (self.speed, float(s.speed)),

@@ -17,6 +17,10 @@ JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085"
 
 
 LINEAR = {"x": up.Scale(time=False)}
+# Legends show the series' names, not "--" waiting for the cursor to hover a value.
+LEGEND = up.Legend(show=True, live=False)
+# Whole iterations only: no tick at 1.5.
+ITERATION_INCRS = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0)
 DECADES = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)  # [mm], ticks of the log error axis
 
 
@@ -39,13 +43,20 @@ class Plots:
                 ),
                 title="Tracking error per iteration",
                 scales={"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10)},
-                axes=(up.Axis(label="iteration"), up.Axis(label="mm", size=56, splits=DECADES)),
+                axes=(
+                    up.Axis(label="iteration", incrs=ITERATION_INCRS),
+                    # space: the least pixels between labels; small enough that every decade is labelled.
+                    up.Axis(label="mm", size=56, splits=DECADES, space=8),
+                ),
+                legend=LEGEND,
+                padding=(14, 12, 0, 0),  # room above the top decade's label, which was cut off
                 aspect=1.6,
             )
             self.force = gui.add_uplot(
                 (np.zeros(1), _nan()),
                 (up.Series(label="t [s]"), up.Series(label="|F| [N]", stroke="#d62728", width=2, fill="#d6272822")),
                 title="Contact force (latest execution)",
+                legend=LEGEND,
                 aspect=2.4,
                 scales=LINEAR,
             )
@@ -62,6 +73,7 @@ class Plots:
                             up.Series(label="RNEA ideal", stroke="#222222", width=1),
                         ),
                         title=f"TP of joint {i + 1} [N m], active target",
+                        legend=LEGEND,
                         aspect=2.0,
                         scales=LINEAR,
                     )

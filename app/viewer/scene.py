@@ -138,13 +138,13 @@ class Scene:
             j = len(self.targets)
             tc = s.add_transform_controls(
                 f"/targets/t{j}",
-                scale=0.22,
+                scale=0.4,  # about 55 px on a 1000 px wide page (0.22 was ~30 px): easy to grab
                 active_axes=(True, True, False),
                 disable_rotations=True,
                 disable_sliders=False,
                 depth_test=False,
             )
-            ball = s.add_icosphere(f"/targets/t{j}/ball", radius=0.06, color=TARGET_COLOR)
+            ball = s.add_icosphere(f"/targets/t{j}/ball", radius=0.08, color=TARGET_COLOR)
             tc.on_update(on_drag(j))
             self.targets.append(tc)
             self.target_balls.append(ball)

@@ -15,6 +15,8 @@ the callbacks are ``async``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import io
 import logging
 import threading
 import time
@@ -61,7 +63,10 @@ class Viewer:
     def __init__(self, engine: Engine, settings: Settings, token: str | None = None):
         self.engine, self.settings = engine, settings
         self.token = token if token is not None else resolve_token(settings.host, settings.token)
-        self.server = viser.ViserServer(host=settings.host, port=settings.viewer_port, verbose=False)
+        # viser prints a box of its own (its port only) when it starts; the lab's banner, printed
+        # last (app.main.announce), gives both URLs, so viser's box is kept off the terminal.
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(host=settings.host, port=settings.viewer_port, verbose=False)
         self.port = self.server.get_port()
         self.frames = 0  # render-loop frames drawn so far (for benchmarks)
         self.draw_without_clients = False  # tests draw frames with no browser connected
@@ -74,6 +79,7 @@ class Viewer:
         self._idle = True
         self._resync = False
         self._last_plot = self._last_static = 0.0
+        self._seen_iteration, self._seen_preset = 0, ""
         self.loop = ViewerLoop(self.server)
         self.access = ViewerAccess(self.server, self.token, on_refused=self.resync)
         self.actions = Actions(self.server, engine, self.access, self.loop)
@@ -159,12 +165,22 @@ class Viewer:
                 self.scene.ensure_targets(len(snap.targets), self._on_drag)
                 self.scene.update_static(snap, self._dragging)
                 self.panels.follow(snap)
+                self._end_recording_on_reset(snap.iteration, snap.preset)
             if now - self._last_plot > 0.25:
                 self._last_plot = now
                 self.plots.update(snap, pb)
             k = playback_step(pb, now) if pb is not None else 0
             self.scene.update_motion(pb, k, snap.rest_points)
         self.frames += 1
+
+    def _end_recording_on_reset(self, iteration: int, preset: str) -> None:
+        """A reset or a preset load ends a recording: Record unticked, its handle hidden."""
+        reset = iteration < self._seen_iteration or preset != self._seen_preset
+        self._seen_iteration, self._seen_preset = iteration, preset
+        if reset and self.panels.record.value:
+            self.panels.record.value = False  # type: ignore[misc]
+            self.scene.teach.visible = False
+            self._teach_path = []
 
     # --- dragging targets ---------------------------------------------------------------------------
     # Drag and widget callbacks are ``async``: viser runs them on its event loop in the order the
