@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 from pydantic import Strict as StrictType
 
 from app.engine.workspace import MAX_COORDINATE  # [m], |x| and |y| of targets, wall points, paths
@@ -24,7 +24,16 @@ MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one la
 Finite = Annotated[float, StrictType(), Field(allow_inf_nan=False)]
 Coordinate = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
 Point = tuple[Coordinate, Coordinate]
-Count = Annotated[int, StrictType()]
+
+
+def _json_integer(v: Any) -> Any:
+    """A JSON integer as JSON Schema means it (3 or 3.0), never a boolean or a string."""
+    if isinstance(v, bool | str):
+        raise ValueError("Input should be a JSON integer, not a boolean or a string")
+    return v
+
+
+Count = Annotated[int, BeforeValidator(_json_integer)]  # then pydantic's int: 3.0 is 3, 3.5 is refused
 
 
 def param(cls: Any, name: str, default: Any = None, description: str = "") -> Any:
@@ -62,7 +71,8 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     for code, text in {
         400: "a body that cannot be parsed (not UTF-8 JSON) or an invalid Content-Length",
         401: "a write without the token, when the lab listens beyond localhost",
-        404: "no such iteration or library entry",
+        404: "no such target (an index beyond the lab's targets), iteration or library entry",
+        409: "a valid change that the lab's present state forbids (the message says why)",
         413: "request body larger than the limit",
         422: "invalid input: the message says what is wrong and what is allowed",
         503: "the engine is not running",

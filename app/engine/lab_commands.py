@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from app.engine import commands as c
 from app.engine.cmp_io import export_cmp
+from app.engine.errors import check_target
 from app.engine.lab import Lab
 
 READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
@@ -37,9 +38,7 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.LearnDemonstration():
             return lab.learn_demonstration(cmd.dt, cmd.positions)
         case c.ExportCMP():
-            j = s.active if cmd.target is None else cmd.target
-            if not 0 <= j < len(s.cmps):
-                raise ValueError(f"target must be in [0, {len(s.cmps) - 1}], got {j}")
+            j = check_target(s.active if cmd.target is None else cmd.target, len(s.cmps))
             return export_cmp(s.cmps[j], j)
         case c.PrepareWallExperiment():
             return lab.wall_setup(cmd.target)
