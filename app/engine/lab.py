@@ -19,7 +19,7 @@ from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.progress import Progress, check_progress
 from app.engine.setup import Setup
-from app.engine.snapshot import HistoryEntry, Playback, TargetResult, TorqueCurves, frozen
+from app.engine.snapshot import EventKind, HistoryEntry, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
@@ -53,6 +53,8 @@ class Lab:
         self.last_divergence: str | None = None  # why the last execution's iteration was stopped
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
+        # A reset of a running lab is an event itself (a curve that starts again is why).
+        self.events: list[LabEvent] = [LabEvent(0, "reset")] if self.generation > 1 else []
         self.restored_iteration = 0  # iterations restored from a state file (their time series are not)
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
@@ -62,6 +64,10 @@ class Lab:
         self.previous: list[deque[np.ndarray]] = [deque(maxlen=N_PREVIOUS) for _ in self.setup.targets]
 
     # --- changes to the setup, and what they do to learning ---------------------------------------
+    def mark(self, kind: EventKind) -> None:
+        """Record an event at the present iteration, for the error plot."""
+        self.events.append(LabEvent(self.iteration, kind))
+
     def set_targets(self, targets, active: int | None) -> None:
         recount, moved = self.setup.set_targets(targets, active)
         if recount:
@@ -82,17 +88,24 @@ class Lab:
         """Apply typed partial changes all or nothing (see :meth:`Setup.configure`; None: no
         change of that group); a notice for the user or None."""
         changes = (gains or GainsChange(), tp or TPChange(), robot or RobotChange(), wall or WallChange())
-        if not self.setup.configure(*changes):
+        wall_was = self.setup.wall_enabled
+        rebased = self.setup.configure(*changes)
+        if rebased:
+            self.reset_learning(zero_tp=False)
+        if self.setup.wall_enabled != wall_was:
+            self.mark("wall on" if self.setup.wall_enabled else "wall off")
+        if not rebased:
             return None
-        self.reset_learning(zero_tp=False)
         return f"TP now has {self.setup.tp_params.basis.n} kernels: torque primitives and history reset"
 
     def bump_inertia(self, factor: float) -> None:
         self.setup.bump_inertia(factor)
+        self.mark("inertia bump")
 
     def learn_demonstration(self, dt: float, positions) -> float:
         error = self.setup.learn_demonstration(dt, positions)
         self.torques = None
+        self.mark("demonstration")
         return error
 
     def load_cmp(self, target: int | None, loaded) -> None:
@@ -235,6 +248,7 @@ class Lab:
             raise
         self.reset_learning(zero_tp=False)
         self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
+        self.events = []  # a restart is not a reset: the saved history goes on
 
     # --- describing ------------------------------------------------------------------------------
     def snapshot_parts(self) -> dict:
@@ -260,4 +274,5 @@ class Lab:
             demonstration=s.demonstration,
             archive=MappingProxyType(dict(self.archive)),
             restored_iteration=self.restored_iteration,
+            events=tuple(self.events),
         )

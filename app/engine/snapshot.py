@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from types import MappingProxyType
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -104,6 +105,20 @@ class TorqueCurves:
     ideal: np.ndarray | None
 
 
+EventKind = Literal["inertia bump", "wall on", "wall off", "demonstration", "reset"]
+EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
+
+
+@dataclass(frozen=True)
+class LabEvent:
+    """A change that alters what learning faces, and when: ``iteration`` iterations were complete
+    when it happened, so iteration ``iteration + 1`` is the first that meets it (the error plot
+    marks it between the two)."""
+
+    iteration: int  # [-], completed iterations at the change
+    kind: EventKind
+
+
 @dataclass(frozen=True, eq=False)
 class Snapshot:
     """Everything a reader may see of the lab at one instant."""
@@ -134,6 +149,7 @@ class Snapshot:
     demonstration: np.ndarray | None  # the taught path [m] (K, 2) of the active target
     archive: MappingProxyType  # iteration -> tuple[Execution, ...] (one per target)
     restored_iteration: int = 0  # iterations 1..this came from a state file: history only, no time series
+    events: tuple[LabEvent, ...] = ()  # since the last reset (which is the first, unless the lab just began)
 
     def executions(self, iteration: int) -> tuple[Execution, ...] | None:
         return self.archive.get(iteration)

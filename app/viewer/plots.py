@@ -10,22 +10,67 @@ import numpy as np
 import viser
 import viser.uplot as up
 
-from app.engine.snapshot import Playback, Snapshot, TorqueCurves
+from app.engine.snapshot import EVENT_KINDS, EventKind, LabEvent, Playback, Snapshot, TorqueCurves
 from cmp.simulation import Execution
 
 JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085")
 
 
 LINEAR = {"x": up.Scale(time=False)}
+# A chart with nothing to show gets these fixed frames: uPlot otherwise keeps the axes of the data
+# it showed last (after a reset, the old iterations and torques), as a new chart has none.
+EMPTY_LINEAR = {"x": up.Scale(time=False, auto=False, range=(0.0, 2.0)), "y": up.Scale(auto=False, range=(-1.0, 1.0))}
+# The least pixels between y labels: small enough that a low chart still has two (uPlot's 30 left a
+# joint's TP, in about 90 px, with a single "0").
+Y_SPACE = 16
 # Legends show the series' names, not "--" waiting for the cursor to hover a value.
 LEGEND = up.Legend(show=True, live=False)
 # Whole iterations only: no tick at 1.5.
 ITERATION_INCRS = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0, 10000.0)
 DECADES = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)  # [mm], ticks of the log error axis
+# The error axis is fixed to the decades, so that every one is labelled inside the chart (uPlot
+# draws fixed splits even outside its range) and the frame does not jump as errors fall.
+ERROR_RANGE = (DECADES[0], DECADES[-1])  # [mm]
+LOG_ERROR = {"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10, auto=False, range=ERROR_RANGE)}
+EMPTY_ERROR = {"x": up.Scale(time=False, auto=False, range=(0.0, 10.0)), "y": LOG_ERROR["y"]}
+# One marker series per kind of event (wall on and off share one), in a lane of its own near the
+# top of the error chart, at the first iteration that met the change: points only, no line.
+MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label: (colour, lane [mm], kinds)
+    "inertia bump": ("#e67e22", 600.0, ("inertia bump",)),
+    "wall on/off": ("#8e44ad", 250.0, ("wall on", "wall off")),
+    "new demonstration": ("#16a085", 100.0, ("demonstration",)),
+    "reset": ("#c0392b", 40.0, ("reset",)),
+}
+MARKER_POINTS = up.Series_Points(show=True, size=9)
+assert {k for *_, kinds in MARKERS.values() for k in kinds} == set(EVENT_KINDS)
+
+
+def error_plot_data(history, events: tuple[LabEvent, ...]) -> tuple[np.ndarray, ...]:
+    """The error chart's columns: iteration, mean RMS [mm], max [mm], then one per MARKERS entry.
+
+    An event after k completed iterations is marked at iteration k + 1, the first that met it, in
+    its kind's lane (not drawn before that iteration is complete).
+    """
+    if not history:
+        return (np.zeros(1), _nan(), _nan(), *(_nan() for _ in MARKERS))
+    it = np.array([h.iteration for h in history], float)
+    cols = [it, np.array([h.mean_rms_error_m for h in history]) * 1e3, np.array([h.max_error_m for h in history]) * 1e3]
+    for _, lane, kinds in MARKERS.values():
+        met = {e.iteration + 1 for e in events if e.kind in kinds}
+        cols.append(np.where(np.isin(it, list(met)), lane, np.nan))
+    return tuple(cols)
 
 
 def _nan(n: int = 1) -> np.ndarray:
     return np.full(n, np.nan)
+
+
+def _show(h: viser.GuiUplotHandle, data: tuple[np.ndarray, ...], scales: dict, empty: dict) -> None:
+    """Assign a chart's data, in its fixed empty frame when no value is finite."""
+    frame = scales if any(np.isfinite(col).any() for col in data[1:]) else empty
+    if h.scales != frame:
+        h.scales = frame  # uPlot builds the chart anew: no axis of the data it showed before stays
+    h.data = data
 
 
 class Plots:
@@ -35,14 +80,18 @@ class Plots:
         gui = server.gui
         with gui.add_folder("Plots"):
             self.error = gui.add_uplot(
-                (np.zeros(1), _nan(), _nan()),
+                error_plot_data((), ()),
                 (
                     up.Series(label="iteration"),
                     up.Series(label="mean RMS [mm]", stroke="#3465a4", width=2),
                     up.Series(label="max [mm]", stroke="#bbbbbb", width=1),
+                    *(
+                        up.Series(label=label, stroke=col, width=0, points=MARKER_POINTS | {"fill": col})
+                        for label, (col, *_) in MARKERS.items()
+                    ),
                 ),
                 title="Tracking error per iteration",
-                scales={"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10)},
+                scales=LOG_ERROR,  # the first update frames it (see _show)
                 axes=(
                     up.Axis(label="iteration", incrs=ITERATION_INCRS),
                     # space: the least pixels between labels; small enough that every decade is labelled.
@@ -58,7 +107,8 @@ class Plots:
                 title="Contact force (latest execution)",
                 legend=LEGEND,
                 aspect=2.4,
-                scales=LINEAR,
+                scales=LINEAR,  # the first update frames it (see _show)
+                axes=(up.Axis(), up.Axis(space=Y_SPACE)),
             )
             self.tp = []
             for i in range(n_joints):
@@ -75,44 +125,35 @@ class Plots:
                         title=f"TP of joint {i + 1} [N m], active target",
                         legend=LEGEND,
                         aspect=2.0,
-                        scales=LINEAR,
+                        scales=LINEAR,  # the first update frames it (see _show)
+                        axes=(up.Axis(), up.Axis(space=Y_SPACE)),
                     )
                 )
         self.forget()
 
     def forget(self) -> None:
         """Send every chart's data again at the next update."""
-        self._hist_len = -1
+        self._errors_seen: tuple[int, tuple[LabEvent, ...]] | None = None
         self._torques: TorqueCurves | None = None
         self._force_ex: Execution | None = None
 
     def update(self, s: Snapshot, playback: Playback | None) -> None:
         """Reassign the data of the charts whose inputs changed."""
-        if len(s.history) != self._hist_len:
-            self._hist_len = len(s.history)
-            if s.history:
-                it = np.array([h.iteration for h in s.history], float)
-                self.error.data = (
-                    it,
-                    np.array([h.mean_rms_error_m for h in s.history]) * 1e3,
-                    np.array([h.max_error_m for h in s.history]) * 1e3,
-                )
-            else:
-                self.error.data = (np.zeros(1), _nan(), _nan())
+        if (len(s.history), s.events) != self._errors_seen:
+            self._errors_seen = (len(s.history), s.events)
+            _show(self.error, error_plot_data(s.history, s.events), LOG_ERROR, EMPTY_ERROR)
         if s.torques is not self._torques:
             self._torques = tq = s.torques
             for i, h in enumerate(self.tp):
                 if tq is None:
-                    h.data = (np.zeros(1), _nan(), _nan(), _nan())
+                    _show(h, (np.zeros(1), _nan(), _nan(), _nan()), LINEAR, EMPTY_LINEAR)
                     continue
                 prev = tq.previous[:, i] if tq.previous is not None else _nan(len(tq.t))
                 ideal = tq.ideal[:, i] if tq.ideal is not None else _nan(len(tq.t))
                 k = min(len(tq.t), len(prev), len(ideal))
-                h.data = (tq.t[:k], tq.current[:k, i], prev[:k], ideal[:k])
+                _show(h, (tq.t[:k], tq.current[:k, i], prev[:k], ideal[:k]), LINEAR, EMPTY_LINEAR)
         ex = playback.execution if playback is not None else None
         if ex is not self._force_ex:
             self._force_ex = ex
-            if ex is None:
-                self.force.data = (np.zeros(1), _nan())
-            else:
-                self.force.data = (ex.t, np.linalg.norm(ex.force, axis=1))
+            data = (np.zeros(1), _nan()) if ex is None else (ex.t, np.linalg.norm(ex.force, axis=1))
+            _show(self.force, data, LINEAR, EMPTY_LINEAR)
