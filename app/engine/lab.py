@@ -274,5 +274,6 @@ class Lab:
             demonstration=s.demonstration,
             archive=MappingProxyType(dict(self.archive)),
             restored_iteration=self.restored_iteration,
+            resets=self.generation - 1,
             events=tuple(self.events),
         )

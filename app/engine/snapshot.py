@@ -149,6 +149,7 @@ class Snapshot:
     demonstration: np.ndarray | None  # the taught path [m] (K, 2) of the active target
     archive: MappingProxyType  # iteration -> tuple[Execution, ...] (one per target)
     restored_iteration: int = 0  # iterations 1..this came from a state file: history only, no time series
+    resets: int = 0  # [-], resets of the learning state so far (a preset load is one)
     events: tuple[LabEvent, ...] = ()  # since the last reset (which is the first, unless the lab just began)
 
     def executions(self, iteration: int) -> tuple[Execution, ...] | None:

@@ -23,6 +23,7 @@ EMPTY_LINEAR = {"x": up.Scale(time=False, auto=False, range=(0.0, 2.0)), "y": up
 # The least pixels between y labels: small enough that a low chart still has two (uPlot's 30 left a
 # joint's TP, in about 90 px, with a single "0").
 Y_SPACE = 16
+TOP_ROOM = (10, 12, 0, 0)  # [px] above the chart, so that the top y label is not cut in half
 # Legends show the series' names, not "--" waiting for the cursor to hover a value.
 LEGEND = up.Legend(show=True, live=False)
 # Whole iterations only: no tick at 1.5.
@@ -31,15 +32,22 @@ DECADES = (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0)  # [mm], ticks of the log error 
 # The error axis is fixed to the decades, so that every one is labelled inside the chart (uPlot
 # draws fixed splits even outside its range) and the frame does not jump as errors fall.
 ERROR_RANGE = (DECADES[0], DECADES[-1])  # [mm]
-LOG_ERROR = {"x": up.Scale(time=False), "y": up.Scale(distr=3, log=10, auto=False, range=ERROR_RANGE)}
-EMPTY_ERROR = {"x": up.Scale(time=False, auto=False, range=(0.0, 10.0)), "y": LOG_ERROR["y"]}
+# The markers have a linear scale of their own, 0 at the bottom of the chart and 1 at its top,
+# without an axis: on the log scale uPlot draws a NaN (no event) at the bottom edge.
+LANES = up.Scale(auto=False, range=(0.0, 1.0))
+LOG_ERROR = {
+    "x": up.Scale(time=False),
+    "y": up.Scale(distr=3, log=10, auto=False, range=ERROR_RANGE),
+    "events": LANES,
+}
+EMPTY_ERROR = {**LOG_ERROR, "x": up.Scale(time=False, auto=False, range=(0.0, 10.0))}
 # One marker series per kind of event (wall on and off share one), in a lane of its own near the
 # top of the error chart, at the first iteration that met the change: points only, no line.
-MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label: (colour, lane [mm], kinds)
-    "inertia bump": ("#e67e22", 600.0, ("inertia bump",)),
-    "wall on/off": ("#8e44ad", 250.0, ("wall on", "wall off")),
-    "new demonstration": ("#16a085", 100.0, ("demonstration",)),
-    "reset": ("#c0392b", 40.0, ("reset",)),
+MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label: (colour, lane [-], kinds)
+    "inertia bump": ("#e67e22", 0.96, ("inertia bump",)),
+    "wall on/off": ("#8e44ad", 0.88, ("wall on", "wall off")),
+    "new demonstration": ("#16a085", 0.80, ("demonstration",)),
+    "reset": ("#c0392b", 0.72, ("reset",)),
 }
 MARKER_POINTS = up.Series_Points(show=True, size=9)
 assert {k for *_, kinds in MARKERS.values() for k in kinds} == set(EVENT_KINDS)
@@ -86,7 +94,9 @@ class Plots:
                     up.Series(label="mean RMS [mm]", stroke="#3465a4", width=2),
                     up.Series(label="max [mm]", stroke="#bbbbbb", width=1),
                     *(
-                        up.Series(label=label, stroke=col, width=0, points=MARKER_POINTS | {"fill": col})
+                        up.Series(
+                            label=label, scale="events", stroke=col, width=0, points=MARKER_POINTS | {"fill": col}
+                        )
                         for label, (col, *_) in MARKERS.items()
                     ),
                 ),
@@ -109,6 +119,7 @@ class Plots:
                 aspect=2.4,
                 scales=LINEAR,  # the first update frames it (see _show)
                 axes=(up.Axis(), up.Axis(space=Y_SPACE)),
+                padding=TOP_ROOM,
             )
             self.tp = []
             for i in range(n_joints):
@@ -127,6 +138,7 @@ class Plots:
                         aspect=2.0,
                         scales=LINEAR,  # the first update frames it (see _show)
                         axes=(up.Axis(), up.Axis(space=Y_SPACE)),
+                        padding=TOP_ROOM,
                     )
                 )
         self.forget()

@@ -79,7 +79,7 @@ class Viewer:
         self._idle = True
         self._resync = False
         self._last_plot = self._last_static = 0.0
-        self._seen_iteration, self._seen_preset = 0, ""
+        self._seen_resets = 0
         self.loop = ViewerLoop(self.server)
         self.access = ViewerAccess(self.server, self.token, on_refused=self.resync)
         self.actions = Actions(self.server, engine, self.access, self.loop)
@@ -165,7 +165,7 @@ class Viewer:
                 self.scene.ensure_targets(len(snap.targets), self._on_drag)
                 self.scene.update_static(snap, self._dragging)
                 self.panels.follow(snap)
-                self._end_recording_on_reset(snap.iteration, snap.preset)
+                self._end_recording_on_reset(snap.resets)
             if now - self._last_plot > 0.25:
                 self._last_plot = now
                 self.plots.update(snap, pb)
@@ -173,10 +173,10 @@ class Viewer:
             self.scene.update_motion(pb, k, snap.rest_points)
         self.frames += 1
 
-    def _end_recording_on_reset(self, iteration: int, preset: str) -> None:
-        """A reset or a preset load ends a recording: Record unticked, its handle hidden."""
-        reset = iteration < self._seen_iteration or preset != self._seen_preset
-        self._seen_iteration, self._seen_preset = iteration, preset
+    def _end_recording_on_reset(self, resets: int) -> None:
+        """A reset or a preset load ends a recording: Record unticked, its handle hidden. (Counted
+        by the lab: a reset at iteration 0, or to the same preset, counts too.)"""
+        reset, self._seen_resets = resets != self._seen_resets, resets
         if reset and self.panels.record.value:
             self.panels.record.value = False  # type: ignore[misc]
             self.scene.teach.visible = False
