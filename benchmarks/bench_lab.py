@@ -63,10 +63,29 @@ class Lab:
 
 
 def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
+    """Live pace with one tab: the server's frames (and those that carry a new arm pose), the
+    websocket frames the page receives, its rendered frames and the arm moves among them.
+
+    A move is counted when a rendered frame (a requestAnimationFrame tick) shows another end-effector
+    position than the frame before: what a user sees. (Polling with setInterval, as this benchmark
+    did first, undercounts: while the page renders, Chromium runs a 4 ms interval only about every
+    45 ms, and counted 14 Hz where the rendered frames showed 20-25 Hz.)
+    """
     from playwright.sync_api import sync_playwright
+
+    from app.viewer.viewer import playback_step
 
     with Lab(pace="live", speed=1.0) as lab, sync_playwright() as p:
         viewer = lab.app.state.viewer
+        poses: list[tuple[int, int]] = []  # (playback id, step) of every server frame
+        frame = viewer.frame
+
+        def frame_and_pose() -> None:
+            pb = viewer.engine.snapshot().playback
+            poses.append((id(pb), playback_step(pb, time.monotonic()) if pb is not None else -1))
+            frame()
+
+        viewer.frame = frame_and_pose
         browser = p.chromium.launch(executable_path=chromium, args=FLAGS)
         page = browser.new_page(viewport={"width": 800, "height": 450})
         ws_frames = []
@@ -78,31 +97,33 @@ def viewer_rate(seconds: float, chromium: str) -> dict[str, float]:
         )
         httpx.post(lab.api + "/api/learning/start")
         time.sleep(2.0)  # past the first playback's start
-        frames0, t0 = viewer.frames, time.monotonic()
-        moves, animation_frames = page.evaluate(
+        n0, t0 = len(poses), time.monotonic()
+        moves, rendered = page.evaluate(
             """(ms) => new Promise(resolve => {
-            let n = 0, raf = 0, last = null, done = false;
-            const frame = () => { raf++; if (!done) requestAnimationFrame(frame); };
-            requestAnimationFrame(frame);
-            const tick = () => {
+            let moves = 0, rendered = 0, last = null, done = false;
+            const frame = () => {
+                rendered++;
                 const p = window.__viserMutable.nodeRefFromName['/arm/ee'].position;
                 const key = p.x + ',' + p.y;
-                if (key !== last) { n++; last = key; }
+                if (key !== last) { moves++; last = key; }
+                if (!done) requestAnimationFrame(frame);
             };
-            const id = setInterval(tick, 4);
-            setTimeout(() => { done = true; clearInterval(id); resolve([n, raf]); }, ms);
+            requestAnimationFrame(frame);
+            setTimeout(() => { done = true; resolve([moves, rendered]); }, ms);
         })""",
             int(seconds * 1000),
         )
         t1 = time.monotonic()
-        frames = viewer.frames - frames0
+        seen = poses[n0:]
         received = sum(1 for t in ws_frames if t0 <= t <= t1)
         browser.close()
     dt = t1 - t0
+    new_pose = sum(1 for a, b in zip(seen, seen[1:]) if a != b)
     return {
-        "server render loop [Hz]": frames / dt,
+        "server render loop [Hz]": len(seen) / dt,
+        "server frames with a new arm pose [Hz]": new_pose / dt,
         "websocket frames received by the page [Hz]": received / dt,
-        "page animation frames (renders while moving) [Hz]": animation_frames / dt,
+        "page animation frames (renders while moving) [Hz]": rendered / dt,
         "end-effector moves seen in the page [Hz]": moves / dt,
     }
 
@@ -224,8 +245,9 @@ def main() -> None:
         for k, v in rates.items():
             print(f"  {k:<48} {v:7.1f}")
         print(
-            "  (the server sends at the loop's rate; headless Chromium renders with SwiftShader on the CPU,\n"
-            "   and the page applies queued updates once per render, so the arm moves at most at the page's\n"
+            "  (the server sends at the loop's rate; a frame without a new pose is one where a playback has\n"
+            "   ended and the engine computes the next execution. Headless Chromium renders with SwiftShader\n"
+            "   on the CPU and applies queued updates once per render, so the arm moves at most at the page's\n"
             "   render rate. A browser with a GPU renders at its display rate.)"
         )
         fast = fast_pace_throughput(max(args.seconds, 5.0), args.chromium)
