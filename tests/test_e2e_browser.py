@@ -82,15 +82,13 @@ def page_status(page) -> tuple[int, float | None]:
 
 
 def test_lab_page_embeds_the_viewer(browser, lab):
-    """GET / shows the lab: a status line from the API and the viewer in an iframe that connects."""
+    """GET / shows the lab: the viewer in an iframe that connects, whose panel has the status line."""
     pg = browser.new_page(viewport={"width": 900, "height": 560})
     try:
         pg.goto(lab["api"] + "/")
-        pg.wait_for_function(
-            "() => document.getElementById('status').innerText.includes('iteration')", timeout=TIMEOUT_MS
-        )
         frame = pg.frame_locator("#viewer")
         frame.get_by_role("button", name="Start").wait_for(timeout=TIMEOUT_MS)
+        frame.get_by_text(re.compile(r"Iteration \d+")).first.wait_for(timeout=TIMEOUT_MS)
     finally:
         pg.close()
 

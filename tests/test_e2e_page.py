@@ -117,9 +117,8 @@ def learn(lab, iterations: int) -> None:
 def test_a_fresh_page_has_framed_empty_charts(page, lab):
     """Before any learning the error chart shows iterations 0-10 and every decade, no stray axes."""
     api(lab, "POST", "/api/learning/reset", {"scope": "tp"})
-    xs, ys = poll(lambda: (a := axes(chart(page, "Tracking error")))[0] and a)
-    assert xs == ["0", "5", "10"]
-    assert ys == [f"{d:,g}" for d in DECADES]
+    framed = (["0", "5", "10"], [f"{d:,g}" for d in DECADES])
+    poll(lambda: axes(chart(page, "Tracking error")) == framed, explain=lambda: axes(chart(page, "Tracking error")))
 
 
 def test_charts_after_learning_label_their_axes_plainly(page, lab):
@@ -251,3 +250,34 @@ def test_the_header_stays_one_line_whatever_the_message(browser, lab):
         pg.screenshot(path="/tmp/cmp-lab-page-header.png")
     finally:
         pg.close()
+
+
+def test_with_the_viewer_the_status_line_is_the_panels_alone(browser, lab):
+    """GET / with the viewer: the panel shows the iteration and the header does not repeat it, so
+    the two cannot disagree (the header, refreshed by its own poll, was an iteration behind the
+    panel in a fifth of samples at one iteration a second)."""
+    pg = browser.new_page(viewport={"width": 900, "height": 560})
+    try:
+        pg.goto(lab["api"] + "/")
+        frame = pg.frame_locator("#viewer")
+        n = api(lab, "GET", "/api/state")["iteration"]
+        learn(lab, 1)
+        frame.get_by_text(f"Iteration {n + 1}").first.wait_for(timeout=TIMEOUT_MS)
+        pg.wait_for_function("() => document.getElementById('status').innerText !== 'connecting…'", timeout=TIMEOUT_MS)
+        assert "iteration" not in pg.inner_text("header").lower()
+    finally:
+        pg.close()
+
+
+def test_without_the_viewer_the_header_shows_the_status_line(browser):
+    """GET / of a lab started without the viewer: the header carries the iteration and the status."""
+    with running_lab(pace="fast", n_targets=1, viewer=False) as (_, port):
+        pg = browser.new_page(viewport={"width": 900, "height": 560})
+        try:
+            pg.goto(f"http://127.0.0.1:{port}/")
+            pg.wait_for_function(
+                "() => document.getElementById('status').innerText.includes('iteration 0')", timeout=TIMEOUT_MS
+            )
+            assert "idle" in pg.inner_text("#status") and "The viewer is off" in pg.inner_text("body")
+        finally:
+            pg.close()
