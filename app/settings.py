@@ -46,6 +46,7 @@ class Settings:
     )
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
     max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)
+    allowed_hosts: tuple[str, ...] = ()  # more names of this lab ("name" or "name:port"; app.origins checks them)
 
     def __post_init__(self) -> None:
         if self.pace not in ("live", "fast"):

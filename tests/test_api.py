@@ -131,14 +131,19 @@ def test_put_targets_rejects_invalid_targets(client, body, words):
 
 
 def test_reset_tp_and_reset_all(client):
-    """Reset 'tp' clears history but keeps config; reset 'all' restores the preset."""
-    client.patch("/api/config", json={"gains": {"kp": 150.0}})
+    """Reset 'tp' clears history but keeps config; reset 'all' restores the preset but keeps the
+    gains, unless keep_gains is false."""
+    client.patch("/api/config", json={"gains": {"kp": 150.0, "alpha_t": 15.0}, "robot": {"inertia_scale": 2.0}})
     client.post("/api/learning/step")
     r = client.post("/api/learning/reset", json={"scope": "tp"})
     assert r.status_code == 200 and r.json() == {"status": "idle", "iteration": 0}
     assert client.get("/api/state").json()["gains"]["kp"] == 150.0
     assert client.post("/api/learning/reset").status_code == 200
-    assert client.get("/api/state").json()["gains"]["kp"] != 150.0
+    s = client.get("/api/state").json()
+    assert s["gains"]["kp"] == 150.0 and s["gains"]["alpha_t"] == 15.0 and s["robot"]["inertia_scale"] == 1.0
+    assert client.post("/api/learning/reset", json={"scope": "all", "keep_gains": False}).status_code == 200
+    g = client.get("/api/state").json()["gains"]
+    assert g["kp"] == 100.0 and g["alpha_t"] == 20.0
     assert client.post("/api/learning/reset", json={"scope": "some"}).status_code == 422
 
 
@@ -262,3 +267,21 @@ def test_the_readme_routes_table_names_every_route(client):
     paths = client.get("/openapi.json").json()["paths"]
     missing = [p for p in paths if p not in readme and p.removeprefix("/api/learning") not in readme]
     assert missing == []
+
+
+def test_the_null_space_gains_and_the_new_tp_parameters_travel_end_to_end(client):
+    """PATCH gains.kq shows in the state and the exported CMP; the CMP JSON carries the adaptive lead and the
+    null-space learning switch, and a CMP without them (an older one) loads with today's defaults."""
+    r = client.patch("/api/config", json={"gains": {"kq": 35.0, "kn": 3.0}})
+    assert r.status_code == 200
+    g = client.get("/api/state").json()["gains"]
+    assert (g["kq"], g["kn"]) == (35.0, 3.0)
+    cmp_ = client.get("/api/cmp").json()
+    assert cmp_["gains"]["kq"] == 35.0
+    tp = cmp_["tp"]["params"]
+    assert {"adaptive_lead", "lead_max", "learn_null_space"} <= tp.keys()
+    for key in ("adaptive_lead", "lead_max", "learn_null_space"):
+        del tp[key]
+    del cmp_["gains"]["kq"]
+    assert client.put("/api/cmp", json=cmp_).status_code == 200
+    assert client.patch("/api/config", json={"gains": {"kq": -1.0}}).status_code == 422

@@ -12,7 +12,7 @@ import threading
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
 
 from app.viewer.gui import GAIN_SLIDERS
 
@@ -152,12 +152,16 @@ def test_dropping_a_wall_shows_the_wall_and_a_contact_force(page, lab):
 
 
 def test_collision_test_button_shows_impulses_in_the_page(page, lab):
-    """'Run collision test' in the Wall panel shows the CMP and high-gain impulses."""
+    """'Run collision test' in the Wall panel shows the CMP and high-gain impulses, and numbers
+    the target as the API's active_target does (from 0)."""
     button = page.get_by_role("button", name="Run collision test")
     if not button.is_visible():  # the Wall folder is still open after the wall test
         open_folder(page, "Wall")
     button.click(timeout=TIMEOUT_MS)
-    poll(lambda: re.search(r"impulse CMP [0-9.]+ N s vs high gain [0-9.]+ N s", page.inner_text("body")), timeout=60)
+    poll(lambda: re.search(r"Impulse CMP [0-9.]+ N s vs high gain [0-9.]+ N s", page.inner_text("body")), timeout=60)
+    s = state(lab)
+    text = page.inner_text("body")
+    assert f"Target {s['active_target']} (as the API counts, from 0), TP after iteration" in text
 
 
 # --- two tabs and a REST client at once -------------------------------------------------------------
@@ -182,7 +186,7 @@ def slider_value(page, label: str) -> float:
 def test_two_tabs_and_a_rest_client_see_the_same_state(browser, lab):
     """Two tabs and a REST client at once: a gain moved in one tab reaches the engine and the other
     tab, a REST change reaches both tabs, both show the engine's iteration, nothing fails."""
-    client = httpx.Client(base_url=lab["api"], timeout=10)
+    client = httpx.Client(base_url=lab["api"], timeout=10, headers=SCRIPT)
     failures: list[str] = []
     stop = threading.Event()
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, StrictBool
 from pydantic import Strict as StrictType
 
 from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
@@ -30,7 +30,6 @@ from cmp.simulation import SimParams
 from cmp.torque_primitive import BANDWIDTH, TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
-StrictBool = Annotated[bool, StrictType()]  # true or false, not 0 or "yes"
 MAX_STIFFNESS = max_wall_stiffness(ArmParams(), SimParams())  # [N/m], for the default arm at the lab's step
 STIFFNESS_RULE = (
     f"at most {MAX_STIFFNESS:.4g} N/m for the default arm: the stiffest wall the physics step h integrates "
@@ -50,6 +49,7 @@ class GainsPatch(Strict):
     kd: Finite | None = param(Gains, "kd")
     ki: Finite | None = param(Gains, "ki")
     kn: Finite | None = param(Gains, "kn")
+    kq: Finite | None = param(Gains, "kq")
     alpha_t: Finite | None = param(TPParams, "alpha_t", description="TP learning gain on position, Eq. (10)")
     beta_t: Finite | None = param(TPParams, "beta_t", description="TP learning gain on velocity, Eq. (10)")
     n_kernels: Count | None = within(TP_KERNELS)
@@ -88,6 +88,7 @@ class TargetsPut(Strict):
 
 class ResetBody(Strict):
     scope: Literal["tp", "all"] = Field("all", description="'tp': zero the TPs; 'all': back to the preset")
+    keep_gains: bool = Field(True, description="with 'all': keep the current gains (false: the preset's gains too)")
 
 
 class PresetBody(Strict):
@@ -107,9 +108,29 @@ class DemonstrationIn(Strict):
     )
 
 
+class FeasibilityOut(BaseModel):
+    """What was done to the taught path to make it learnable (see app.engine.feasibility)."""
+
+    return_s: float = Field(..., description="return added to close the path [s] (0: it was closed)")
+    harmonics: int = Field(
+        ..., description="harmonics kept (-6 dB): min(N/2, sqrt(2 h ln 2), Q-filter band x period) of the kernels"
+    )
+    cutoff_hz: float = Field(..., description="the low-pass cut-off (-6 dB) in the final period [Hz]")
+    smoothing_m: float = Field(..., description="RMS distance of the smoothed path from the drawn one [m]")
+    slow_factor: float = Field(..., description="how much the period was stretched [-] (1: not slowed)")
+    period_s: float = Field(..., description="the final period [s]")
+    peak_speed_m_s: float = Field(..., description="peak speed of the smoothed path before slowing [m/s]")
+    peak_acceleration_m_s2: float = Field(..., description="its peak acceleration before slowing [m/s^2]")
+    max_speed_m_s: float | None = Field(..., description="speed limit under the current gains [m/s]; null: Kp = 0")
+    max_acceleration_m_s2: float | None = Field(..., description="acceleration limit [m/s^2]; null: Kp = 0")
+
+
 class DemonstrationOut(BaseModel):
-    fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the closed path [m]")
+    fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the feasible path [m]")
     target: list[float] = Field(..., min_length=2, max_length=2, description="the active target now [m]")
+    target_index: int = Field(..., description="the target (0-based, as active_target) that learned the path")
+    message: str = Field(..., description="what was changed, in one sentence")
+    feasibility: FeasibilityOut
 
 
 class WallExperimentIn(Strict):
@@ -162,6 +183,11 @@ class TPParamsModel(BasisModel):
     )
     leakage: Finite = param(TPParams, "leakage", default_of(TPParams, "leakage"))
     dc_leakage: Finite = param(TPParams, "dc_leakage", default_of(TPParams, "dc_leakage"))
+    adaptive_lead: StrictBool = Field(default_of(TPParams, "adaptive_lead"), description="lead adapted to the arm")
+    lead_max: Finite = param(TPParams, "lead_max", default_of(TPParams, "lead_max"))
+    learn_null_space: StrictBool = Field(
+        default_of(TPParams, "learn_null_space"), description="the TP learns the null-space error too"
+    )
 
 
 class TPModel(Strict):
@@ -177,6 +203,7 @@ class GainsModel(Strict):
     kd: Finite = param(Gains, "kd", ...)
     ki: Finite = param(Gains, "ki", ...)
     kn: Finite = param(Gains, "kn", ...)
+    kq: Finite = param(Gains, "kq", default_of(Gains, "kq"))
 
 
 class SimModel(Strict):
