@@ -15,7 +15,7 @@ import re
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
 
 from app.viewer.plots import DECADES, MARKERS
 
@@ -86,7 +86,7 @@ def page(browser, lab):
 
 
 def api(lab, method: str, path: str, body=None) -> dict:
-    r = httpx.request(method, lab["api"] + path, json=body, timeout=60)
+    r = httpx.request(method, lab["api"] + path, json=body, headers=SCRIPT, timeout=60)
     assert r.status_code == 200, r.text
     return r.json()
 

@@ -102,7 +102,7 @@ def test_undo_puts_the_previous_path_back(client):
     assert client.get("/api/cmp").json()["dmp"] == before
     assert client.get("/api/state").json()["targets"][0] == target
     r = client.post("/api/demonstrations/undo")
-    assert r.status_code == 422 and "no demonstration to undo" in r.json()["message"]
+    assert r.status_code == 409 and "no demonstration to undo" in r.json()["message"]  # valid, but not now
 
 
 def test_a_learning_divergence_recovers_by_itself(client):

@@ -88,7 +88,9 @@ class TargetsPut(Strict):
 
 class ResetBody(Strict):
     scope: Literal["tp", "all"] = Field("all", description="'tp': zero the TPs; 'all': back to the preset")
-    keep_gains: bool = Field(True, description="with 'all': keep the current gains (false: the preset's gains too)")
+    keep_gains: StrictBool = Field(
+        True, description="with 'all': keep the current gains (false: the preset's gains too)"
+    )
 
 
 class PresetBody(Strict):

@@ -251,7 +251,7 @@ class Setup:
         The TP weights are kept, as a demonstration keeps them. ParameterError if there is none.
         """
         if not self.undo:
-            raise ParameterError("there is no demonstration to undo")
+            raise Conflict("there is no demonstration to undo")
         u = self.undo.pop()
         if u.target >= len(self.cmps):
             raise ParameterError(f"target {u.target} of the last demonstration no longer exists")
