@@ -11,6 +11,7 @@ case runs in a Chromium with the check switched off, and the lab's own guard ref
 
 from __future__ import annotations
 
+import re
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
@@ -131,7 +132,8 @@ def test_a_page_of_evil_example_is_refused_by_a_browser_without_local_network_ch
 
 
 def test_the_labs_own_page_still_drives_the_lab(browser, lab):
-    """GET / in Chromium: the viewer connects in its iframe, its Start starts learning, the status line shows it."""
+    """GET / in Chromium: the viewer connects in its iframe, its Start starts learning, the panel's status line
+    shows it (with the viewer embedded the header leaves the status line to the panel)."""
     refused = lambda: (site_guard(lab["app"]).refusals, lab["app"].state.viewer.guard.refusals)  # noqa: E731
     before = refused()
     pg = browser.new_page(viewport={"width": 900, "height": 560})
@@ -139,9 +141,7 @@ def test_the_labs_own_page_still_drives_the_lab(browser, lab):
         pg.goto(lab["api"] + "/")
         frame = pg.frame_locator("#viewer")
         frame.get_by_role("button", name="Start").click(timeout=TIMEOUT_MS)
-        pg.wait_for_function(
-            "() => document.getElementById('status').innerText.includes('learning')", timeout=TIMEOUT_MS
-        )
+        frame.get_by_text(re.compile(r"Iteration \d+ · learning")).first.wait_for(timeout=TIMEOUT_MS)
         assert engine_status(lab) == "learning"
         assert refused() == before  # nothing of the lab's own page was refused
     finally:
