@@ -144,6 +144,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.add_middleware(ServerTiming)  # outermost: times everything the lab does for a request
 
+    @app.middleware("http")
+    async def docs_stay_offline(request: Request, call_next):
+        """ReDoc's bundle shows its maker's logo from a CDN: the docs pages may load images only from the lab."""
+        response = await call_next(request)
+        if request.url.path in ("/docs", "/redoc"):
+            response.headers["Content-Security-Policy"] = "img-src 'self' data: blob:"
+        return response
+
     @app.exception_handler(RequestValidationError)
     async def invalid_body(request: Request, exc: RequestValidationError):
         reach = request.app.state.engine.snapshot().reach
