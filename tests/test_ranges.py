@@ -24,7 +24,6 @@ PATCH_FIELDS = [
     (ConfigPatch.model_fields["speed"], Settings, "speed"),
     (RobotPatch.model_fields["inertia_scale"], ArmParams, "inertia_scale"),
     (RobotPatch.model_fields["mass_scale"], ArmParams, "mass_scale"),
-    (WallPatch.model_fields["stiffness"], Wall, "stiffness"),
     (WallPatch.model_fields["damping"], Wall, "damping"),
     (GainsModel.model_fields["kp"], Gains, "kp"),
     (WallExperimentIn.model_fields["fraction"], WallTest, "fraction"),
@@ -47,6 +46,19 @@ def test_schema_ranges_are_the_dataclass_ranges(field, cls, name):
     b = bounds_of(cls, name)
     assert limits(field) == ({"gt": b.lo} if b.lo_open else {"ge": b.lo}) | {"le": b.hi}
     assert b.unit in (field.description or "")
+
+
+def test_the_wall_stiffness_range_is_the_walls_capped_where_the_step_stays_stable():
+    """WallPatch and WallExperimentIn stiffness: Wall's open lower limit, its upper one capped at 2 m / h^2."""
+    from app.engine.workspace import max_wall_stiffness
+    from cmp.simulation import SimParams
+
+    b = bounds_of(Wall, "stiffness")
+    k_max = max_wall_stiffness(ArmParams(), SimParams())
+    assert k_max < b.hi  # the cap is what binds, so the test tells the two apart
+    for field in (WallPatch.model_fields["stiffness"], WallExperimentIn.model_fields["stiffness"]):
+        assert limits(field) == {"gt": b.lo, "le": k_max}
+        assert b.unit in (field.description or "")
 
 
 def test_the_gains_patch_carries_the_gains_and_the_tp_rates_ranges():

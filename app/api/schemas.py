@@ -7,6 +7,7 @@ the library still rejects becomes a 422 too (see :mod:`app.main`). Units are SI.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, StrictBool
@@ -15,18 +16,28 @@ from pydantic import Strict as StrictType
 from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
 from app.engine.changes import TP_KERNELS
 from app.engine.checkpoint import MAX_WEIGHT
+from app.engine.presets import PRESETS
 from app.engine.wall_experiment import WallTest
+from app.engine.workspace import max_wall_stiffness
 from app.settings import Settings
 from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.kernels import VonMisesBasis
-from cmp.params import default_of
+from cmp.params import bounds_of, default_of
 from cmp.periodic_dmp import DMPParams
 from cmp.simulation import SimParams
 from cmp.torque_primitive import BANDWIDTH, TPParams
 
 MAX_DEMO = MAX_ARRAY  # [-], points of one demonstration
+MAX_STIFFNESS = max_wall_stiffness(ArmParams(), SimParams())  # [N/m], for the default arm at the lab's step
+STIFFNESS_RULE = (
+    f"at most {MAX_STIFFNESS:.4g} N/m for the default arm: the stiffest wall the physics step h integrates "
+    "stably, 2 m / h^2 with m the contact mass of the last link (half of the limit 4 m / h^2); a lighter arm "
+    "(mass or inertia scaled down) allows less, and a stiffer wall is then a 409"
+)
+_STIFFNESS = bounds_of(Wall, "stiffness")
+WALL_STIFFNESS = replace(_STIFFNESS, hi=min(_STIFFNESS.hi, MAX_STIFFNESS), doc=f"contact stiffness, {STIFFNESS_RULE}")
 TPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_WEIGHT, le=MAX_WEIGHT)]
 DMPWeight = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-1e6, le=1e6)]
 
@@ -47,14 +58,14 @@ class GainsPatch(Strict):
 class RobotPatch(Strict):
     inertia_scale: Finite | None = param(ArmParams, "inertia_scale")
     mass_scale: Finite | None = param(ArmParams, "mass_scale")
-    gravity: bool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
+    gravity: StrictBool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
 
 
 class WallPatch(Strict):
-    enabled: bool | None = None
+    enabled: StrictBool | None = None
     point: Point | None = Field(None, description="a point of the wall [m]")
     normal: Point | None = Field(None, description="normal towards the free side [-], normalised")
-    stiffness: Finite | None = param(Wall, "stiffness")
+    stiffness: Finite | None = within(WALL_STIFFNESS)
     damping: Finite | None = param(Wall, "damping")
 
 
@@ -77,11 +88,16 @@ class TargetsPut(Strict):
 
 class ResetBody(Strict):
     scope: Literal["tp", "all"] = Field("all", description="'tp': zero the TPs; 'all': back to the preset")
-    keep_gains: bool = Field(True, description="with 'all': keep the current gains (false: the preset's gains too)")
+    keep_gains: StrictBool = Field(
+        True, description="with 'all': keep the current gains (false: the preset's gains too)"
+    )
 
 
 class PresetBody(Strict):
-    name: str = Field(..., max_length=64, description="a preset name (see the state's preset)")
+    name: str = Field(
+        ..., json_schema_extra={"enum": list(PRESETS)}, pattern="^(" + "|".join(PRESETS) + ")$",
+        description="a preset name (see the state's preset)",
+    )  # fmt: skip
 
 
 class DemonstrationIn(Strict):
@@ -122,7 +138,7 @@ class DemonstrationOut(BaseModel):
 class WallExperimentIn(Strict):
     target: Count | None = Field(None, ge=0, le=MAX_TARGETS - 1, description="target index; default the active one")
     fraction: Finite = param(WallTest, "fraction", default_of(WallTest, "fraction"))
-    stiffness: Finite = param(Wall, "stiffness", default_of(WallTest, "stiffness"))
+    stiffness: Finite = within(WALL_STIFFNESS, default_of(WallTest, "stiffness"))
     damping: Finite = param(Wall, "damping", default_of(WallTest, "damping"))
 
 

@@ -22,7 +22,7 @@ from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
 from app.engine.progress import Progress, check_progress
 from app.engine.setup import Setup
-from app.engine.snapshot import HistoryEntry, Playback, TargetResult, TorqueCurves, frozen
+from app.engine.snapshot import EventKind, HistoryEntry, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
@@ -67,6 +67,8 @@ class Lab:
         self.retries = 0  # [-], automatic recoveries since the user last started, reset or configured
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
         self.history: list[HistoryEntry] = []
+        # A reset of a running lab is an event itself (a curve that starts again is why).
+        self.events: list[LabEvent] = [LabEvent(0, "reset")] if self.generation > 1 else []
         self.restored_iteration = 0  # iterations restored from a state file (their time series are not)
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
@@ -76,6 +78,10 @@ class Lab:
         self.previous: list[deque[np.ndarray]] = [deque(maxlen=N_PREVIOUS) for _ in self.setup.targets]
 
     # --- changes to the setup, and what they do to learning ---------------------------------------
+    def mark(self, kind: EventKind) -> None:
+        """Record an event at the present iteration, for the error plot."""
+        self.events.append(LabEvent(self.iteration, kind))
+
     def set_targets(self, targets, active: int | None) -> None:
         before = list(self.setup.targets)
         recount, moved = self.setup.set_targets(targets, active)
@@ -105,19 +111,26 @@ class Lab:
         change of that group); a notice for the user or None."""
         self.retries = 0  # the user changed something: the automatic recoveries may begin again
         changes = (gains or GainsChange(), tp or TPChange(), robot or RobotChange(), wall or WallChange())
-        if not self.setup.configure(*changes):
+        wall_was = self.setup.wall_enabled
+        rebased = self.setup.configure(*changes)
+        if rebased:
+            self.reset_learning(zero_tp=False)
+        if self.setup.wall_enabled != wall_was:
+            self.mark("wall on" if self.setup.wall_enabled else "wall off")
+        if not rebased:
             return None
-        self.reset_learning(zero_tp=False)
         return f"TP now has {self.setup.tp_params.basis.n} kernels: torque primitives and history reset"
 
     def bump_inertia(self, factor: float) -> None:
         self.setup.bump_inertia(factor)
+        self.mark("inertia bump")
 
     def learn_demonstration(self, dt: float, positions) -> Taught:
         taught = self.setup.learn_demonstration(dt, positions)
         self.torques, self.latest_active = None, None
         self.previous[taught.target].clear()  # the paths of another movement
         self.on_path[taught.target] = 0
+        self.mark("demonstration")
         return taught
 
     def undo_demonstration(self) -> int:
@@ -125,6 +138,7 @@ class Lab:
         self.torques, self.latest_active = None, None
         self.previous[j].clear()
         self.on_path[j] = 0
+        self.mark("demonstration")  # the movement changed back: a jump as much as a new one
         return j
 
     def load_cmp(self, target: int | None, loaded) -> None:
@@ -310,6 +324,7 @@ class Lab:
             raise
         self.reset_learning(zero_tp=False)
         self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
+        self.events = []  # a restart is not a reset: the saved history goes on
         self.weights_of = p.iteration
 
     # --- describing ------------------------------------------------------------------------------
@@ -336,4 +351,6 @@ class Lab:
             demonstration=s.demonstration,
             archive=MappingProxyType(dict(self.archive)),
             restored_iteration=self.restored_iteration,
+            resets=self.generation - 1,
+            events=tuple(self.events),
         )

@@ -12,6 +12,7 @@ from dataclasses import asdict
 from app.engine import commands as c
 from app.engine.changes import GainsChange, TPChange
 from app.engine.cmp_io import export_cmp
+from app.engine.errors import check_target
 from app.engine.lab import Lab
 
 READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
@@ -45,9 +46,7 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.UndoDemonstration():
             return lab.undo_demonstration()
         case c.ExportCMP():
-            j = s.active if cmd.target is None else cmd.target
-            if not 0 <= j < len(s.cmps):
-                raise ValueError(f"target must be in [0, {len(s.cmps) - 1}], got {j}")
+            j = check_target(s.active if cmd.target is None else cmd.target, len(s.cmps))
             return export_cmp(s.cmps[j], j)
         case c.PrepareWallExperiment():
             return lab.wall_setup(cmd.target)
