@@ -18,11 +18,13 @@ Every advice names values the user can type, and the tests follow each one to co
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cmp.controller import Gains
+from cmp.learning import CompliantMovementPrimitive, LearningState
 from cmp.stability import spectral_radius
 
 if TYPE_CHECKING:
@@ -89,3 +91,14 @@ def advice(setup: Setup, j: int) -> str:
         "learning overshoots at these TP gains even at the lowest adapted learning gain, and the "
         f"weights it left are no start; Reset TP, set alpha_t {alpha:.3g} and beta_t {beta:.3g}, and Start"
     )
+
+
+def halve_learning_gains(cmps: Sequence[CompliantMovementPrimitive]) -> float:
+    """Every target's adapted learning gain halved (within its bounds), its adapted lead kept and
+    no last errors (so the next gain is not adapted from them); returns the largest gain now."""
+    top = 0.0
+    for c in cmps:
+        gain = max(c.tp.params.gain_bounds[0], c.learning_gain / 2.0)
+        c.restore_learning_state(LearningState(gain, None, c.learning_state().lead))
+        top = max(top, gain)
+    return top

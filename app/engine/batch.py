@@ -38,3 +38,12 @@ class BatchInFlight:
             if time.perf_counter() >= until:
                 break
         return self.executions is not None
+
+    def stale(self, generation: int, cursor: int, cmps: list[CompliantMovementPrimitive]) -> bool:
+        """Whether the lab's learning state changed since the batch began (a reset, new targets, a
+        new DMP or CMP): then its executions must not be learned from."""
+        return (
+            generation != self.generation
+            or cursor != self.targets[0]
+            or any(j >= len(cmps) or cmps[j] is not c for j, c in zip(self.targets, self.primitives))
+        )

@@ -16,11 +16,23 @@ import numpy as np
 from app.engine.feasibility import Feasibility, Limits, harmonic_cutoff, lowpass_periodic, peaks, slow_factor
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis
+from cmp.periodic_dmp import PeriodicDMP
 from cmp.trajectory import Trajectory, minimum_jerk
 
+MAX_UNDO = 10  # [-], demonstrations that can be undone in a row
 MIN_PERIOD = 0.4  # [s]
 MAX_PERIOD = 30.0  # [s]
 MIN_EXTENT = 0.02  # [m], least distance of a demonstration's farthest point from its start
+
+
+@dataclass(frozen=True, eq=False)
+class Undo:
+    """What a demonstration replaced: target j's DMP, its target point and the shown taught path."""
+
+    target: int
+    dmp: PeriodicDMP
+    position: tuple[float, float]
+    demonstration: np.ndarray | None
 
 
 @dataclass(frozen=True)

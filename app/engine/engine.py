@@ -28,6 +28,7 @@ from dataclasses import replace
 from app.engine import commands as c
 from app.engine import lab_commands, serialize
 from app.engine.batch import BatchInFlight
+from app.engine.describe import snapshot_parts
 from app.engine.errors import VALIDATION_ERRORS, EngineFault, EngineStopped
 from app.engine.lab import Lab
 from app.engine.published import Published
@@ -269,12 +270,9 @@ class Engine:
 
         A live playback under way is re-timed to a new speed from the step it has reached.
         """
-        shown = self._published.snapshot().playback
-        if (
-            shown is None
-            or shown.target >= len(self._lab.setup.targets)
-            or (self._lab.latest is None and self._lab.latest_active is None)
-        ):
+        shown, lab = self._published.snapshot().playback, self._lab
+        gone = lab.latest is None and lab.latest_active is None
+        if shown is None or shown.target >= len(lab.setup.targets) or gone:
             return None
         return shown.at_speed(self._speed, time.monotonic())
 
@@ -294,7 +292,7 @@ class Engine:
             error=self._error,
             notice=self._notice,
             playback=playback,
-            **self._lab.snapshot_parts(),
+            **snapshot_parts(self._lab),
         )
 
     def _publish(self, playback: Playback | None) -> None:

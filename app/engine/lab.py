@@ -11,23 +11,21 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import replace
-from types import MappingProxyType
 
 import numpy as np
 
-from app.engine.advice import advice
+from app.engine.advice import advice, halve_learning_gains
 from app.engine.batch import BatchInFlight
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
-from app.engine.progress import Progress, check_progress
+from app.engine.progress import Progress, check_progress, restore_learning
 from app.engine.setup import Setup
 from app.engine.snapshot import EventKind, HistoryEntry, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
-from cmp.errors import ParameterError
 from cmp.execution import Execution
-from cmp.learning import LearningState, batch_steps, ideal_path_torques, ideal_torques
+from cmp.learning import batch_steps, ideal_path_torques, ideal_torques
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 MAX_RETRIES = 3  # [-], divergences recovered automatically before learning pauses (see _diverge)
@@ -127,19 +125,20 @@ class Lab:
 
     def learn_demonstration(self, dt: float, positions) -> Taught:
         taught = self.setup.learn_demonstration(dt, positions)
-        self.torques, self.latest_active = None, None
-        self.previous[taught.target].clear()  # the paths of another movement
-        self.on_path[taught.target] = 0
-        self.mark("demonstration")
+        self._new_movement(taught.target)
         return taught
 
     def undo_demonstration(self) -> int:
         j = self.setup.undo_demonstration()
+        self._new_movement(j)  # the movement changed back: a jump as much as a new one
+        return j
+
+    def _new_movement(self, j: int) -> None:
+        """Target j moves along another path: its shown paths and curves go, the event is marked."""
         self.torques, self.latest_active = None, None
         self.previous[j].clear()
         self.on_path[j] = 0
-        self.mark("demonstration")  # the movement changed back: a jump as much as a new one
-        return j
+        self.mark("demonstration")
 
     def load_cmp(self, target: int | None, loaded) -> None:
         self.setup.load_cmp(target, loaded)
@@ -155,9 +154,7 @@ class Lab:
     def run_next(self) -> tuple[Execution, bool]:
         """Execute (and learn from) the next target; returns it and whether the iteration is complete."""
         j, s = self.cursor, self.setup
-        if j == 0:
-            self._take_checkpoint()
-        self.last_divergence = None
+        self._begin()
         ex = s.cmps[j].execute(s.arm, s.q0(j), s.active_wall(), gains=s.gains)
         return ex, self._record(j, ex, s.arm)
 
@@ -171,9 +168,7 @@ class Lab:
         prims = [s.cmps[j] for j in js]
         if len(js) < 2 or len({c.reference.n_samples for c in prims}) > 1:
             return None
-        if self.cursor == 0:
-            self._take_checkpoint()
-        self.last_divergence = None
+        self._begin()
         q0 = np.array([s.q0(j) for j in js])
         steps = batch_steps(prims, s.arm, q0, [s.active_wall()] * len(js), [s.gains] * len(js))
         return BatchInFlight(tuple(js), tuple(prims), s.arm, self.generation, steps)
@@ -183,14 +178,7 @@ class Lab:
         learning state changed since :meth:`begin_rest` (reset, new targets, DMP or CMP)."""
         if batch.executions is None:
             raise ValueError("the batch has not finished")
-        if (
-            batch.generation != self.generation
-            or self.cursor != batch.targets[0]
-            or any(
-                j >= len(self.setup.cmps) or self.setup.cmps[j] is not c
-                for j, c in zip(batch.targets, batch.primitives)
-            )
-        ):
+        if batch.stale(self.generation, self.cursor, self.setup.cmps):
             return None
         last = batch.targets[-1]
         for j, ex in zip(batch.targets, batch.executions):
@@ -232,9 +220,11 @@ class Lab:
             self._close_iteration()
         return True
 
-    def _take_checkpoint(self) -> None:
-        s = self.setup
-        self.before, self.checkpoint = self.checkpoint, Checkpoint.take(self.weights_of, s.cmps)
+    def _begin(self) -> None:
+        """Before the next execution: a new iteration keeps the TP state it began with."""
+        if self.cursor == 0:
+            self.before, self.checkpoint = self.checkpoint, Checkpoint.take(self.weights_of, self.setup.cmps)
+        self.last_divergence = None
 
     def _diverge(self, j: int, reason: str) -> None:
         """Stop the iteration at target j: mark it diverged and put back the last good TP weights.
@@ -262,7 +252,7 @@ class Lab:
         what = f"iteration {it} diverged at target {j}: {reason}; {back}"
         if restored and retry:
             self.retries += 1
-            gain = self._halve_learning_gains()
+            gain = halve_learning_gains(self.setup.cmps)
             self.recovery = (
                 f"{what}; learning gain halved (now {gain:.2g} at most); learning goes on "
                 f"(automatic recovery {self.retries} of {MAX_RETRIES})"
@@ -270,17 +260,6 @@ class Lab:
             return
         self.recovery = None
         self.last_divergence = f"{what}; learning paused: {advice(self.setup, j)}"
-
-    def _halve_learning_gains(self) -> float:
-        """Every target's adapted learning gain halved (within its bounds); the largest now."""
-        top = 0.0
-        for c in self.setup.cmps:
-            lo = c.tp.params.gain_bounds[0]
-            gain = max(lo, c.learning_gain / 2.0)
-            lead = c.learning_state().lead  # the adapted lead stays; no last errors: the next gain is not adapted
-            c.restore_learning_state(LearningState(gain, None, lead))
-            top = max(top, gain)
-        return top
 
     def _close_iteration(self) -> None:
         self.iteration += 1
@@ -314,43 +293,8 @@ class Lab:
         each target learns on with its saved gain and errors. All or nothing: a progress that does
         not fit this lab (targets, shapes, bounds) raises ParameterError and changes nothing."""
         check_progress(p, len(self.setup.targets))
-        before = [c.learning_state() for c in self.setup.cmps]
-        try:
-            for c, state in zip(self.setup.cmps, p.learning):
-                c.restore_learning_state(state)
-        except ParameterError:
-            for c, state in zip(self.setup.cmps, before):
-                c.restore_learning_state(state)
-            raise
+        restore_learning(self.setup.cmps, p.learning)
         self.reset_learning(zero_tp=False)
         self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
         self.events = []  # a restart is not a reset: the saved history goes on
         self.weights_of = p.iteration
-
-    # --- describing ------------------------------------------------------------------------------
-    def snapshot_parts(self) -> dict:
-        """The snapshot fields the lab knows (the engine adds status, pace and version)."""
-        s, j = self.setup, self.setup.active
-        return dict(
-            iteration=self.iteration,
-            targets=tuple(s.targets),
-            active_target=j,
-            gains=s.gains_state(),
-            tp=s.tp_state(),
-            robot=s.robot_state(),
-            wall=s.wall_state(),
-            last_rms_error_m=self.history[-1].mean_rms_error_m if self.history else None,
-            preset=s.preset,
-            y0=tuple(map(float, s.scenario.y0)),
-            reach=s.arm.params.reach,
-            history=tuple(self.history),
-            desired=tuple(c.reference.y for c in s.cmps),
-            previous_paths=tuple(self.previous[j]),
-            rest_points=frozen(s.arm.points(s.q0(j))),
-            torques=self.torques,
-            demonstration=s.demonstration,
-            archive=MappingProxyType(dict(self.archive)),
-            restored_iteration=self.restored_iteration,
-            resets=self.generation - 1,
-            events=tuple(self.events),
-        )

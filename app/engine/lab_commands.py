@@ -12,6 +12,7 @@ from dataclasses import asdict
 from app.engine import commands as c
 from app.engine.changes import GainsChange, TPChange
 from app.engine.cmp_io import export_cmp
+from app.engine.describe import gains_state, tp_state
 from app.engine.errors import check_target
 from app.engine.lab import Lab
 
@@ -25,7 +26,7 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.Reset(scope="tp"):
             lab.reset_learning()
         case c.Reset(scope="all"):
-            gains, tp = GainsChange.of(asdict(s.gains_state())), TPChange.of(asdict(s.tp_state()))
+            gains, tp = GainsChange.of(asdict(gains_state(s))), TPChange.of(asdict(tp_state(s)))
             lab.load_preset(s.preset)
             if cmd.keep_gains:  # the user's gains and learning rates stay; robot, wall, targets go back
                 lab.configure(gains, tp)

@@ -16,6 +16,7 @@ validates a file's progress as strictly as any input and :func:`check_progress` 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,7 +25,7 @@ import numpy as np
 from app.engine import serialize
 from app.engine.snapshot import HistoryEntry, TargetResult
 from cmp.errors import ParameterError
-from cmp.learning import LearningState
+from cmp.learning import CompliantMovementPrimitive, LearningState
 
 MAX_ITERATIONS = 10_000_000  # [-], a bound against tampered files (the lab holds ~2 kB per iteration in memory)
 
@@ -145,3 +146,16 @@ def from_json(data: dict[str, Any], n_targets: int) -> Progress:
     p = Progress(data["iteration"], tuple(_entry(d, i) for i, d in enumerate(history)), tuple(states))
     check_progress(p, n_targets)
     return p
+
+
+def restore_learning(cmps: Sequence[CompliantMovementPrimitive], states: Sequence[LearningState]) -> None:
+    """Each CMP learns on from its saved state, all or nothing: if one does not fit (shape,
+    bounds), ParameterError is raised and every CMP keeps the state it had."""
+    before = [c.learning_state() for c in cmps]
+    try:
+        for c, state in zip(cmps, states):
+            c.restore_learning_state(state)
+    except ParameterError:
+        for c, state in zip(cmps, before):
+            c.restore_learning_state(state)
+        raise

@@ -10,16 +10,16 @@ Owned by the engine thread, like the Lab.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from app.engine import presets
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
-from app.engine.demonstration import Taught, demonstration_trajectory
+from app.engine.demonstration import MAX_UNDO, Taught, Undo, demonstration_trajectory
 from app.engine.errors import Conflict, check_target
 from app.engine.feasibility import Limits, limits_along, reference_motion
-from app.engine.snapshot import GainsState, RobotState, TPState, WallState, frozen
+from app.engine.snapshot import frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness, min_target_distance
 from app.settings import Settings
@@ -30,19 +30,6 @@ from cmp.params import bounds_of
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.torque_primitive import TorquePrimitive, TPParams
 from cmp.trajectory import Trajectory, reach_and_return
-
-MAX_UNDO = 10  # [-], demonstrations that can be undone in a row
-
-
-@dataclass(frozen=True, eq=False)
-class Undo:
-    """What a demonstration replaced: target j's DMP, its target point and the shown taught path."""
-
-    target: int
-    dmp: PeriodicDMP
-    position: tuple[float, float]
-    demonstration: np.ndarray | None
-
 
 MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one lab
 
@@ -307,20 +294,3 @@ class Setup:
             self.scenario.cmp.sim,
             self.q0(j).copy(),
         )
-
-    # --- describing ------------------------------------------------------------------------------
-    def gains_state(self) -> GainsState:
-        g = self.gains
-        return GainsState(g.kp, g.kd, g.ki, g.kn, g.kq)
-
-    def tp_state(self) -> TPState:
-        t = self.tp_params
-        return TPState(t.alpha_t, t.beta_t, t.basis.n)
-
-    def robot_state(self) -> RobotState:
-        p = self.arm.params
-        return RobotState(p.inertia_scale, p.mass_scale, p.gravity)
-
-    def wall_state(self) -> WallState:
-        w = self.wall
-        return WallState(self.wall_enabled, w.point, w.normal, w.stiffness, w.damping)
