@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import FAST, SEED, Y0, lab_client
+from support import CHROMIUM, FAST, FLAGS, SEED, Y0, lab_client, require_chromium
 
 from app.engine.engine import Engine
 from app.main import create_app
@@ -44,3 +44,16 @@ def client():
     """A TestClient of the fast lab, inside its lifespan (engine running)."""
     with lab_client(create_app(FAST)) as c:
         yield c
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Headless Chromium with the flags of ../shared/BROWSER.md, one for the module (a module may
+    define its own, as the tab and site-guard tests do)."""
+    require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield b
+        b.close()

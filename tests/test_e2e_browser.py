@@ -12,7 +12,7 @@ import threading
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
+from support import SCRIPT, poll, require_chromium, running_lab
 
 from app.viewer.gui import GAIN_SLIDERS
 
@@ -27,17 +27,6 @@ def lab():
     require_chromium()
     with running_lab(pace="fast", n_targets=4) as (app, port):
         yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
-
-
-@pytest.fixture(scope="module")
-def browser():
-    require_chromium()
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ import re
 
 import httpx
 import pytest
-from support import CHROMIUM, FLAGS, SCRIPT, poll, require_chromium, running_lab
+from support import SCRIPT, poll, require_chromium, running_lab
 
 from app.viewer.plots import DECADES, MARKERS
 
@@ -61,17 +61,6 @@ def lab():
     require_chromium()
     with running_lab(pace="fast", n_targets=2) as (app, port):
         yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
-
-
-@pytest.fixture(scope="module")
-def browser():
-    require_chromium()
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
