@@ -161,8 +161,9 @@ def execute_batch_stepwise(
         raise ParameterError(f"joint_paths must be {B} paths of shape {(K, n)}")
     null_learning = None
     if paths and tp.learn_null_space:
-        # the null space learns at the rate the task space does relative to its feedback (departure)
-        null_learning = (alpha_t * g.kq / np.maximum(g.kp, 1e-9), beta_t * g.kn / np.maximum(g.kd, 1e-9))
+        # the null space learns at the rate the task space does relative to its feedback (departure);
+        # without task feedback (Kp or Kd = 0) that ratio is undefined and the task's own rate applies
+        null_learning = (_rate(alpha_t, g.kq, g.kp), _rate(beta_t, g.kn, g.kd))
     q_path = np.stack([p.q for p in paths]) if paths else None
     v_path = np.stack([p.v for p in paths]) if paths else None
     y_ref = np.stack([r.y for r in references])
@@ -257,6 +258,12 @@ def execute_batch_stepwise(
             )
         )
     return out
+
+
+def _rate(task_rate: float, null_gain: np.ndarray, task_gain: np.ndarray) -> np.ndarray:
+    """task_rate x null_gain / task_gain, or task_rate where task_gain is 0; shape (B, 1)."""
+    safe = np.where(task_gain > 0, task_gain, 1.0)
+    return np.where(task_gain > 0, task_rate * null_gain / safe, task_rate)
 
 
 def _divergence(v: np.ndarray, tau: np.ndarray, sim: SimParams) -> str | None:

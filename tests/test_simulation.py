@@ -240,3 +240,15 @@ def test_a_diverging_member_does_not_disturb_the_rest_of_its_batch(arm, q0):
     alone = execute(arm, q0, ref, zeros[0], Gains(), sim)
     assert good.diverged is None
     np.testing.assert_allclose(good.y, alone.y, rtol=0, atol=1e-12)
+
+
+def test_null_space_learning_stays_finite_without_task_feedback(arm):
+    """Kp = Kd = 0 leaves the null space's learning rate undefined as a ratio: the task's own rates apply,
+    and the recorded errors of Eq. (10) are finite and of the size of the task's."""
+    from cmp.experiments import ReachingScenario
+
+    sc = ReachingScenario(n_targets=1)
+    c = sc.primitive(sc.targets()[0], arm.n)
+    q0 = sc.initial_configuration(arm)
+    ex = c.execute(arm, q0, gains=Gains(kp=0.0, kd=0.0, kn=2.0, kq=20.0))
+    assert np.all(np.isfinite(ex.e_learn)) and np.abs(ex.e_learn).max() < 1e4
