@@ -192,3 +192,11 @@ def poll_state(client, predicate, timeout: float = 60.0) -> dict:
         timeout,
         explain=lambda: client.get("/api/state").json(),
     )
+
+
+@contextlib.contextmanager
+def browser_lab(n_targets: int) -> Iterator[dict]:
+    """The whole lab for browser tests, fast pace: its app and the REST and viewer URLs."""
+    require_chromium()
+    with running_lab(pace="fast", n_targets=n_targets) as (app, port):
+        yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}

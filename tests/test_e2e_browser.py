@@ -12,7 +12,7 @@ import threading
 
 import httpx
 import pytest
-from support import SCRIPT, poll, require_chromium, running_lab
+from support import SCRIPT, browser_lab, poll
 
 from app.viewer.gui import GAIN_SLIDERS
 
@@ -24,9 +24,8 @@ pytestmark = pytest.mark.browser
 @pytest.fixture(scope="module")
 def lab():
     """The whole lab (uvicorn + engine + viser) on free ports, fast pace, 4 targets."""
-    require_chromium()
-    with running_lab(pace="fast", n_targets=4) as (app, port):
-        yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
+    with browser_lab(4) as lab:
+        yield lab
 
 
 @pytest.fixture(scope="module")

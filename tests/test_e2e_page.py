@@ -15,7 +15,7 @@ import re
 
 import httpx
 import pytest
-from support import SCRIPT, poll, require_chromium, running_lab
+from support import SCRIPT, browser_lab, poll, running_lab
 
 from app.viewer.plots import DECADES, MARKERS
 
@@ -58,9 +58,8 @@ CHARTS = """() => Object.fromEntries([...document.querySelectorAll('.uplot')].ma
 @pytest.fixture(scope="module")
 def lab():
     """The whole lab on free ports, fast pace, 2 targets."""
-    require_chromium()
-    with running_lab(pace="fast", n_targets=2) as (app, port):
-        yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
+    with browser_lab(2) as lab:
+        yield lab
 
 
 @pytest.fixture(scope="module")
