@@ -12,9 +12,6 @@ import socket
 import sys
 from pathlib import Path
 
-import uvicorn
-
-from app.main import create_app
 from app.origins import split_host
 from app.settings import TOKEN_ENV, Settings
 from cmp.errors import ParameterError
@@ -98,6 +95,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header
     # sizes and the app's BodyLimit caps bodies, so no request can hold more than its own thread.
+    import uvicorn  # here, not at the top: `cmp-lab reproduce` builds this parser without the web stack
+
+    from app.main import create_app
+
     uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="warning", timeout_keep_alive=5)
     return 0
 

@@ -41,6 +41,9 @@ class PostureParams:
     """How the null space is resolved (departure from Eq. 8, see the module docstring)."""
 
     rate: float = bounded(10.0, 0.0, 1e3, "1/s", "k_0: how fast the joint path returns to the rest posture")
+    max_step: float = bounded(
+        0.01, 0.0, 1.0, "s", "the path is integrated at steps no finer than this, then interpolated", lo_open=True
+    )
 
     def __post_init__(self) -> None:
         check_bounds(self, "posture ")
@@ -129,6 +132,36 @@ def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: P
             v_next = Jqp @ yd[k + 1] + k0 * (q_rest - predictor - Jqp @ (Jq @ (q_rest - predictor)))
             q, f, J = _project(arm, q + 0.5 * dt * (v + v_next), y[k + 1])
     return JointPath(qs, vs, accs, worst)
+
+
+def interpolate(path: JointPath, node_step: float, factor: int, n_samples: int) -> JointPath:
+    """``path`` (nodes ``node_step`` [s] apart) sampled ``factor`` times finer, ``n_samples`` samples
+    from its first node.
+
+    q between two nodes is the cubic Hermite interpolant of (q, q') and q' that of (q', q''),
+    so both are exact to O(h^4) (h the nodes' step); q'' is interpolated linearly (O(h^2)).
+    The path's time constant 1/k_0 and the motion's are hundreds of steps at the lab's 10 ms,
+    so a path integrated there and interpolated to 1 ms differs from one integrated at 1 ms by
+    far less than the integration's own error; it costs a tenth (an execution's path at 1 kHz
+    is 2000 Pinocchio-backed steps of the ODE otherwise). ``task_error`` stays the nodes' worst.
+    """
+    if factor < 1 or n_samples > (len(path.q) - 1) * factor + 1:
+        raise ParameterError(f"cannot take {n_samples} samples at 1/{factor} of a {len(path.q)}-node path")
+    k = np.arange(n_samples)
+    i = np.minimum(k // factor, len(path.q) - 2)
+    s = ((k - i * factor) / factor)[:, None]  # [0, 1] within the node interval
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, (s**3 - 2 * s**2 + s) * node_step
+    h01, h11 = -2 * s**3 + 3 * s**2, (s**3 - s**2) * node_step
+
+    def hermite(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        return h00 * x[i] + h10 * dx[i] + h01 * x[i + 1] + h11 * dx[i + 1]
+
+    return JointPath(
+        hermite(path.q, path.v),
+        hermite(path.v, path.a),
+        (1 - s) * path.a[i] + s * path.a[i + 1],
+        path.task_error,
+    )
 
 
 def posture_return(q: np.ndarray, q_end: np.ndarray | None = None) -> float:

@@ -22,7 +22,7 @@ from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
-from cmp.joint_path import JointPath, PostureParams, resolve
+from cmp.joint_path import JointPath, PostureParams, interpolate, resolve
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams, execute, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive, TPParams, lead_step, secant_gain
@@ -105,8 +105,19 @@ class CompliantMovementPrimitive:
             return None
         key = (arm.kinematics_key, np.asarray(q0, float).tobytes())
         if key not in self._paths:
-            self._paths[key] = resolve(arm, q0, self.reference, self.params.posture)
+            self._paths[key] = self._resolve(arm, q0, self.params.posture)
         return self._paths[key]
+
+    def _resolve(self, arm: PlanarArm, q0: np.ndarray, posture: PostureParams) -> JointPath:
+        """The joint path at the control step; a step finer than ``posture.max_step`` (the 1 kHz
+        baseline) integrates at a multiple of it no coarser than that and interpolates."""
+        ref, dt = self.reference, self.params.sim.dt
+        factor = int(np.floor(posture.max_step / dt * (1 + 1e-9)))
+        if factor <= 1:
+            return resolve(arm, q0, ref, posture)
+        nodes = -(-(ref.n_samples - 1) // factor) + 1  # enough nodes to cover every fine sample
+        coarse = resolve(arm, q0, self.dmp.rollout(dt * factor, nodes), posture)
+        return interpolate(coarse, dt * factor, factor, ref.n_samples)
 
     def execute(
         self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True

@@ -77,3 +77,35 @@ def test_a_path_through_a_singularity_is_refused():
 def test_posture_rate_must_be_in_range():
     with pytest.raises(ParameterError):
         PostureParams(rate=-1.0)
+
+
+def test_a_fine_control_step_interpolates_the_path_integrated_at_the_posture_step():
+    """At 1 kHz the path is integrated at 10 ms and interpolated: it stays within 1e-4 rad of the
+    path integrated at 1 ms itself and its velocity within 0.1 % of the largest, within 0.1 mm of
+    y_d, and its nodes are the 10 ms path's own samples."""
+    from cmp.learning import CMPParams, CompliantMovementPrimitive
+    from cmp.simulation import SimParams
+
+    sc = ReachingScenario()
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    dmp = sc.primitive(sc.targets()[5], arm.n).dmp
+    fine = CompliantMovementPrimitive(dmp, arm.n, CMPParams(sim=SimParams(dt=0.001, substeps=1)))
+    path = fine.joint_path(arm, q0)
+    direct = resolve(arm, q0, fine.reference, PostureParams())
+    assert path.q.shape == direct.q.shape == (2000, arm.n)
+    np.testing.assert_allclose(path.q, direct.q, atol=1e-4)
+    np.testing.assert_allclose(path.v, direct.v, atol=1e-3 * np.abs(direct.v).max())
+    y = np.array([arm.forward_kinematics(q) for q in path.q[::7]])
+    np.testing.assert_allclose(y, fine.reference.y[::7], atol=1e-4)
+    coarse = resolve(arm, q0, dmp.rollout(0.01, 201), PostureParams())
+    np.testing.assert_allclose(path.q[::10], coarse.q[:200], atol=1e-12)
+    np.testing.assert_allclose(path.v[::10], coarse.v[:200], atol=1e-12)
+
+
+def test_interpolation_refuses_samples_beyond_the_last_node(case):
+    _, _, _, path = case
+    from cmp.joint_path import interpolate
+
+    with pytest.raises(ParameterError):
+        interpolate(path, 0.01, 10, 10 * len(path.q))
