@@ -23,6 +23,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.api.access import BodyLimit, TokenGuard, cors_origins
 from app.api.library_routes import router as library_router
+from app.api.page_headers import PageHeaders
 from app.api.routes import router
 from app.api.schemas import STIFFNESS_RULE
 from app.api.site_guard import WRITE_HEADER, SiteGuard
@@ -135,22 +136,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         allow_headers=["content-type", "authorization", "x-cmp-lab-token", WRITE_HEADER.lower()],
         expose_headers=["server-timing"],
     )
-    # Outside CORS: a foreign Host, a write from a foreign page or one a page could forge is a 403.
-    app.add_middleware(
-        SiteGuard,
-        sites=Sites.of(settings.host, settings.allowed_hosts),
-        port=settings.port,
-        viewer_port=lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
-    )
-    app.add_middleware(ServerTiming)  # outermost: times everything the lab does for a request
+    sites = Sites.of(settings.host, settings.allowed_hosts)
 
-    @app.middleware("http")
-    async def docs_stay_offline(request: Request, call_next):
-        """ReDoc's bundle shows its maker's logo from a CDN: the docs pages may load images only from the lab."""
-        response = await call_next(request)
-        if request.url.path in ("/docs", "/redoc"):
-            response.headers["Content-Security-Policy"] = "img-src 'self' data: blob:"
-        return response
+    def viewer_port() -> int | None:
+        return app.state.viewer.port if getattr(app.state, "viewer", None) else None
+
+    # Outside CORS: a foreign Host, a write from a foreign page or one a page could forge is a 403.
+    app.add_middleware(SiteGuard, sites=sites, port=settings.port, viewer_port=viewer_port)
+    app.add_middleware(ServerTiming)  # times everything the lab does for a request
+    # Outermost: only the lab's own pages may frame a response (refusals and errors included).
+    app.add_middleware(PageHeaders, sites=sites, port=settings.port, viewer_port=viewer_port)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_body(request: Request, exc: RequestValidationError):

@@ -29,6 +29,9 @@ from dataclasses import dataclass
 
 WILDCARDS = frozenset({"0.0.0.0", "::", ""})
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "[::1]")
+# Sent with the frame-ancestors policy on every response of both servers (REST and viewer): no
+# guessing of content types, and no page URL of the lab passed on to the sites it links to.
+PAGE_HEADERS = (("X-Content-Type-Options", "nosniff"), ("Referrer-Policy", "no-referrer"))
 
 
 def split_host(value: str) -> tuple[str, int | None]:
@@ -103,6 +106,33 @@ class Sites:
         ports = sorted(set(ports))
         own = [f"http://{n}:{p}" for n in sorted(self.names) for p in ports]
         return own + [f"*://{n}" + (f":{p}" if p else "") for n, p in sorted(self.extra, key=str)]
+
+    def frame_ancestors(self, ports: Iterable[int], host: str | None = None) -> str:
+        """The CSP ``frame-ancestors`` directive: only the lab's own pages may frame this response.
+
+        ``'self'``, ``http://NAME:PORT`` for the lab's names on these ports (and the name in
+        ``host``, the request's Host, when it is the lab's own: bound to every interface, an IP
+        literal), and every ``--allowed-host`` in http and https (``:*`` when it names no port).
+        CSP's host-source grammar has no IPv6 literal (letters, digits, dots and hyphens only),
+        so ``[::1]`` is left out: a lab opened as ``http://[::1]:PORT/`` shows no viewer in its
+        page (the viewer's own URL still works). Clickjacking: OWASP's cheat sheet.
+        """
+        names = set(self.names)
+        if host is not None:
+            try:
+                name = split_host(host)[0]
+            except ValueError:
+                name = ""
+            if self._own_name(name):
+                names.add(name)
+        own = [f"http://{n}:{p}" for n in sorted(names) if not n.startswith("[") for p in sorted(set(ports))]
+        extra = [
+            f"{scheme}://{n}:{p or '*'}"
+            for n, p in sorted(self.extra, key=str)
+            if not n.startswith("[")
+            for scheme in ("http", "https")
+        ]
+        return "frame-ancestors " + " ".join(["'self'", *own, *extra])
 
     def host_refusal(self, host: str | None, ports: Iterable[int]) -> str | None:
         """Why a request with this ``Host`` header is refused, or None if the name is the lab's own."""

@@ -17,9 +17,12 @@ any message:
 returns once that server listens. :func:`guarded_viser_server` replaces that one name, for the
 time of the construction and under a lock, by :func:`_serve_guarded`, which puts the check in
 front of viser's own ``process_request``; calls of ``serve`` from outside viser pass untouched.
+The same wrapper gives every HTTP answer of the viewer (its page, files, 404s, the refusals) the
+lab's ``frame-ancestors`` policy, against clickjacking (:meth:`HandshakeGuard.page_headers`).
 If a viser upgrade moves the call, the check is never installed and :func:`guarded_viser_server`
 raises :class:`ViewerUnguarded`: the lab refuses to run its viewer unchecked, and every test that
-starts a viewer fails (``tests/test_site_guard.py`` also holds the call's place in viser's source).
+starts a viewer fails (``tests/test_site_guard.py`` also holds the call's place in viser's source, and
+``tests/test_frames.py`` that the viewer's index comes out of it with the policy).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from typing import Any
 import viser
 import websockets.asyncio.server as ws_server
 
-from app.origins import Sites
+from app.origins import PAGE_HEADERS, Sites
 
 _SERVE = ws_server.serve  # websockets' own, restored after each construction
 _patch_lock = threading.Lock()
@@ -60,15 +63,31 @@ class HandshakeGuard:
                 reason = self.sites.origin_refusal(origin, ports)
         return reason
 
+    def page_headers(self, headers: Any, viewer_port: int) -> list[tuple[str, str]]:
+        """What every HTTP answer of the viewer carries: only the lab's own pages may frame it (the
+        lab's page ``/`` on the REST port does), and :data:`app.origins.PAGE_HEADERS`. No
+        ``X-Frame-Options``: it cannot allow a frame from another port, and ``/`` is one."""
+        policy = self.sites.frame_ancestors([viewer_port, self.rest_port], headers.get("Host"))
+        return [("Content-Security-Policy", policy), *PAGE_HEADERS]
+
     def wrap(self, inner: Callable | None) -> Callable:
-        """``inner`` (viser's ``process_request``, serving the page) behind the check."""
+        """``inner`` (viser's ``process_request``, serving the page) behind the check; every HTTP
+        answer it gives (page, files, 404, a refusal) with :meth:`page_headers`."""
 
         def process_request(connection: Any, request: Any) -> Any:
-            reason = self.refusal(request.headers, int(connection.local_address[1]))
+            port = int(connection.local_address[1])
+            reason = self.refusal(request.headers, port)
             if reason is not None:
                 self.refusals += 1
-                return connection.respond(http.HTTPStatus.FORBIDDEN, reason + "\n")
-            return inner(connection, request) if inner is not None else None
+                response = connection.respond(http.HTTPStatus.FORBIDDEN, reason + "\n")
+            else:
+                response = inner(connection, request) if inner is not None else None
+            if response is not None:  # None: a websocket upgrade goes on (its 101 is no page)
+                for name, value in self.page_headers(request.headers, port):
+                    if name in response.headers:  # websockets' Headers add a value; ours replaces
+                        del response.headers[name]
+                    response.headers[name] = value
+            return response
 
         return process_request
 
