@@ -212,8 +212,9 @@ def execute_batch_stepwise(
             total = tau_cols
             if with_walls:
                 total = tau_cols.copy(order="F")
+                tips = arm.points_along(q.T)[:, 1:]  # (B, n, 2), all at once: most are far from their wall
                 for b, wall in enumerate(walls):
-                    if wall is not None and alive[b]:
+                    if wall is not None and alive[b] and not np.all(wall.signed_distance(tips[b]) > 0):
                         tau_c, F = _contact(arm, wall, q[:, b], v[:, b])
                         total[:, b] += tau_c
                         f_rec[b, k] += F / sim.substeps

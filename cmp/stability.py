@@ -22,24 +22,46 @@ from cmp.arm import PlanarArm
 from cmp.controller import Gains
 
 
+class SampledLoop:
+    """The linearised loop of Eq. (8) at a set of postures, with everything that does not depend
+    on the gains computed once (the substeps' transition, J# J and N per posture), so that the
+    spectral radius of another set of gains costs a few small products and eigenvalues."""
+
+    def __init__(self, arm: PlanarArm, qs: np.ndarray, dt: float, substeps: int):
+        qs = np.atleast_2d(np.asarray(qs, float))
+        n, h = arm.n, dt / substeps
+        A = np.block([[np.eye(n), h * np.eye(n)], [np.zeros((n, n)), np.eye(n)]])
+        phis, gammas, tasks = [], [], []
+        for q in qs:
+            J = arm.jacobian(q)
+            tasks.append(J.T @ np.linalg.inv(J @ J.T) @ J)  # J# J
+            Minv = np.linalg.inv(arm.mass_matrix(q))
+            B = np.vstack([h * h * Minv, h * Minv])
+            Phi, Gamma = np.eye(2 * n), np.zeros((2 * n, n))
+            for _ in range(substeps):
+                Phi, Gamma = A @ Phi, A @ Gamma + B
+            phis.append(Phi)
+            gammas.append(Gamma)
+        self.Phi, self.Gamma = np.array(phis), np.array(gammas)  # (P, 2n, 2n), (P, 2n, n)
+        self.task = np.array(tasks)  # (P, n, n)
+        self.null = np.eye(n) - self.task  # N = I - J# J
+
+    def matrices(self, gains: Gains) -> np.ndarray:
+        """The one-control-step error transitions (P, 2n, 2n) of the module docstring."""
+        KP = gains.kp * self.task + gains.kq * self.null
+        KD = gains.kd * self.task + gains.kn * self.null
+        return self.Phi - self.Gamma @ np.concatenate([KP, KD], axis=-1)
+
+    def radius(self, gains: Gains) -> float:
+        """The largest spectral radius over the postures."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.matrices(gains)))))
+
+
 def loop_matrix(arm: PlanarArm, q: np.ndarray, gains: Gains, dt: float, substeps: int) -> np.ndarray:
     """The one-control-step error transition (2n, 2n) of the linearised loop at posture q."""
-    n, h = arm.n, dt / substeps
-    J = arm.jacobian(q)
-    Jp = J.T @ np.linalg.inv(J @ J.T)
-    N = np.eye(n) - Jp @ J
-    KP = gains.kp * Jp @ J + gains.kq * N
-    KD = gains.kd * Jp @ J + gains.kn * N
-    Minv = np.linalg.inv(arm.mass_matrix(q))
-    A = np.block([[np.eye(n), h * np.eye(n)], [np.zeros((n, n)), np.eye(n)]])
-    B = np.vstack([h * h * Minv, h * Minv])
-    Phi, Gamma = np.eye(2 * n), np.zeros((2 * n, n))
-    for _ in range(substeps):
-        Phi, Gamma = A @ Phi, A @ Gamma + B
-    return Phi - Gamma @ np.hstack([KP, KD])
+    return SampledLoop(arm, q, dt, substeps).matrices(gains)[0]
 
 
 def spectral_radius(arm: PlanarArm, qs: np.ndarray, gains: Gains, dt: float, substeps: int) -> float:
     """The largest spectral radius of :func:`loop_matrix` over the postures qs (K, n) or (n,)."""
-    qs = np.atleast_2d(np.asarray(qs, float))
-    return max(float(np.max(np.abs(np.linalg.eigvals(loop_matrix(arm, q, gains, dt, substeps))))) for q in qs)
+    return SampledLoop(arm, qs, dt, substeps).radius(gains)

@@ -2,7 +2,8 @@
 feedback, the same law (Eq. 8) without TP and with stiffer task gains.
 
 - :func:`collision_test`: a given CMP against the baseline, at the CMP's own control period (the
-  stiffest baseline that keeps a gain margin of 2, :func:`tune_high_gain`) or at another one.
+  most accurate feedback-only gains, stiffness and damping, that keep a gain margin of 2 and
+  survive the wall, :func:`tune_high_gain`) or at another one.
 - :func:`run_wall`: learn (or load) one target's CMP of a :class:`~cmp.experiments.ReachingScenario`,
   then run the collision test.
 """
@@ -22,7 +23,7 @@ from cmp.experiments import ReachingScenario
 from cmp.learning import CMPParams, CompliantMovementPrimitive, batch_steps, drain
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams
-from cmp.stability import spectral_radius
+from cmp.stability import SampledLoop
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,7 +33,7 @@ class WallResult:
     high_gain_gains: the baseline's gains; control_period: its control step [s] (the CMP's own
     0.01 s unless asked otherwise). accuracy_matched: whether the baseline tracks at least as
     well as the CMP in free space; when no controller that is stable with the gain margin does,
-    it is the stiffest one that is, and this is False. gain_margin: the factor by which every
+    it is the most accurate one that is, and this is False. gain_margin: the factor by which every
     baseline gain could still be multiplied with the sampled loop stable (None: not checked).
     """
 
@@ -80,25 +81,52 @@ def _max_factor(base: Gains) -> float:
     return float(min(np.sqrt(limit / max(base.kp, 1e-12)), limit / max(base.kd, 1e-12)))
 
 
-def stable_factor(
-    arm: PlanarArm, postures: np.ndarray, base: Gains, sim: SimParams, margin: float = GAIN_MARGIN
-) -> float:
-    """The largest s >= 1 (bisection in log s, to 1 %) for which stiffer(base, s).times(margin) keeps
-    the sampled loop stable at every posture (:func:`cmp.stability.spectral_radius` < 1); 1 when
-    even the CMP's own gains lack the margin (a light arm)."""
+DAMPINGS = tuple(float(f) for f in np.geomspace(0.25, 4.0, 9))
+"""The task dampings the baseline at the CMP's control period is chosen among, as factors of the
+CMP's Kd (x0.25 to x4, geometric)."""
 
-    def stable(s: float) -> bool:
-        return spectral_radius(arm, postures, stiffer(base, s).times(margin), sim.dt, sim.substeps) < 1.0
 
-    lo, hi = 1.0, _max_factor(base.times(margin))
-    if hi <= lo or not stable(lo):
-        return lo
-    if stable(hi):
-        return hi
-    while hi / lo > 1.01:
-        mid = float(np.sqrt(lo * hi))
-        lo, hi = (mid, hi) if stable(mid) else (lo, mid)
-    return lo
+NEUTRAL = 1.0 + 1e-9
+"""A loop whose spectral radius is below this is stable: a radius of 1 to rounding is the neutral
+self-motion of a null space without stiffness (Kq = 0, the paper's law), which does not grow."""
+
+SOFTER = tuple(float(f) for f in 2.0 ** -np.arange(0.0, 2.5, 0.5))
+"""Each damping's baseline candidates: the stiffest Kp with the margin and these fractions of it
+(1 to 1/4 in steps of sqrt 2), since the margin is linear and the stiffest may not survive the wall."""
+
+
+def stiffest_with_margin(loop: SampledLoop, base: Gains, margin: float = GAIN_MARGIN) -> list[Gains]:
+    """For every task damping Kd = base.kd x f (f in :data:`DAMPINGS`), the largest task stiffness
+    Kp >= base.kp whose gains keep the margin (``loop.radius(g.times(margin)) <`` :data:`NEUTRAL`; found by a
+    doubling scan from base.kp, then bisection in log Kp to 1 %). A damping with which even
+    base.kp lacks the margin gives nothing; the null-space gains stay the CMP's.
+
+    Why both gains: at a 10 ms control period the sampled derivative term bounds Kd on its own
+    (Kd x dt against the lightest task inertia), long before the stiffness bounds Kp. A baseline
+    that keeps the damping ratio (Kd growing with sqrt(Kp)) stops where Kd does, at a few
+    hundred N/m; one that chooses Kd goes an order of magnitude stiffer and tracks that much better.
+    """
+    top = 1e7 * (1 - 1e-9) / margin  # gains x margin must stay valid Gains
+
+    def stable(kp: float, kd: float) -> bool:
+        return loop.radius(replace(base, kp=kp, kd=kd).times(margin)) < NEUTRAL
+
+    out = []
+    for f in DAMPINGS:
+        kd = base.kd * f
+        if kd > top or not stable(base.kp, kd):
+            continue
+        lo = base.kp
+        hi = min(2.0 * lo, top)
+        while hi < top and stable(hi, kd):
+            lo, hi = hi, min(2.0 * hi, top)
+        if stable(hi, kd):
+            lo = hi
+        while hi / lo > 1.01:
+            mid = float(np.sqrt(lo * hi))
+            lo, hi = (mid, hi) if stable(mid, kd) else (lo, mid)
+        out.append(replace(base, kp=lo, kd=kd))
+    return out
 
 
 def tune_high_gain(
@@ -112,34 +140,83 @@ def tune_high_gain(
     refine_points: int = 8,
     rounds: int = 2,
     margin: float | None = GAIN_MARGIN,
+    wall: Wall | None = None,
 ) -> tuple[Gains, CompliantMovementPrimitive, bool, float | None]:
-    """The softest pure-feedback gains stiffer(base, s) (task bandwidth x s) whose free-space RMS error
-    is <= rms_goal, at the control step of ``sim``.
+    """The softest pure-feedback gains whose free-space RMS error is <= rms_goal, at the control
+    step of ``sim``; a diverged execution counts as not accurate. Gains never leave the range
+    Gains accepts.
 
-    With a ``margin``, s is bounded by :func:`stable_factor` (the sampled loop keeps that gain
-    margin along the movement's joint path); if no bounded s is accurate enough, the stiffest
-    bounded one is returned and marked not accuracy-matched. The search scans s on a geometric
-    grid of ``points`` over [1, s_max], keeps the first accurate one, and refines between it and
-    the grid point below ``rounds`` times; a diverged execution counts as not accurate. Every
-    grid is one batch. Gains never leave the range Gains accepts.
+    Without a ``margin`` the family is stiffer(base, s) (task bandwidth x s at the same damping
+    ratio), s in [1, s_max] on a geometric grid of ``points``: the first accurate one is refined
+    between it and the grid point below ``rounds`` times. With a ``margin`` the candidates are,
+    for every damping, :func:`stiffest_with_margin` along the sampled loop of the movement's
+    joint path and the :data:`SOFTER` fractions of its Kp, run in free space in one batch and
+    ranked by their error; given a ``wall``, they are run against it, the most accurate first,
+    a few at a time, and the first whose collision does not diverge is the baseline (the margin
+    is linear and about the path: pressed on a wall with the reference 0.4 m behind it, the
+    stiffest of them whip the arm through its null space past the joint-speed limit). When it is
+    not accurate enough it is returned marked not accuracy-matched (at 10 ms, always so far);
+    otherwise the softest Kp at the damping of the softest accurate candidate is found by the
+    same grid search along Kp (kept if it survives the wall too). With no survivor, the CMP's own
+    gains are the baseline. When no damping keeps the margin even at the CMP's own Kp (a light
+    arm), the candidates keep stability alone, and the margin returned is 1.
     Returns (gains, a TP-less primitive on that control step, accuracy_matched, margin reached).
     """
     baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
+
+    def runs(gains: list[Gains]) -> list[Execution]:
+        return drain(batch_steps([baseline] * len(gains), arm, q0, gains=gains))
+
+    def error(ex: Execution) -> float:
+        return ex.rms_error if ex.diverged is None else np.inf
+
+    if margin is None:
+        family, s_max = (lambda s: stiffer(base, s)), _max_factor(base)
+        return _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin)
     path = baseline.joint_path(arm, q0)
     postures = path.q[:: max(1, len(path.q) // 10)] if path is not None else np.atleast_2d(q0)
-    s_max = _max_factor(base) if margin is None else stable_factor(arm, postures, base, sim, margin)
-    # never softer than the CMP's own feedback (a light arm may lack the margin even there)
-    s_max = min(max(s_max, 1.0), _max_factor(base))
+    loop = SampledLoop(arm, postures, sim.dt, sim.substeps)
+    edges = stiffest_with_margin(loop, base, margin)
+    if not edges:  # a light arm: even the CMP's own Kp lacks the margin; stability alone is asked then
+        margin = 1.0
+        edges = stiffest_with_margin(loop, base, margin)
+    softer = (replace(e, kp=max(base.kp, e.kp * f)) for e in edges for f in SOFTER)
+    candidates = list({(g.kp, g.kd): g for g in softer}.values())
+    if not candidates:  # not even stable: the CMP's own gains are the baseline
+        return base, baseline, False, margin
+    errors = [error(ex) for ex in runs(candidates)]
+    ranked = [candidates[i] for i in np.argsort(errors, kind="stable") if np.isfinite(errors[i])]
+
+    def survivors(gains: list[Gains]) -> list[Gains]:
+        if wall is None:
+            return gains
+        hits = drain(batch_steps([baseline] * len(gains), arm, q0, [wall] * len(gains), gains=gains))
+        return [g for g, hit in zip(gains, hits) if hit.diverged is None]
+
+    # the most accurate survivor: the ranked candidates against the wall, a few at a time
+    best = next((ok[0] for i in range(0, len(ranked), 4) if (ok := survivors(ranked[i : i + 4]))), None)
+    if best is None:
+        return base, baseline, False, margin
+    error_of = dict(zip(((g.kp, g.kd) for g in candidates), errors))
+    if error_of[(best.kp, best.kd)] > rms_goal:
+        return best, baseline, False, margin
+    top = min((g for g in ranked if error_of[(g.kp, g.kd)] <= rms_goal), key=lambda g: g.kp)
+    family, s_max = (lambda s: replace(top, kp=base.kp * s * s)), float(np.sqrt(top.kp / base.kp))
+    found = _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin)
+    return found if survivors([found[0]]) else (best, baseline, True, margin)
+
+
+def _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin):
+    """The grid search of :func:`tune_high_gain` along ``family(s)``, s in [1, s_max]."""
 
     def first_good(factors: np.ndarray) -> int | None:
-        runs = drain(batch_steps([baseline] * len(factors), arm, q0, gains=[stiffer(base, float(f)) for f in factors]))
-        good = [ex.diverged is None and ex.rms_error <= rms_goal for ex in runs]
+        good = [error(ex) <= rms_goal for ex in runs([family(float(f)) for f in factors])]
         return good.index(True) if True in good else None
 
     factors = np.geomspace(1.0, s_max, points) if s_max > 1.0 else np.array([1.0])
     i = first_good(factors)
     if i is None:
-        return stiffer(base, s_max), baseline, False, margin
+        return family(s_max), baseline, False, margin
     for _ in range(rounds if i > 0 else 0):
         lo, hi = factors[i - 1], factors[i]
         factors = np.geomspace(lo, hi, refine_points + 1)[1:]  # hi itself is known to be good
@@ -148,7 +225,7 @@ def tune_high_gain(
         if i == 0:
             factors = np.concatenate([[lo], factors])
             i = 1
-    return stiffer(base, float(factors[i])), baseline, True, margin
+    return family(float(factors[i])), baseline, True, margin
 
 
 def run_wall(
@@ -191,7 +268,8 @@ def collision_test(
 
     By default the baseline runs at the CMP's own control step and is the softest one that
     tracks at least as well in free space among those whose sampled loop keeps a gain margin of
-    :data:`GAIN_MARGIN` (else the stiffest of those; :func:`tune_high_gain`). With
+    :data:`GAIN_MARGIN` and which survive this wall (else the most accurate of those;
+    :func:`tune_high_gain`). With
     ``baseline_sim`` (e.g. :data:`HIGH_GAIN_1KHZ`) it runs at that step, accuracy-matched, with
     no margin bound beyond valid gains.
     """
@@ -200,19 +278,21 @@ def collision_test(
     sim = baseline_sim or cmp_.params.sim
     margin = GAIN_MARGIN if baseline_sim is None else None
     gains_hg, baseline, matched, reached = tune_high_gain(
-        cmp_.dmp, arm, q0, cmp_free.rms_error, cmp_.params.gains, sim, margin=margin
+        cmp_.dmp, arm, q0, cmp_free.rms_error, cmp_.params.gains, sim, margin=margin, wall=wall
     )
     hg_free, hg_wall = drain(batch_steps([baseline, baseline], arm, q0, [None, wall], [gains_hg, gains_hg]))
     return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg, sim.dt, matched, reached)
 
 
 __all__ = [
+    "DAMPINGS",
     "GAIN_MARGIN",
+    "SOFTER",
     "HIGH_GAIN_1KHZ",
     "WallResult",
     "collision_test",
     "run_wall",
-    "stable_factor",
+    "stiffest_with_margin",
     "stiffer",
     "tune_high_gain",
     "wall_across_path",

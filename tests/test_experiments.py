@@ -176,42 +176,93 @@ def test_wall_across_path_is_perpendicular_at_the_fraction():
     assert (wall.stiffness, wall.damping) == (2e4, 50.0)
 
 
-def test_high_gain_baseline_at_the_cmps_control_period_is_the_stiffest_with_the_gain_margin(wall_result):
+def test_high_gain_baseline_at_the_cmps_control_period_is_the_most_accurate_with_the_gain_margin(wall_result):
     """At 0.01 s no feedback-only controller with a gain margin of 2 tracks like the CMP: the baseline is
-    then the stiffest one that keeps the margin (every gain x2 still stable, x2 a little stiffer is
-    not), stiffer than the CMP's own gains, and it still hits the wall harder (Fig. 3 right)."""
-    from cmp.stability import spectral_radius
-    from cmp.wall_test import GAIN_MARGIN, stiffer
+    then the most accurate candidate that keeps the margin (every gain x2 still stable) and survives the
+    wall, and every more accurate candidate diverges against it. It is far more accurate than the stiffest
+    baseline that keeps the CMP's damping ratio, and it hits the wall with more than 10 times the CMP's
+    impulse (Fig. 3 right; the paper: about 9.4)."""
+    from dataclasses import replace
+
+    from cmp.stability import SampledLoop
+    from cmp.wall_test import GAIN_MARGIN, SOFTER, stiffer, stiffest_with_margin
 
     w = wall_result
     sc = ReachingScenario()
     arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
     assert w.control_period == sc.cmp.sim.dt and w.gain_margin == GAIN_MARGIN
     assert not w.accuracy_matched and w.high_gain_free.rms_error > w.cmp_free.rms_error
-    base = sc.cmp.gains
-    s = np.sqrt(w.high_gain_gains.kp / base.kp)
-    assert s > 1 and w.high_gain_gains.kn == base.kn
+    base, g = sc.cmp.gains, w.high_gain_gains
+    assert g.kp > base.kp and (g.kn, g.kq) == (base.kn, base.kq)
     cmp_ = sc.primitive(sc.targets()[0], arm.n)
-    postures = cmp_.joint_path(arm, sc.initial_configuration(arm)).q[::10]
-    assert spectral_radius(arm, postures, stiffer(base, s).times(GAIN_MARGIN), 0.01, 10) < 1
-    assert spectral_radius(arm, postures, stiffer(base, 1.05 * s).times(GAIN_MARGIN), 0.01, 10) > 1
-    assert w.cmp.impulse > 0.0 and w.ratio > 1.0
+    path = cmp_.joint_path(arm, q0)
+    loop = SampledLoop(arm, path.q[::20], 0.01, 10)
+    assert loop.radius(g.times(GAIN_MARGIN)) < 1
+    assert w.high_gain.diverged is None and w.cmp.diverged is None
+    beaten = 0
+    for edge in stiffest_with_margin(loop, base, GAIN_MARGIN):
+        for f in SOFTER:
+            c = replace(edge, kp=max(base.kp, edge.kp * f))
+            if cmp_.execute(arm, q0, gains=c, use_tp=False).rms_error < 0.999 * w.high_gain_free.rms_error:
+                assert cmp_.execute(arm, q0, w.wall, gains=c, use_tp=False).diverged is not None
+                beaten += 1
+    assert beaten > 0  # the margin alone would have chosen a stiffer baseline, which the wall breaks
+    # the baseline that keeps the damping ratio (Kd with the square root of Kp) stops at Kd's limit
+    lo, hi = 1.0, 100.0
+    while hi / lo > 1.01:
+        mid = float(np.sqrt(lo * hi))
+        lo, hi = (mid, hi) if loop.radius(stiffer(base, mid).times(GAIN_MARGIN)) < 1 else (lo, mid)
+    same_ratio = cmp_.execute(arm, q0, gains=stiffer(base, lo), use_tp=False)
+    assert w.high_gain_free.rms_error < same_ratio.rms_error / 5
+    assert w.ratio > 10.0
     assert w.ratio == pytest.approx(w.high_gain.impulse / w.cmp.impulse)
     assert w.cmp_free.impulse == 0.0 and w.high_gain_free.impulse == 0.0
-    assert w.cmp.diverged is None and w.high_gain.diverged is None
+
+
+def test_a_light_arm_whose_own_gains_lack_the_margin_gets_the_most_accurate_stable_baseline():
+    """With 0.3 kg links even the CMP's Kp lacks a gain margin of 2 at 10 ms on target 0: the baseline then
+    keeps stability alone (margin 1, said so), survives the wall and is stiffer than the CMP's gains."""
+    sc = ReachingScenario(arm=ArmParams(link_mass=0.3))
+    w = run_wall(sc, target=0, iterations=12)
+    assert w.gain_margin == 1.0 and not w.accuracy_matched
+    assert w.high_gain_gains.kp > sc.cmp.gains.kp and w.high_gain.diverged is None
+    assert w.ratio > 10.0
+
+
+def test_a_damping_with_which_even_the_cmps_stiffness_lacks_the_margin_gives_no_candidate():
+    """stiffest_with_margin skips dampings beyond the sampled derivative term's limit and returns, for
+    the others, gains at the margin's edge along Kp."""
+    from dataclasses import replace
+
+    from cmp.controller import Gains
+    from cmp.stability import SampledLoop
+    from cmp.wall_test import DAMPINGS, stiffest_with_margin
+
+    sc = ReachingScenario(n_targets=1)
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    loop = SampledLoop(arm, sc.primitive(sc.targets()[0], arm.n).joint_path(arm, q0).q[::20], 0.01, 10)
+    found = stiffest_with_margin(loop, Gains(), 2.0)
+    kds = [g.kd for g in found]
+    assert 0 < len(found) < len(DAMPINGS)  # the stiffest dampings lack the margin at 10 ms
+    assert max(kds) < 60.0 and loop.radius(Gains(kd=60.0).times(2.0)) > 1
+    for g in found:
+        assert loop.radius(g.times(2.0)) < 1 < loop.radius(replace(g, kp=1.02 * g.kp).times(2.0))
 
 
 @pytest.mark.slow
 def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result):
     """The second, labelled comparison: at a 1 kHz control loop feedback alone can match the CMP's free-space
-    accuracy, and then pushes into the wall with many times the CMP's impulse."""
+    accuracy, and then pushes into the wall with many times the CMP's impulse, and harder than the most
+    accurate baseline the 10 ms loop allows."""
     from cmp.wall_test import HIGH_GAIN_1KHZ
 
     w = run_wall(ReachingScenario(), target=0, iterations=12, baseline_sim=HIGH_GAIN_1KHZ)
     assert w.control_period == 0.001 and w.accuracy_matched and w.gain_margin is None
     assert w.high_gain_free.rms_error <= w.cmp_free.rms_error
     assert w.cmp.impulse == pytest.approx(wall_result.cmp.impulse)
-    assert w.ratio > 10 * wall_result.ratio
+    assert w.ratio > 10 and w.ratio > 2 * wall_result.ratio
 
 
 def test_high_gain_search_never_leaves_the_valid_gains():

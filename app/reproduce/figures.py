@@ -103,9 +103,9 @@ def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
     a.set_title("Learning and re-adaptation")
     a.grid(alpha=0.3, which="both")
     a.legend(fontsize=8)
-    for ex, name, color in ((w.cmp, "CMP", BLUE), (w.high_gain, "high-gain feedback", RED)):
-        f = np.linalg.norm(ex.force, axis=1)
-        b.plot(ex.t, f, color=color, lw=1.5, label=f"{name}: impulse {ex.impulse:.3g} N s")
+    for ex, name, color, z in ((w.cmp, "CMP", BLUE, 3), (w.high_gain, "high-gain feedback", RED, 2)):
+        f = np.linalg.norm(ex.force, axis=1)  # the CMP on top: its short impact spikes stay visible
+        b.plot(ex.t, f, color=color, lw=1.5, zorder=z, label=f"{name}: impulse {ex.impulse:.3g} N s")
     b.set_xlabel("t [s]")
     b.set_ylabel("contact force |F| [N]")
     b.set_yscale("symlog", linthresh=10)
