@@ -29,7 +29,7 @@ from cmp.learning import (
 )
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
 from cmp.regression import RegressionParams
-from cmp.torque_primitive import TPParams
+from cmp.torque_primitive import EQ10_LEAD, TPParams
 from cmp.trajectory import reach_and_return
 
 Progress = Callable[[int, int], None]
@@ -38,6 +38,8 @@ PAPER_LAW = CMPParams(
     gains=Gains(kn=0.5, kq=0.0),
     tp=TPParams(
         regression=RegressionParams(lam=0.995),
+        learning_error="eq10",
+        initial_gain=1.0,
         lead=0.0,
         adaptive_lead=False,
         adaptive_gain=False,
@@ -48,10 +50,15 @@ PAPER_LAW = CMPParams(
     posture=None,
 )
 """The paper's literal law: Eq. (8) with null-space damping only (no joint path), Eq. (10) on the
-task error alone, no lead, a fixed learning gain, no Q-filter, the DMP's lambda = 0.995."""
+task error alone, no lead, a fixed learning gain of 1, no Q-filter, the DMP's lambda = 0.995."""
 
-LAWS = {"cmp-lab": CMPParams(), "paper": PAPER_LAW}
-"""The learning laws ``cmp-lab reproduce --law`` offers: ours (the defaults) and the paper's."""
+EQ10_LAW = CMPParams(tp=TPParams(learning_error="eq10", initial_gain=1.0, lead=EQ10_LEAD))
+"""Eq. (10)'s error with every other departure of the default (posture, null-space learning,
+adaptive gain and lead, Q-filter): the previous default law, kept for comparison."""
+
+LAWS = {"cmp-lab": CMPParams(), "eq10": EQ10_LAW, "paper": PAPER_LAW}
+"""The learning laws ``cmp-lab reproduce --law`` offers: ours (the defaults), ours with Eq. (10)'s
+error, and the paper's."""
 
 
 @dataclass(frozen=True)
@@ -263,6 +270,7 @@ def _path(c: CompliantMovementPrimitive, arm: PlanarArm, q0: np.ndarray, sc: Rea
 
 
 __all__ = [
+    "EQ10_LAW",
     "LAWS",
     "PAPER_LAW",
     "ReachingScenario",

@@ -26,7 +26,7 @@ torque the learned TP is compared with (:func:`cmp.learning.ideal_path_torques`)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,17 +56,24 @@ class JointPath:
     Attributes:
         q: joint angles q_d [rad], (K, n). v: velocities q_d' [rad/s], (K, n).
         a: accelerations q_d'' [rad/s^2], (K, n). task_error: max |f(q_d) - y_d| over the
-        samples [m].
+        samples [m]. inertia: the joint-space inertia M(q_d) of a model at every sample
+        [kg m^2], (K, n, n), or None: the learner's model of the arm (:meth:`with_inertia`).
     """
 
     q: np.ndarray
     v: np.ndarray
     a: np.ndarray
     task_error: float
+    inertia: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name in ("q", "v", "a"):
-            getattr(self, name).setflags(write=False)
+        for name in ("q", "v", "a", "inertia"):
+            if getattr(self, name) is not None:
+                getattr(self, name).setflags(write=False)
+
+    def with_inertia(self, arm: PlanarArm) -> JointPath:
+        """This path with ``arm``'s M(q_d) at every sample (CRBA)."""
+        return replace(self, inertia=np.array([arm.mass_matrix(q) for q in self.q]))
 
 
 def _pinv_and_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -89,7 +89,7 @@ class CompliantMovementPrimitive:
         self._psi_norm = basis.normalized_activations(self.phi)  # Eq. (9) along the period
         self.lead = self.tp.params.lead  # [s], adapted by lead_step when tp.params.adaptive_lead
         self._psi_lead = self._activations_at_lead()
-        self.learning_gain = 1.0  # adapted by secant_gain when tp.params.adaptive_gain
+        self.learning_gain = self.tp.params.initial_gain  # adapted by secant_gain when tp.params.adaptive_gain
         self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
         self._paths: dict[tuple, JointPath] = {}
 
@@ -100,7 +100,10 @@ class CompliantMovementPrimitive:
     def joint_path(self, arm: PlanarArm, q0: np.ndarray) -> JointPath | None:
         """The joint path of :mod:`cmp.joint_path` that realises the DMP's y_d from the rest
         posture q0 (None without a posture, ``params.posture=None``). Computed once per
-        kinematics and q0: it does not depend on the arm's inertia."""
+        kinematics and q0: it does not depend on the arm's inertia. It carries the inertia
+        M(q_d) of the arm it was first computed for: the learner's model of the arm
+        (:func:`cmp.simulation.execute_batch_stepwise`), which a later change of the arm's
+        inertia or masses (the paper's "inertia x5") does not reach."""
         if self.params.posture is None:
             return None
         key = (arm.kinematics_key, np.asarray(q0, float).tobytes())
@@ -114,10 +117,10 @@ class CompliantMovementPrimitive:
         ref, dt = self.reference, self.params.sim.dt
         factor = int(np.floor(posture.max_step / dt * (1 + 1e-9)))
         if factor <= 1:
-            return resolve(arm, q0, ref, posture)
+            return resolve(arm, q0, ref, posture).with_inertia(arm)
         nodes = -(-(ref.n_samples - 1) // factor) + 1  # enough nodes to cover every fine sample
         coarse = resolve(arm, q0, self.dmp.rollout(dt * factor, nodes), posture)
-        return interpolate(coarse, dt * factor, factor, ref.n_samples)
+        return interpolate(coarse, dt * factor, factor, ref.n_samples).with_inertia(arm)
 
     def execute(
         self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
@@ -149,7 +152,9 @@ class CompliantMovementPrimitive:
         p = self.tp.params
         if full and self._last_error is not None:
             if p.adaptive_gain:
-                self.learning_gain = secant_gain(self.learning_gain, self._last_error, e, p.gain_bounds)
+                self.learning_gain = secant_gain(
+                    self.learning_gain, self._last_error, e, p.gain_bounds, restart=p.initial_gain
+                )
             if p.adaptive_lead:
                 lead = lead_step(self.lead, self._last_error, e, self.params.sim.dt, p.lead_max)
                 if lead != self.lead:

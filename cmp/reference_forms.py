@@ -60,3 +60,16 @@ def learning_error(J_pinv, e, e_d, alpha_t: float, beta_t: float, N=None, dq=Non
     if N is not None:
         out = out + _mv(N, alpha_t * dq + beta_t * dv)
     return out
+
+
+def inverse_learning_error(tau, tau_f, M, v_d, v_d_next, v, v_next, dt: float) -> np.ndarray:
+    """The default learning error (:mod:`cmp.torque_primitive`, departure 1), literally: the
+    feedback share of Eq. (8) plus the model's inertia times the step's mean acceleration error,
+
+        e_k = (tau_k - tau_f,k) + M(q_d,k) ((q_d,k+1' - q_d,k') - (q_k+1' - q_k')) / dt
+
+    Args: tau, tau_f (..., n) [N m]; M (..., n, n) [kg m^2]; v_d, v_d_next, v, v_next (..., n)
+    [rad/s], the desired and measured joint speeds at the step's start and end; dt [s].
+    """
+    acceleration_error = ((v_d_next - v_d) - (v_next - v)) / dt
+    return tau - tau_f + _mv(M, acceleration_error)

@@ -166,6 +166,11 @@ def execute_batch_stepwise(
         null_learning = (_rate(alpha_t, g.kq, g.kp), _rate(beta_t, g.kn, g.kd))
     q_path = np.stack([p.q for p in paths]) if paths else None
     v_path = np.stack([p.v for p in paths]) if paths else None
+    inverse = None  # the learning error of cmp.learning.learning_error: (M(q_d), q_d'(t + dt)) per path
+    if paths and tp.learning_error == "inverse":
+        M_path = np.stack([_inertia(p, arm) for p in paths])
+        v_next = np.stack([np.vstack([p.v[1:], p.v[-1:] + sim.dt * p.a[-1:]]) for p in paths])
+        inverse = (M_path, v_next)
     y_ref = np.stack([r.y for r in references])
     yd_ref = np.stack([r.yd for r in references])
     ydd_ref = np.stack([r.ydd for r in references])
@@ -208,6 +213,7 @@ def execute_batch_stepwise(
             tau[~alive] = 0.0
         y_rec[:, k], yd_rec[:, k], q_rec[:, k], v_rec[:, k], tau_rec[:, k] = y, yd, q.T, vb, tau
         tau_cols = np.asfortranarray(tau.T)
+        v_before = vb.copy() if inverse is not None else None
         for sub in range(sim.substeps):
             total = tau_cols
             if with_walls:
@@ -224,6 +230,12 @@ def execute_batch_stepwise(
                 a_rec[:, k] = a.T
             v += h * a  # semi-implicit Euler, in place
             q += h * v
+        if inverse is not None and v_path is not None and v_before is not None:
+            # the torque this step lacked: its feedback plus the model's inertia times the step's
+            # mean acceleration error (the velocity change it missed over dt)
+            M_k, vd_next = inverse[0][:, k], inverse[1][:, k]
+            acc_error = ((vd_next - v_path[:, k]) - (v.T - v_before)) / sim.dt
+            e_rec[:, k] = tau - tau_f[:, k] + (M_k @ acc_error[..., None])[..., 0]  # learning error
         # NaN fails every comparison, so non-finite states are caught here too
         if not (np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max):
             ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
@@ -259,6 +271,13 @@ def execute_batch_stepwise(
             )
         )
     return out
+
+
+def _inertia(path: JointPath, arm: PlanarArm) -> np.ndarray:
+    """The learner's model inertia along ``path``: its own, or (a path made without) ``arm``'s."""
+    inertia = path.inertia if path.inertia is not None else path.with_inertia(arm).inertia
+    assert inertia is not None
+    return inertia
 
 
 def _rate(task_rate: float, null_gain: np.ndarray, task_gain: np.ndarray) -> np.ndarray:

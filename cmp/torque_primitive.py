@@ -6,29 +6,50 @@
 one primitive per joint, the error fed into the recursive regression of Eqs. (5)-(6) after
 each execution.
 
-Departures from the paper. (1) The TP's forgetting factor is lambda = 0.99 rather than the
-DMP's 0.995: one execution feeds K = 200 samples, so lambda^K sets how much of the previous
-iteration the regression remembers (0.13 here, 0.37 with 0.995); the shorter memory halves the
-iterations to converge and leaves the converged error unchanged. (2) The error observed at
-time t updates the kernels active at the phase of t - lead rather than t. A torque changes
-the position only through two integrations (relative degree two), so the torque that caused an
-error acted earlier; without the lead the update chases the error and learning stalls at
-centimetres. The paper's law is lead = 0. (3) After each update the weights pass a Q-filter
-(:func:`q_filter`), as in robust iterative learning control: only harmonics up to
-``learning_bandwidth`` (5 Hz) are kept, and they leak by ``leakage`` (0.1 %) per update. The
-80 ms lead turns the update's phase past 90 degrees above about 5.5 Hz, where learning makes the
-error grow at any gain (measured: the learning map's eigenvalues reach 1.009 per iteration at
-6-8 Hz at the lowest adapted gain), and the TP's torques in the arm's null space are invisible
-to Eq. (10), so learning neither corrects nor damps them (eigenvalues 1.0002). Without the
-filter the lab's 4-target preset diverged after 565 iterations and the paper's scenario after
-450; with it the 4-target preset stays below 1 mm for 2000 iterations, while the paper's
-scenario still drifts at the band's edge (4.5-5 Hz), above 2 mm after about 1800 iterations.
-The paper's law is ``learning_bandwidth=None, leakage=0``.
+Departures from the paper, each measured in the README:
+
+(1) **The learning error** (``learning_error="inverse"``, the default). Eq. (10) feeds the
+regression a PD image of the task error whose gains (alpha_t = 20, beta_t = 10) have no relation
+to the arm: how much torque an error means depends on the arm's inertia, direction and frequency
+(the joint-space inertia's eigenvalues span two decades), so one learning gain is too small for
+some components and too large for others, and learning from Eq. (10) converges at about 0.65 per
+iteration at best. The default feeds instead the torque the execution lacked, the inverse of the
+linearised loop (plant-inversion iterative learning control, with the rigid-body model the robot
+was given, M along the desired joint path):
+
+    e_k = (tau_k - tau_f,k) + M(q_d,k) ((q_d,k+1' - q_d,k') - (q_k+1' - q_k')) / dt
+
+the feedback torque of Eq. (8) at step k plus the model's inertia times the step's mean
+acceleration error (the velocity change the step missed). With an exact model and small errors
+one update with gain 1 would remove the error; the TP still learns every torque itself (the
+dynamics, gravity, a changed inertia the model does not know): the model only says how much
+torque an error means. The mean acceleration over the control step (not the acceleration at its
+start) keeps e consistent with the zero-order hold: with the acceleration sampled at the step's
+start, learning stalled at 3.1 mm on the paper's scenario, nearly all of it at the fundamental. ``"eq10"`` is the
+paper's error, with (2)-(4).
+(2) **Learning gain.** Eq. (5)'s increments are scaled by a gain, 0.5 for the first update and
+after a jump (:attr:`TPParams.initial_gain`), then adapted (:func:`secant_gain`): 0.5 keeps the
+learning loop contractive for a plant up to 4x lighter or any amount heavier than the model
+(|1 - g r| < 1 for r in (0, 4)), the margin of 2 the high-gain baseline keeps too; with 1 the
+first update overshoots (166 to 242 mm on the paper's scenario, 468 to 915 mm under gravity).
+The paper's law is gain 1.
+(3) **Forgetting factor** lambda = 0.99 rather than the DMP's 0.995: one execution feeds K = 200
+samples, so lambda^K sets how much of the previous iteration the regression remembers (0.13
+here, 0.37 with 0.995).
+(4) **Phase lead.** The error observed at time t updates the kernels active at the phase of
+t - lead rather than t, adapted to the arm's delay (:func:`lead_step`) from 0 (the inverse
+error already holds the dynamics' phase) or, for ``"eq10"``, from a quarter period of the
+Q band's edge (:data:`EQ10_LEAD`): a torque changes the position only through two
+integrations, so the PD error chases the torque that caused it. The paper's law is lead = 0.
+(5) **Q-filter** (:func:`q_filter`), as in robust iterative learning control: only harmonics
+up to ``learning_bandwidth`` (3.5 Hz) are kept, and they leak by ``leakage`` (0.1 %) x the gain
+per update. The paper's law is ``learning_bandwidth=None, leakage=0``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -51,9 +72,11 @@ class TPParams:
         20.0, 0.0, 1e4, "1/s^2", "learning gain on the position error, Eq. (10)", slider=(0.0, 100.0)
     )
     beta_t: float = bounded(10.0, 0.0, 1e4, "1/s", "learning gain on the velocity error, Eq. (10)", slider=(0.0, 50.0))
-    lead: float = bounded(
-        1.0 / (4.0 * BAND), 0.0, 1.0, "s", "phase lead of the first update: a quarter period of the Q band's edge"
+    learning_error: Literal["inverse", "eq10"] = "inverse"  # what Eq. (5) is fed (departure, see learning_error)
+    initial_gain: float = bounded(
+        0.5, 0.2, 10.0, "", "learning gain of the first update and after a jump", slider=(0.2, 2.0)
     )
+    lead: float = bounded(0.0, 0.0, 1.0, "s", "phase lead of the first update")
     adaptive_lead: bool = True  # [-], the lead follows the plant's delay (departure, see lead_step)
     lead_max: float = bounded(0.15, 0.0, 1.0, "s", "the largest lead the adaptation may choose")
     adaptive_gain: bool = True  # [-], secant adaptation of the learning gain (departure, see secant_gain)
@@ -68,17 +91,32 @@ class TPParams:
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= 1.0 <= hi <= 100.0):
             raise ParameterError(f"gain_bounds must satisfy 0 < low <= 1 <= high <= 100, got {self.gain_bounds!r}")
         check_bounds(self, "TP ")
+        if self.learning_error not in LEARNING_ERRORS:
+            raise ParameterError(f"learning_error must be one of {LEARNING_ERRORS}, got {self.learning_error!r}")
+        if not lo <= self.initial_gain <= hi:
+            raise ParameterError(f"initial_gain must be within {self.gain_bounds}, got {self.initial_gain!r}")
         f = self.learning_bandwidth
         if f is not None and not BANDWIDTH.contains(f):
             raise ParameterError(f"learning_bandwidth must be None or in {BANDWIDTH.describe()}, got {f!r}")
 
+
+LEARNING_ERRORS = ("inverse", "eq10")
+"""The learning errors :attr:`TPParams.learning_error` offers (see :func:`cmp.learning.learning_error`)."""
+
+EQ10_LEAD = 1.0 / (4.0 * BAND)
+"""[s], the first lead of the Eq. (10) learning error: a quarter period of the Q band's edge."""
 
 BANDWIDTH = Bounds(0.0, 1e3, "Hz", "Q-filter band; None: all harmonics", lo_open=True)
 """The range of :attr:`TPParams.learning_bandwidth` when it is not None."""
 
 
 def secant_gain(
-    gain: float, e_prev: np.ndarray, e: np.ndarray, bounds: tuple[float, float] = (0.2, 10.0), jump: float = 2.0
+    gain: float,
+    e_prev: np.ndarray,
+    e: np.ndarray,
+    bounds: tuple[float, float] = (0.2, 10.0),
+    jump: float = 2.0,
+    restart: float = 1.0,
 ) -> float:
     """Adapt the learning gain from how the last update changed the error (departure).
 
@@ -89,7 +127,8 @@ def secant_gain(
     geometric mean of gain and g*, clipped to ``bounds``: it grows while updates undershoot (a
     heavy arm), shrinks when they overshoot (a light arm, or a high-frequency ripple that
     starts to grow near convergence). When ||e|| grows by more than ``jump`` the dynamics or
-    the task changed and the update is no guide: the gain restarts at 1, the paper's law.
+    the task changed and the update is no guide: the gain restarts at ``restart``
+    (:attr:`TPParams.initial_gain`; 1 is the paper's law).
     The paper's fixed-gain law is ``TPParams(adaptive_gain=False)``.
 
     Args:
@@ -99,7 +138,7 @@ def secant_gain(
     de = e - e_prev
     den = float(np.sum(de * de))
     if np.sqrt(np.sum(e * e)) > jump * np.sqrt(np.sum(e_prev * e_prev)):
-        return 1.0
+        return restart
     if not den > 0:
         return gain  # the update changed nothing measurable: no evidence either way
     g_star = gain * float(-np.sum(e_prev * de)) / den

@@ -8,6 +8,7 @@ from cmp.errors import ParameterError
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, ideal_torques, relative_rms
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams
+from cmp.torque_primitive import TPParams
 from cmp.trajectory import reach_and_return
 
 SEED = np.array([2.4, -1.7, -0.5])
@@ -45,11 +46,11 @@ def test_feedforward_equals_the_torque_primitive_along_the_phase(dmp):
 
 
 def test_learn_feeds_the_recorded_errors_to_the_torque_primitive(arm, q0, dmp):
-    """learn(execution) equals tp.learn(phi, e_learn, Omega), the lagged update of Eqs. (5)-(6)."""
+    """learn(execution) equals tp.learn(phi, e_learn, Omega, initial gain), the lagged update of Eqs. (5)-(6)."""
     a, b = CompliantMovementPrimitive(dmp, arm.n), CompliantMovementPrimitive(dmp, arm.n)
     ex = a.execute(arm, q0)
     a.learn(ex)
-    b.tp.learn(b.phi, ex.e_learn, dmp.omega)
+    b.tp.learn(b.phi, ex.e_learn, dmp.omega, a.tp.params.initial_gain)
     np.testing.assert_allclose(a.tp.w, b.tp.w, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(a.tp.P, b.tp.P, rtol=1e-12)
 
@@ -63,12 +64,12 @@ def test_execute_without_tp_uses_pure_feedback(arm, q0, learned):
 
 
 def test_learning_reduces_the_tracking_error(learned):
-    """Repeating the movement cuts the RMS error by more than 5x and it keeps falling (Fig. 3 left)."""
+    """Repeating the movement cuts the RMS error below 1 mm (from 0.29 m) within 5 iterations, falling
+    at every one of them, and it stays there, within 1.5x of its best, to iteration 15 (Fig. 3 left)."""
     _, errors = learned
-    assert errors[-1] < errors[0] / 5
-    assert errors[-1] < min(errors[:5])
-    decreasing = sum(b < a for a, b in zip(errors, errors[1:]))
-    assert decreasing >= len(errors) - 3  # monotone apart from at most two blips
+    assert all(b < a for a, b in zip(errors[:5], errors[1:5]))
+    assert errors[4] < 1e-3 < errors[0] / 100
+    assert max(errors[5:]) < 1.5 * min(errors)
 
 
 def test_learned_tp_approaches_the_inverse_dynamics(arm, q0, learned):
@@ -136,7 +137,7 @@ def test_learning_state_round_trips_as_a_frozen_copy(arm, q0, dmp):
     assert state.last_error is not None and state.last_error.shape == (len(a.phi), arm.n)
     assert not state.last_error.flags.writeable
     b = CompliantMovementPrimitive(dmp, arm.n)
-    assert b.learning_state().gain == 1.0 and b.learning_state().last_error is None
+    assert b.learning_state().gain == b.tp.params.initial_gain and b.learning_state().last_error is None
     b.restore_learning_state(state)
     again = b.learning_state()
     assert again.gain == state.gain
@@ -191,3 +192,54 @@ def test_a_learning_state_must_be_finite(gain, error):
     """A non-finite or non-positive gain, or non-finite errors, cannot make a LearningState."""
     with pytest.raises(ParameterError):
         LearningState(gain, None if error is None else np.array(error))
+
+
+def test_the_default_learning_error_is_the_torque_each_step_lacked(arm, q0, dmp):
+    """e_learn = (tau - tau_f) + M(q_d) (mean acceleration error of the step), the literal form of
+    cmp.reference_forms, with M the inertia of the arm the CMP's path was resolved on; after a change
+    of the arm's inertia (the paper's x5) the learner keeps that model."""
+    from cmp.reference_forms import inverse_learning_error
+
+    c = CompliantMovementPrimitive(dmp, arm.n)
+    assert c.tp.params.learning_error == "inverse"
+    path = c.joint_path(arm, q0)
+    np.testing.assert_allclose(path.inertia[7], arm.mass_matrix(path.q[7]), rtol=1e-12)
+    heavy = arm.with_params(inertia_scale=5.0)
+    assert c.joint_path(heavy, q0) is path  # same kinematics: the learner's model stays
+    rng = np.random.default_rng(3)
+    c.tp.set_state(rng.normal(scale=2.0, size=c.tp.w.shape), c.tp.P)
+    for robot in (arm, heavy):
+        ex = c.execute(robot, q0)
+        K = len(ex.t)
+        e = inverse_learning_error(
+            ex.tau[:-1], ex.tau_f[:-1], path.inertia[:-1], path.v[:-1], path.v[1:], ex.v[:-1], ex.v[1:], 0.01
+        )
+        np.testing.assert_allclose(ex.e_learn[:-1], e, rtol=1e-9, atol=1e-9)
+        assert K == len(c.phi) and np.abs(ex.e_learn).max() > 1.0
+
+
+def test_the_eq10_learning_error_is_eq10(arm, q0, dmp):
+    """learning_error="eq10": e_learn is Eq. (10)'s PD image of the task and joint-path errors."""
+    from cmp.reference_forms import learning_error, null_space_projector, pseudo_inverse
+    from cmp.torque_primitive import EQ10_LEAD
+
+    p = CMPParams(tp=TPParams(learning_error="eq10", initial_gain=1.0, lead=EQ10_LEAD))
+    c = CompliantMovementPrimitive(dmp, arm.n, p)
+    ex = c.execute(arm, q0)
+    path = c.joint_path(arm, q0)
+    g = p.gains
+    for k in range(0, len(ex.t), 23):
+        J = arm.jacobian(ex.q[k])
+        Jp = pseudo_inverse(J)
+        dq, dv = path.q[k] - ex.q[k], path.v[k] - ex.v[k]
+        e = learning_error(
+            Jp,
+            ex.y_d[k] - ex.y[k],
+            ex.yd_d[k] - ex.yd[k],
+            20.0,
+            10.0,
+            null_space_projector(J, Jp),
+            dq * g.kq / g.kp,
+            dv * g.kn / g.kd,
+        )
+        np.testing.assert_allclose(ex.e_learn[k], e, rtol=1e-9, atol=1e-9)

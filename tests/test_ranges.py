@@ -119,7 +119,7 @@ def test_the_viewer_sliders_span_the_dataclass_working_ranges():
     try:
         p = poll(lambda: viewer.panels)
         expected = {name: bounds_of(Gains, name).slider_range for name in ("kp", "kd", "ki", "kn", "kq")}
-        expected |= {name: bounds_of(TPParams, name).slider_range for name in ("alpha_t", "beta_t")}
+        expected |= {name: bounds_of(TPParams, name).slider_range for name in ("initial_gain", "alpha_t", "beta_t")}
         assert {name: (h.min, h.max) for name, h in p.gains.items()} == expected
         assert (p.inertia.min, p.inertia.max) == bounds_of(ArmParams, "inertia_scale").slider_range
         assert (p.mass.min, p.mass.max) == bounds_of(ArmParams, "mass_scale").slider_range

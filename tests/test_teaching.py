@@ -106,9 +106,10 @@ def test_undo_puts_the_previous_path_back(client):
 
 
 def test_a_learning_divergence_recovers_by_itself(client):
-    """alpha_t = 100, beta_t = 50 make the updates overshoot: the diverged iterations are rolled
-    back and learning goes on at a halved learning gain, never pausing, and the error still falls."""
-    client.patch("/api/config", json={"gains": {"alpha_t": 100.0, "beta_t": 50.0}})
+    """With Eq. (10)'s error, alpha_t = 100, beta_t = 50 make the updates overshoot: the diverged
+    iterations are rolled back and learning goes on at a halved learning gain, never pausing, and the
+    error still falls."""
+    client.patch("/api/config", json={"gains": {"learning_error": "eq10", "alpha_t": 100.0, "beta_t": 50.0}})
     h = steps(client, 30)
     s = client.get("/api/state").json()
     assert any(e["diverged"] for e in h) and s["status"] == "paused" and s["error"] is None
@@ -135,9 +136,9 @@ def test_an_unstable_loop_pauses_with_advice_that_works(client, gains):
 
 
 def test_overshooting_learning_pauses_with_advice_that_works(client):
-    """alpha_t = 300 overshoots at any adapted gain: after the automatic recoveries learning
-    pauses, naming TP gains and a TP reset; followed, 30 iterations converge below 2 mm."""
-    client.patch("/api/config", json={"gains": {"alpha_t": 300.0}})
+    """With Eq. (10)'s error, alpha_t = 300 overshoots at any adapted gain: after the automatic
+    recoveries learning pauses, naming TP gains and a TP reset; followed, 30 iterations converge below 2 mm."""
+    client.patch("/api/config", json={"gains": {"learning_error": "eq10", "alpha_t": 300.0}})
     for _ in range(12):
         client.post("/api/learning/step")
         if client.get("/api/state").json()["status"] == "diverged":
@@ -149,5 +150,25 @@ def test_overshooting_learning_pauses_with_advice_that_works(client):
     alpha, beta = map(float, m.groups())
     assert client.post("/api/learning/reset", json={"scope": "tp"}).status_code == 200
     client.patch("/api/config", json={"gains": {"alpha_t": alpha, "beta_t": beta}})
+    h = steps(client, 30)
+    assert not any(e["diverged"] for e in h) and h[-1]["mean_rms_error_m"] < 0.002
+
+
+def test_an_overshooting_learning_gain_pauses_with_advice_that_works(client):
+    """With the default learning error a learning gain of 10 overshoots every update (an update ten
+    times the torque the step lacked): after the automatic recoveries learning pauses, naming a
+    learning gain and a TP reset; followed, 30 iterations converge below 2 mm."""
+    client.patch("/api/config", json={"gains": {"initial_gain": 10.0}})
+    assert client.get("/api/state").json()["gains"]["learning_error"] == "inverse"
+    for _ in range(12):
+        client.post("/api/learning/step")
+        if client.get("/api/state").json()["status"] == "diverged":
+            break
+    s = client.get("/api/state").json()
+    assert s["status"] == "diverged", s
+    m = re.search(r"Reset TP, set initial_gain ([0-9.e+-]+)", s["error"])
+    assert m, s["error"]
+    assert client.post("/api/learning/reset", json={"scope": "tp"}).status_code == 200
+    client.patch("/api/config", json={"gains": {"initial_gain": float(m.group(1))}})
     h = steps(client, 30)
     assert not any(e["diverged"] for e in h) and h[-1]["mean_rms_error_m"] < 0.002

@@ -241,16 +241,16 @@ def test_secant_gain_restarts_at_one_when_the_error_jumps():
 
 
 def test_fixed_gain_learning_keeps_the_paper_law(arm, q0):
-    """With adaptive_gain=False the learning gain stays 1 through iterations."""
+    """With adaptive_gain=False the learning gain stays at its initial gain, 1 in the paper's law."""
     from cmp.learning import CMPParams, CompliantMovementPrimitive
     from cmp.periodic_dmp import PeriodicDMP
     from cmp.trajectory import reach_and_return
 
     dmp = PeriodicDMP.fit(reach_and_return([1.0, 1.5], [1.5, 1.5], 2.0, 0.01))
-    fixed = CompliantMovementPrimitive(dmp, 3, CMPParams(tp=TPParams(adaptive_gain=False)))
+    fixed = CompliantMovementPrimitive(dmp, 3, CMPParams(tp=TPParams(adaptive_gain=False, initial_gain=1.0)))
     adaptive = CompliantMovementPrimitive(dmp, 3)
     for _ in range(4):
         fixed.iterate(arm, q0)
         adaptive.iterate(arm, q0)
     assert fixed.learning_gain == 1.0
-    assert adaptive.learning_gain != 1.0
+    assert adaptive.learning_gain != adaptive.tp.params.initial_gain

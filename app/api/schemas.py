@@ -50,8 +50,14 @@ class GainsPatch(Strict):
     ki: Finite | None = param(Gains, "ki")
     kn: Finite | None = param(Gains, "kn")
     kq: Finite | None = param(Gains, "kq")
-    alpha_t: Finite | None = param(TPParams, "alpha_t", description="TP learning gain on position, Eq. (10)")
-    beta_t: Finite | None = param(TPParams, "beta_t", description="TP learning gain on velocity, Eq. (10)")
+    learning_error: Literal["inverse", "eq10"] | None = Field(
+        None,
+        description="what the TP learns from: the torque each step lacked (inverse, default) or Eq. (10); "
+        "a change starts the learning gain and lead anew at the error's own",
+    )
+    initial_gain: Finite | None = param(TPParams, "initial_gain", description="learning gain, set now; it adapts")
+    alpha_t: Finite | None = param(TPParams, "alpha_t", description="Eq. (10)'s learning gain on position")
+    beta_t: Finite | None = param(TPParams, "beta_t", description="Eq. (10)'s learning gain on velocity")
     n_kernels: Count | None = within(TP_KERNELS)
 
 
@@ -174,6 +180,10 @@ class DMPModel(Strict):
 
 
 class TPParamsModel(BasisModel):
+    learning_error: Literal["inverse", "eq10"] = Field(
+        "eq10", description="absent: eq10, the only error before the inverse one (CMPs saved then)"
+    )
+    initial_gain: Finite = param(TPParams, "initial_gain", 1.0)
     alpha_t: Finite
     beta_t: Finite
     lead: Finite

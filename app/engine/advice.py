@@ -7,11 +7,13 @@ Two causes are told apart by the arm's model, as a control engineer would tell t
   the target's path. Learning cannot help; the advice is half the largest common scaling of the
   feedback gains a user sets (Kp, Kd, Kn) that keeps the radius below 1 (bisection): a gain
   margin of 2. Without damping no scaling is stable; the advice is then the preset's gains.
-- **The loop is stable, the learning is not**: the TP's update overshoots even at the lowest
-  adapted learning gain. The update is proportional to alpha_t and beta_t (Eq. 10), so the
-  advice is to bring each down to the preset's, or both to 1/4 if they are there already, and
-  to Reset TP: the weights left after repeated divergence (each rollback keeps the last that
-  executed without diverging, at errors of a metre) diverge again at any gain.
+- **The loop is stable, the learning is not**: the TP's update overshoots. With the default
+  learning error the update is proportional to the learning gain the user sets (``initial_gain``,
+  from which it adapts and to which it returns after a jump), so the advice is to bring it down
+  to the preset's, or to 1/4 if it is there already; with Eq. (10)'s error the update is
+  proportional to alpha_t and beta_t, and the advice is the same for each of them. Either way it
+  says to Reset TP: the weights left after repeated divergence (each rollback keeps the last
+  that executed without diverging, at errors of a metre) diverge again at any gain.
 
 Every advice names values the user can type, and the tests follow each one to convergence.
 """
@@ -84,6 +86,13 @@ def advice(setup: Setup, j: int) -> str:
             return f"{unstable} and too little damped to scale; set Kp {p.kp:g}, Kd {p.kd:g}, Kn {p.kn:g} and Start"
         return f"{unstable}; lower Kp and raise Kd, then Start"
     t, ref = setup.tp_params, setup.scenario.cmp.tp
+    if t.learning_error == "inverse":
+        gain = min(t.initial_gain, ref.initial_gain)
+        gain = t.initial_gain / 4 if gain == t.initial_gain else gain  # at or below the preset's: a quarter
+        return (
+            "learning overshoots at this learning gain, and the weights it left are no start; "
+            f"Reset TP, set initial_gain {gain:.3g}, and Start"
+        )
     alpha, beta = min(t.alpha_t, ref.alpha_t), min(t.beta_t, ref.beta_t)
     if (alpha, beta) == (t.alpha_t, t.beta_t):  # at or below the preset's already: a quarter
         alpha, beta = t.alpha_t / 4, t.beta_t / 4

@@ -20,7 +20,10 @@ from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.kernels import VonMisesBasis
 from cmp.params import Bounds, bounds_of
-from cmp.torque_primitive import TPParams
+from cmp.torque_primitive import EQ10_LEAD, TPParams
+
+LAW_START = {"inverse": (TPParams.lead, TPParams.initial_gain), "eq10": (EQ10_LEAD, 1.0)}
+"""Each learning error's first lead [s] and learning gain (those of :data:`cmp.experiments.LAWS`)."""
 
 TP_KERNELS = Bounds(
     2,
@@ -77,19 +80,28 @@ class GainsChange(Change):
 
 @dataclass(frozen=True)
 class TPChange(Change):
-    """The TP's learning rates of Eq. (10) and its number of kernels (Eq. 9), :class:`TPParams`."""
+    """The TP's learning error and gain, Eq. (10)'s rates and its number of kernels (Eq. 9),
+    :class:`TPParams`. A change of the learning error brings that error's own first lead and
+    gain (:data:`LAW_START`) unless the change names the gain."""
 
+    learning_error: str | None = None
+    initial_gain: float | None = None
     alpha_t: float | None = None
     beta_t: float | None = None
     n_kernels: int | None = None
 
     def __post_init__(self) -> None:
-        self._floats("alpha_t", "beta_t")
+        self._floats("initial_gain", "alpha_t", "beta_t")
         if self.n_kernels is not None and not TP_KERNELS.contains(self.n_kernels):
             raise ParameterError(f"n_kernels must be an integer in {TP_KERNELS.describe()}, got {self.n_kernels!r}")
+        if self.learning_error is not None and self.learning_error not in LAW_START:
+            raise ParameterError(f"learning_error must be one of {sorted(LAW_START)}, got {self.learning_error!r}")
 
     def apply(self, tp: TPParams) -> TPParams:
         rates = {k: v for k, v in self.given().items() if k != "n_kernels"}
+        if self.learning_error is not None and self.learning_error != tp.learning_error:
+            lead, gain = LAW_START[self.learning_error]
+            rates = {"lead": lead, "initial_gain": gain, **rates}
         new = replace(tp, **rates)
         if self.n_kernels is not None and self.n_kernels != tp.basis.n:
             new = replace(new, basis=VonMisesBasis(self.n_kernels))

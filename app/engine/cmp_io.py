@@ -60,6 +60,8 @@ def export_cmp(c: CompliantMovementPrimitive, target: int) -> dict[str, Any]:
             "w": tp.w.tolist(),
             "P": tp.P.tolist(),
             "params": {
+                "learning_error": tp.params.learning_error,
+                "initial_gain": tp.params.initial_gain,
                 "alpha_t": tp.params.alpha_t,
                 "beta_t": tp.params.beta_t,
                 "lead": tp.params.lead,
@@ -126,6 +128,10 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
     tp_params = TPParams(
         basis=_basis_from(tpp["n_kernels"], tpp["h"]),
         regression=RegressionParams(tpp["lam"], tpp["P0"], tpp["w0"]),
+        # the learning error and its first gain: absent in CMPs saved while Eq. (10) was the only
+        # error, which keep that error and its gain of 1
+        learning_error=tpp.get("learning_error", "eq10"),
+        initial_gain=tpp.get("initial_gain", 1.0),
         alpha_t=tpp["alpha_t"],
         beta_t=tpp["beta_t"],
         lead=tpp["lead"],

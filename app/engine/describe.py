@@ -20,7 +20,7 @@ def gains_state(s: Setup) -> GainsState:
 
 def tp_state(s: Setup) -> TPState:
     t = s.tp_params
-    return TPState(t.alpha_t, t.beta_t, t.basis.n)
+    return TPState(t.learning_error, t.initial_gain, t.alpha_t, t.beta_t, t.basis.n)
 
 
 def robot_state(s: Setup) -> RobotState:

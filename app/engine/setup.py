@@ -25,7 +25,7 @@ from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness,
 from app.settings import Settings
 from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
-from cmp.learning import CMPParams, CompliantMovementPrimitive
+from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState
 from cmp.params import bounds_of
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.torque_primitive import TorquePrimitive, TPParams
@@ -187,6 +187,8 @@ class Setup:
         if wall.enabled is not None:
             self.wall_enabled = wall.enabled
         rebased = new_tp.basis != self.tp_params.basis
+        new_error = new_tp.learning_error != self.tp_params.learning_error
+        restart = new_error or new_tp.initial_gain != self.tp_params.initial_gain
         if rebased:
             self.tp_params = new_tp
             self.cmps = [self._new_cmp(c.dmp) for c in self.cmps]
@@ -194,6 +196,9 @@ class Setup:
             self._retune(new_tp)
         for c in self.cmps:
             c.params = replace(self.params(), tp=c.tp.params)
+            if restart and not rebased:  # the user's learning gain (or error) from now on; it adapts from there
+                lead = None if new_error else c.lead  # another error starts from its own lead
+                c.restore_learning_state(LearningState(new_tp.initial_gain, None, lead))
         return rebased
 
     def bump_inertia(self, factor: float) -> None:

@@ -34,6 +34,8 @@ class GainsState:
 
 @dataclass(frozen=True)
 class TPState:
+    learning_error: str  # "inverse" or "eq10", what the TP learns from
+    initial_gain: float  # [-], the learning gain the user set (it adapts from there)
     alpha_t: float  # [1/s^2], Eq. (10)
     beta_t: float  # [1/s], Eq. (10)
     n_kernels: int  # kernels of each TP, Eq. (9)

@@ -40,10 +40,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--law",
         choices=sorted(LAWS),
         default="cmp-lab",
-        help="learning law: cmp-lab (ours, the default) or paper (Eqs. 8-10 as printed: no posture, no lead, "
+        help="learning law: cmp-lab (ours, the default: the torque each step lacked, by the robot's model), "
+        "eq10 (ours with Eq. 10's error instead) or paper (Eqs. 8-10 as printed: no posture, no lead, "
         "fixed gain, no Q-filter, lambda 0.995)",
     )
-    p.add_argument("--compare-laws", action="store_true", help="run both laws and print them side by side")
+    p.add_argument("--compare-laws", action="store_true", help="run every law and print them side by side")
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 

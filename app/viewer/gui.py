@@ -24,7 +24,7 @@ from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.params import bounds_of
-from cmp.torque_primitive import TPParams
+from cmp.torque_primitive import LEARNING_ERRORS, TPParams
 
 GAIN_SLIDERS: dict[str, tuple[str, type, float]] = {  # name: (label, its parameter dataclass, step)
     "kp": ("Kp [N/m]", Gains, 5.0),
@@ -32,8 +32,9 @@ GAIN_SLIDERS: dict[str, tuple[str, type, float]] = {  # name: (label, its parame
     "ki": ("Ki [N s²/m]", Gains, 0.5),
     "kn": ("Kn [N m s/rad]", Gains, 0.1),
     "kq": ("Kq [N m/rad]", Gains, 1.0),
-    "alpha_t": ("α_t", TPParams, 1.0),
-    "beta_t": ("β_t", TPParams, 0.5),
+    "initial_gain": ("Learning gain", TPParams, 0.05),
+    "alpha_t": ("α_t (Eq. 10 error)", TPParams, 1.0),
+    "beta_t": ("β_t (Eq. 10 error)", TPParams, 0.5),
 }
 
 
@@ -99,6 +100,8 @@ class Panels:
                 h = gui.add_slider(label, *slider_range(cls, name), step, float(_value(s, name)))
                 h.on_update(a.on_change(_set_gain(name, cls)))
                 self.gains[name] = h
+            self.error = gui.add_dropdown("Learning error", LEARNING_ERRORS, initial_value=s.tp.learning_error)
+            self.error.on_update(a.on_change(lambda v: c.Configure(tp=TPChange(learning_error=str(v)))))
             lo, hi = TP_KERNELS.slider_range
             self.kernels = gui.add_slider("TP kernels", int(lo), int(hi), 1, int(s.tp.n_kernels))
             self.kernels.on_update(a.on_change(lambda v: c.Configure(tp=TPChange(n_kernels=int(v)))))
@@ -173,6 +176,7 @@ class Panels:
             (self.pace, s.pace),
             (self.speed, float(s.speed)),
             (self.kernels, int(s.tp.n_kernels)),
+            (self.error, s.tp.learning_error),
             (self.inertia, round(float(s.robot.inertia_scale), 3)),
             (self.mass, float(s.robot.mass_scale)),
             (self.gravity, s.robot.gravity),
