@@ -32,6 +32,7 @@ from app.engine.errors import Conflict, EngineFault, EngineStopped, NoSuchTarget
 from app.origins import Sites
 from app.settings import Settings, resolve_token
 from app.store import lab_state
+from app.store.keeper import StateKeeper
 from app.store.library import Library
 from cmp.errors import CMPError
 
@@ -87,10 +88,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = Engine(settings)
         engine.start()
         viewer = keeper = None
-        app.state.engine, app.state.viewer = engine, None
+        app.state.engine, app.state.viewer, app.state.keeper = engine, None, None
         try:
             if settings.state_file is not None:
-                keeper = start_keeper(engine, settings)
+                keeper = app.state.keeper = start_keeper(engine, settings)
             if settings.viewer:
                 from app.viewer.viewer import Viewer
 
@@ -107,7 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if viewer is not None:
                 viewer.stop()
             if keeper is not None:
-                keeper.stop()  # saves the state one last time, while the engine still runs
+                keeper.stop()  # detaches (one last save, while the engine still runs) and closes the file
             engine.stop()
             sys.setswitchinterval(previous_interval)
 
@@ -204,16 +205,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-def start_keeper(engine: Engine, settings: Settings) -> lab_state.StateKeeper:
-    """Restore the state file (an unreadable one is moved aside and reported) and keep saving it."""
+def start_keeper(engine: Engine, settings: Settings) -> StateKeeper:
+    """Restore the state file (a JSON one of an older lab is imported; an unreadable one is moved
+    aside and reported) and save after every iteration and change."""
     assert settings.state_file is not None
-    keeper = lab_state.StateKeeper(engine, settings.state_file, settings.state_interval)
+    keeper = StateKeeper(engine, settings.state_file)
     try:
         keeper.load()
     except lab_state.StateFileError as exc:
-        aside = settings.state_file.with_name(settings.state_file.name + ".unreadable")
-        settings.state_file.replace(aside)
+        aside = keeper.move_aside()
         print(f"cmp-lab: {exc}; moved it to {aside} and started afresh", file=sys.stderr, flush=True)
+    if keeper.imported is not None:
+        print(
+            f"cmp-lab: imported the JSON state file (kept as {keeper.imported}); "
+            f"the lab now saves to the SQLite database {settings.state_file}",
+            file=sys.stderr,
+            flush=True,
+        )
     keeper.start()
     return keeper
 

@@ -39,13 +39,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--library", type=Path, default=None, help="folder of saved CMPs (default $XDG_DATA_HOME/cmp-lab/library)"
     )
     parser.add_argument(
-        "--state-file", type=Path, default=None, help="keep the lab's state (config, targets, CMPs) across restarts"
+        "--state-file",
+        type=Path,
+        default=None,
+        help="SQLite database (e.g. lab.sqlite) that keeps the lab's state (config, targets, CMPs, history) "
+        "across restarts, saved after every iteration; a JSON state file of an older lab is imported",
     )
+    # Saves follow every iteration now: the old interval is accepted, and ignored, so command lines still work.
+    parser.add_argument("--state-interval", type=float, default=None, help=argparse.SUPPRESS)
+    details = bounds_of(Settings, "history_details")
     parser.add_argument(
-        "--state-interval",
-        type=float,
-        default=Settings.state_interval,
-        help=f"[s] between saves of a changed state (default {Settings.state_interval:g})",
+        "--history-details",
+        type=int,
+        default=Settings.history_details,
+        help=f"iterations whose per-target errors the history keeps, in {details.describe()} "
+        f"(older: summaries; default {Settings.history_details})",
     )
     parser.add_argument(
         "--token", default=None, help=f"write token when --host is not loopback (default ${TOKEN_ENV} or generated)"
@@ -113,7 +121,7 @@ def settings_of(args: argparse.Namespace) -> Settings:
         speed=args.speed,
         library=args.library,
         state_file=args.state_file,
-        state_interval=args.state_interval,
+        history_details=args.history_details,
         token=args.token,
         engine_nice=args.engine_nice,
         allowed_hosts=tuple(args.allowed_host),

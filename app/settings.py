@@ -35,15 +35,15 @@ class Settings:
     pace: str = "live"  # initial pace: "live" or "fast"
     speed: float = bounded(4.0, 0.05, 100.0, "", "live pace: executions play at real time x this", slider=(0.25, 16.0))
     max_stored_iterations: int = 200  # [-], iterations whose time series stay available
+    history_details: int = bounded(
+        1000, 1, 100_000, "", "iterations whose per-target errors the history keeps (older: summaries)", integer=True
+    )
     announce: bool = False  # print the URLs once both servers listen (the command line does)
     switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.main)
     engine_nice: int = bounded(10, 0, 19, "", "Linux: how much lower the engine thread's CPU priority is", integer=True)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
     library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library
-    state_file: Path | None = None  # where the lab's state survives restarts; None: not kept
-    state_interval: float = bounded(
-        5.0, 0.0, 1e6, "s", "how often a changed state is saved (and at shutdown)", lo_open=True
-    )
+    state_file: Path | None = None  # SQLite database where the lab's state survives restarts; None: not kept
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
     max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)
     allowed_hosts: tuple[str, ...] = ()  # more names of this lab ("name" or "name:port"; app.origins checks them)

@@ -36,7 +36,8 @@ def test_learning_converges_through_rest(client):
     h = client.get("/api/history").json()["iterations"]
     errs = [e["mean_rms_error_m"] for e in h]
     assert errs[-1] < 0.01 and errs[-1] < errs[0] / 10
-    assert set(h[0]) == {"iteration", "mean_rms_error_m", "max_error_m", "targets", "diverged"}
+    summary = {"iteration", "mean_rms_error_m", "std_rms_error_m", "worst_rms_error_m", "max_error_m", "diverged"}
+    assert set(h[0]) == summary | {"targets"}
     assert len(h[0]["targets"]) == 2 and not any(e["diverged"] for e in h)
     assert client.get("/api/state").json()["last_rms_error_m"] == pytest.approx(errs[-1])
 

@@ -203,9 +203,9 @@ def test_fast_pace_batch_gives_the_same_iteration_as_one_target_at_a_time():
     for a, b in zip(batched.setup.cmps, single.setup.cmps):
         np.testing.assert_allclose(a.tp.w, b.tp.w, rtol=0, atol=1e-12)
     assert batched.iteration == single.iteration == 2
-    rms = [[t.rms_error_m for t in h.targets] for h in batched.history]
+    rms = [[t.rms_error_m for t in h.targets] for h in batched.history.view()]
     assert len(rms) == 2 and len(rms[0]) == 3
-    np.testing.assert_allclose(rms, [[t.rms_error_m for t in h.targets] for h in single.history], rtol=1e-12)
+    np.testing.assert_allclose(rms, [[t.rms_error_m for t in h.targets] for h in single.history.view()], rtol=1e-12)
 
 
 def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
@@ -222,7 +222,7 @@ def test_a_batch_advanced_one_step_at_a_time_learns_what_one_run_learns():
     run_rest(whole)
     for a, b in zip(sliced.setup.cmps, whole.setup.cmps):
         np.testing.assert_array_equal(a.tp.w, b.tp.w)
-    assert sliced.history[0].mean_rms_error_m == whole.history[0].mean_rms_error_m
+    assert sliced.history.view()[0].mean_rms_error_m == whole.history.view()[0].mean_rms_error_m
 
 
 @pytest.mark.parametrize(
@@ -246,7 +246,7 @@ def test_a_batch_is_dropped_unlearned_when_its_cmps_change_under_way(change):
     w = [c.tp.w.copy() for c in lab.setup.cmps]
     batch.advance(until=float("inf"))
     assert lab.finish_rest(batch) is None
-    assert lab.iteration == 0 and lab.cursor == 0 and lab.history == []
+    assert lab.iteration == 0 and lab.cursor == 0 and len(lab.history) == 0
     assert all(np.array_equal(c.tp.w, wc) for c, wc in zip(lab.setup.cmps, w))
 
 
@@ -320,7 +320,7 @@ def test_a_reset_mid_iteration_drops_the_executions_under_way(engine, monkeypatc
     assert started.wait(10)
     engine.call(c.Reset("tp"), timeout=5.0)
     s = engine.snapshot()
-    assert s.status == "idle" and s.iteration == 0 and s.history == ()
+    assert s.status == "idle" and s.iteration == 0 and len(s.history) == 0
     assert not np.any(engine.call(c.ExportCMP(0))["tp"]["w"])
     released.set()
     assert engine.call(c.Step()) == 1  # the step first finishes the batch of before the reset

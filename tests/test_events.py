@@ -8,6 +8,7 @@ import numpy as np
 
 from app.engine import commands as c
 from app.engine.changes import WallChange
+from app.engine.history import EMPTY, HistoryView
 from app.engine.snapshot import HistoryEntry, LabEvent
 from app.viewer.plots import MARKERS, error_plot_data
 
@@ -54,7 +55,7 @@ def test_a_reset_forgets_the_events_and_is_one_itself(engine):
 def test_markers_sit_at_the_first_iteration_that_met_the_event_in_their_lane():
     """A bump after iteration 2 is marked at iteration 3 in the bump lane; an event that no
     iteration has met yet is not drawn; the error columns are the history's in mm."""
-    history = (entry(1, 100.0), entry(2, 50.0), entry(3, 120.0))
+    history = HistoryView.of((entry(1, 100.0), entry(2, 50.0), entry(3, 120.0)))
     events = (LabEvent(0, "reset"), LabEvent(2, "inertia bump"), LabEvent(2, "wall on"), LabEvent(3, "wall off"))
     x, rms, worst, *marks = error_plot_data(history, events)
     assert x.tolist() == [1.0, 2.0, 3.0]
@@ -71,5 +72,17 @@ def test_markers_sit_at_the_first_iteration_that_met_the_event_in_their_lane():
 
 def test_no_history_is_an_empty_chart_whatever_the_events():
     """Right after a reset: one x and no finite value, so the chart shows its empty frame."""
-    x, *cols = error_plot_data((), (LabEvent(0, "reset"),))
+    x, *cols = error_plot_data(EMPTY, (LabEvent(0, "reset"),))
     assert len(x) == 1 and all(np.isnan(col).all() for col in cols)
+
+
+def test_a_long_run_is_drawn_in_a_bounded_number_of_points_that_keep_its_spike_and_events():
+    """50,000 iterations are at most 2000 points; the one iteration whose error jumps to 900 mm
+    still shows as the max of its point, and a bump is marked at the point that holds it."""
+    n = 50_000
+    history = HistoryView.of([entry(i, 500.0 if i == 31_337 else 1.0) for i in range(1, n + 1)], details=10)
+    x, rms, worst, *marks = error_plot_data(history, (LabEvent(40_000, "inertia bump"),))
+    assert len(x) <= 2000 and x[-1] == n
+    assert np.nanmax(worst) == 1000.0 and worst[np.searchsorted(x, 31_337)] == 1000.0
+    bump = dict(zip(MARKERS, marks))["inertia bump"]
+    assert np.isfinite(bump).sum() == 1 and x[np.isfinite(bump)][0] >= 40_001 > x[np.isfinite(bump).argmax() - 1]

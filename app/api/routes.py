@@ -35,6 +35,7 @@ from cmp.params import bounds_of, default_of
 
 INERTIA = bounds_of(ArmParams, "inertia_scale")  # a factor beyond the scale's own range never applies
 router = APIRouter(prefix="/api", responses=ERROR_RESPONSES)
+HISTORY_LIMIT, HISTORY_MAX_LIMIT = 1000, 10_000  # [-], iterations in one page of GET /api/history
 JSON = "application/json"
 
 
@@ -54,8 +55,13 @@ def accepted(request: Request) -> Accepted:
 
 @router.get("/health")
 async def health(request: Request) -> dict:
-    """``{"status": "ok"}`` while the engine thread runs."""
-    return {"status": "ok" if engine(request).alive else "engine stopped"}
+    """``{"status": "ok"}`` while the engine thread runs; with ``--state-file``, ``state_file`` says
+    how many saves were made, how long the last and the longest took [ms] and the last error."""
+    out: dict = {"status": "ok" if engine(request).alive else "engine stopped"}
+    keeper = getattr(request.app.state, "keeper", None)
+    if keeper is not None:
+        out["state_file"] = keeper.status()
+    return out
 
 
 @router.get("/state")
@@ -150,10 +156,21 @@ async def preset(body: PresetBody, request: Request) -> Response:
 
 @router.get("/history")
 async def get_history(
-    request: Request, since: int = Query(0, ge=0, le=10**9, description="skip the first ``since`` iterations")
+    request: Request,
+    since: int = Query(0, ge=0, le=10**9, description="skip the first ``since`` iterations"),
+    limit: int = Query(HISTORY_LIMIT, ge=1, le=HISTORY_MAX_LIMIT, description="at most this many iterations"),
+    max_points: int | None = Query(
+        None, ge=1, le=HISTORY_MAX_LIMIT, description="every iteration after ``since`` in at most this many buckets"
+    ),
 ) -> Response:
-    """Mean and per-target RMS and max errors [m] of every iteration (after ``since``)."""
-    return Response(engine(request).bodies().history(since), media_type=JSON)
+    """Errors [m] per iteration, in pages: iterations ``since + 1`` to ``since + limit``, each with
+    its mean, std and worst RMS error over the targets, its largest error and whether it diverged;
+    the last ``details_window`` iterations also list each target's errors (``targets``). ``total``
+    counts the iterations, ``next`` is the ``since`` of the next page (null: none). With
+    ``max_points`` the whole rest comes downsampled instead: buckets of equal numbers of consecutive
+    iterations (``first_iteration``..``last_iteration``) with the mean of their mean and std errors,
+    their worst RMS and largest error, and ``diverged_iterations``, the count of divergences."""
+    return Response(engine(request).bodies().history(since, limit, max_points), media_type=JSON)
 
 
 @router.get("/iterations/{n}", response_model=dict)

@@ -139,5 +139,14 @@ class RestoreProgress(Command):
 
 
 @dataclass(frozen=True)
+class Keep(Command):
+    """Hand the engine a keeper (:class:`app.engine.engine.Keeper`, None: detach the current one,
+    which saves once more): it is asked to save before every publication of a completed iteration
+    or of a change."""
+
+    keeper: Any
+
+
+@dataclass(frozen=True)
 class Shutdown(Command):
     """Stop the engine thread."""

@@ -36,6 +36,7 @@ def wall_state(s: Setup) -> WallState:
 def snapshot_parts(lab: Lab) -> dict:
     """The snapshot fields the lab knows."""
     s, j = lab.setup, lab.setup.active
+    history = lab.history.view()  # O(details window), not O(iterations)
     return dict(
         iteration=lab.iteration,
         targets=tuple(s.targets),
@@ -44,11 +45,11 @@ def snapshot_parts(lab: Lab) -> dict:
         tp=tp_state(s),
         robot=robot_state(s),
         wall=wall_state(s),
-        last_rms_error_m=lab.history[-1].mean_rms_error_m if lab.history else None,
+        last_rms_error_m=history.last.mean_rms_error_m if history.last else None,
         preset=s.preset,
         y0=tuple(map(float, s.scenario.y0)),
         reach=s.arm.params.reach,
-        history=tuple(lab.history),
+        history=history,
         desired=tuple(c.reference.y for c in s.cmps),
         previous_paths=tuple(lab.previous[j]),
         rest_points=frozen(s.arm.points(s.q0(j))),

@@ -24,6 +24,7 @@ import time
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import replace
+from typing import Protocol
 
 from app.engine import commands as c
 from app.engine import lab_commands, serialize
@@ -41,13 +42,22 @@ SPEED = bounds_of(Settings, "speed")  # [-], live pace: real time x speed
 SLICE = 0.005  # [s], fast pace: simulation work between two looks at the command queue
 
 
+class Keeper(Protocol):
+    """Who keeps the lab on disk (:class:`app.store.keeper.StateKeeper`): called on the engine thread
+    before a snapshot is published, so that what readers see is saved; ``config``: a command
+    changed the lab (else only learning went on). It must be quick and must not raise."""
+
+    def save(self, lab: Lab, snap: Snapshot, config: bool) -> None: ...
+
+
 class Engine:
     """Owner of all mutable learning state; see the module docstring."""
 
     def __init__(self, settings: Settings | None = None, preset: str = "paper"):
         self.settings = settings or Settings()
         self._queue: queue.Queue[c.Command] = queue.Queue()
-        self._lab = Lab(preset, self.settings.n_targets, self.settings.max_stored_iterations)
+        st = self.settings
+        self._lab = Lab(preset, st.n_targets, st.max_stored_iterations, st.history_details)
         self._running = False
         self._stepping: list[Future] = []
         self._batch: BatchInFlight | None = None  # fast pace: the executions under way
@@ -55,6 +65,8 @@ class Engine:
         self._error: str | None = None
         self._error_kind = "error"  # the status while _error is set: "error" or "diverged"
         self._notice: str | None = None
+        self._keeper: Keeper | None = None
+        self._changed = False  # a command changed the lab since the last publication
         self._published = Published(self._build(None, version=1))
         self._thread = threading.Thread(target=self._run, name="cmp-engine", daemon=True)
 
@@ -141,6 +153,7 @@ class Engine:
                 break
         try:
             if any(not isinstance(cmd, lab_commands.READS) or isinstance(exc, EngineFault) for cmd, _, exc in done):
+                self._changed = True
                 self._publish(self._shown())  # reads alone change nothing: no new version to draw
         except Exception as failure:
             fault = EngineFault(f"{type(failure).__name__}: {failure}")
@@ -192,6 +205,10 @@ class Engine:
                 self._running, self._error, self._notice = False, None, None
                 if isinstance(cmd, c.Reset) and cmd.scope == "all":
                     self._pace, self._speed = self.settings.pace, self.settings.speed
+            case c.Keep():
+                old, self._keeper = self._keeper, cmd.keeper
+                if old is not None:  # its last save: what the lab is now
+                    old.save(lab, self._build(None, self._published.version), config=True)
             case c.Configure():
                 if cmd.pace is not None and cmd.pace not in ("live", "fast"):
                     raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
@@ -296,4 +313,8 @@ class Engine:
         )
 
     def _publish(self, playback: Playback | None) -> None:
-        self._published.swap(self._build(playback, self._published.version + 1))
+        snap = self._build(playback, self._published.version + 1)
+        if self._keeper is not None:
+            self._keeper.save(self._lab, snap, self._changed)
+        self._changed = False
+        self._published.swap(snap)

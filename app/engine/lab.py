@@ -14,29 +14,33 @@ from dataclasses import replace
 
 import numpy as np
 
+from app.engine import serialize
 from app.engine.advice import advice, halve_learning_gains
 from app.engine.batch import BatchInFlight
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
+from app.engine.history import HistoryLog, entry_of
 from app.engine.progress import Progress, check_progress, restore_learning
 from app.engine.setup import Setup
-from app.engine.snapshot import EventKind, HistoryEntry, LabEvent, Playback, TargetResult, TorqueCurves, frozen
+from app.engine.snapshot import EventKind, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.execution import Execution
 from cmp.learning import batch_steps, ideal_path_torques, ideal_torques
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
+MAX_EVENTS = 1000  # [-], the latest events kept for the error plot (a script toggling the wall all day)
 MAX_RETRIES = 3  # [-], divergences recovered automatically before learning pauses (see _diverge)
 
 
 class Lab:
     """Learning state of one lab; see the module docstring for who may call it."""
 
-    def __init__(self, preset: str = "paper", n_targets: int | None = None, max_stored: int = 200):
+    def __init__(self, preset: str = "paper", n_targets: int | None = None, max_stored: int = 200, details: int = 1000):
         self.n_targets_override = n_targets
         self.max_stored = max_stored
+        self.details = details  # [-], iterations whose per-target results the history keeps
         self.generation = 0  # [-], counts resets of the learning state
         self.load_preset(preset)
 
@@ -64,9 +68,9 @@ class Lab:
         self.recovery: str | None = None  # what the last automatic recovery did (see _diverge)
         self.retries = 0  # [-], automatic recoveries since the user last started, reset or configured
         self.reasons: list[str | None] = []  # divergence reason of each execution of the iteration
-        self.history: list[HistoryEntry] = []
+        self.history = HistoryLog(self.details, serialize.entry_json)
         # A reset of a running lab is an event itself (a curve that starts again is why).
-        self.events: list[LabEvent] = [LabEvent(0, "reset")] if self.generation > 1 else []
+        self.events: deque[LabEvent] = deque([LabEvent(0, "reset")] if self.generation > 1 else [], MAX_EVENTS)
         self.restored_iteration = 0  # iterations restored from a state file (their time series are not)
         self.archive: dict[int, tuple[Execution, ...]] = {}
         self.current: list[Execution] = []
@@ -264,16 +268,7 @@ class Lab:
     def _close_iteration(self) -> None:
         self.iteration += 1
         per = tuple(TargetResult(e.rms_error, e.max_error, r) for e, r in zip(self.current, self.reasons))
-        rms = np.array([p.rms_error_m for p in per])
-        self.history.append(
-            HistoryEntry(
-                self.iteration,
-                float(np.mean(rms)),
-                float(max(p.max_error_m for p in per)),
-                per,
-                any(p.diverged for p in per),
-            )
-        )
+        self.history.append(entry_of(self.iteration, per))
         if not any(self.reasons):
             self.weights_of = self.iteration
         self.archive[self.iteration] = tuple(self.current)
@@ -286,7 +281,7 @@ class Lab:
     # --- saving and restoring progress ----------------------------------------------------------
     def progress(self) -> Progress:
         """The iteration count, the history and every target's learning state, as of now."""
-        return Progress(self.iteration, tuple(self.history), tuple(c.learning_state() for c in self.setup.cmps))
+        return Progress(self.iteration, self.history.view(), tuple(c.learning_state() for c in self.setup.cmps))
 
     def restore_progress(self, p: Progress) -> None:
         """Continue from saved progress (a restart): the next iteration is ``p.iteration + 1`` and
@@ -295,6 +290,9 @@ class Lab:
         check_progress(p, len(self.setup.targets))
         restore_learning(self.setup.cmps, p.learning)
         self.reset_learning(zero_tp=False)
-        self.iteration, self.history, self.restored_iteration = p.iteration, list(p.history), p.iteration
-        self.events = []  # a restart is not a reset: the saved history goes on
+        h = p.history
+        window = [e for e, _ in h.window][-self.details :]
+        self.history = HistoryLog.restored(h.rows(0, h.n), window, self.details, serialize.entry_json)
+        self.iteration, self.restored_iteration = p.iteration, p.iteration
+        self.events.clear()  # a restart is not a reset: the saved history goes on
         self.weights_of = p.iteration

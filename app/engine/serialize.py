@@ -7,6 +7,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from app.engine.history import HistoryView, buckets
 from app.engine.snapshot import HistoryEntry, Snapshot
 from cmp.execution import Execution
 
@@ -34,20 +35,30 @@ def state(s: Snapshot) -> dict[str, Any]:
 
 
 def history_entry(h: HistoryEntry) -> dict[str, Any]:
-    return {
+    """One iteration as ``GET /api/history`` lists it; ``targets`` only within the details window."""
+    out: dict[str, Any] = {
         "iteration": h.iteration,
         "mean_rms_error_m": h.mean_rms_error_m,
+        "std_rms_error_m": h.std_rms_error_m,
+        "worst_rms_error_m": h.worst_rms_error_m,
         "max_error_m": h.max_error_m,
-        "targets": [
-            {"rms_error_m": t.rms_error_m, "max_error_m": t.max_error_m, "diverged": t.diverged} for t in h.targets
-        ],
         "diverged": h.diverged,
     }
+    if h.targets:
+        out["targets"] = [
+            {"rms_error_m": t.rms_error_m, "max_error_m": t.max_error_m, "diverged": t.diverged} for t in h.targets
+        ]
+    return out
+
+
+def entry_json(h: HistoryEntry) -> bytes:
+    """The JSON bytes of one entry (made once, when the engine closes the iteration)."""
+    return dumps(history_entry(h))
 
 
 def history(s: Snapshot, since: int = 0) -> dict[str, Any]:
-    """``GET /api/history``: every iteration after ``since``."""
-    return {"iterations": [history_entry(h) for h in s.history[since:]]}
+    """``GET /api/history`` without a limit: every iteration after ``since``, as plain data."""
+    return json.loads(history_page(s.history, since, limit=max(s.history.n, 1)))
 
 
 def execution(ex: Execution, target: int) -> dict[str, Any]:
@@ -90,27 +101,68 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+def _number(x: float) -> str:
+    return repr(x) if math.isfinite(x) else "null"
+
+
+def _summary_json(iteration: int, row) -> bytes:
+    m, sd, w, x, d = (float(v) for v in row)
+    return (
+        f'{{"iteration":{iteration},"mean_rms_error_m":{_number(m)},"std_rms_error_m":{_number(sd)},'
+        f'"worst_rms_error_m":{_number(w)},"max_error_m":{_number(x)},"diverged":{"true" if d else "false"}}}'
+    ).encode()
+
+
+def _bucket_json(first: int, last: int, row) -> bytes:
+    m, sd, w, x, d = (float(v) for v in row)
+    return (
+        f'{{"iteration":{last},"first_iteration":{first},"last_iteration":{last},'
+        f'"mean_rms_error_m":{_number(m)},"std_rms_error_m":{_number(sd)},"worst_rms_error_m":{_number(w)},'
+        f'"max_error_m":{_number(x)},"diverged":{"true" if d else "false"},"diverged_iterations":{int(d)}}}'
+    ).encode()
+
+
+def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_points: int | None = None) -> bytes:
+    """``GET /api/history``: iterations since + 1..since + limit, or with ``max_points`` every
+    iteration after ``since`` in at most that many buckets (:func:`app.engine.history.buckets`).
+
+    Costs O(limit) (or O(n - since) numpy work for buckets), whatever the run's length: the
+    entries of the details window are the bytes made when their iteration closed, older ones are
+    written from their summary row.
+    """
+    n, since = view.n, min(since, view.n)
+    if max_points is not None:
+        b = buckets(view, since, max_points)
+        items = [_bucket_json(int(f), int(la), row) for f, la, row in zip(b.first, b.last, b.values)]
+        end, bucket = n, b.size
+    else:
+        end, bucket = min(n, since + limit), 1
+        split = max(min(view.details_from - 1, end), since)  # iterations since+1..split are summaries
+        rows = view.rows(since, split)
+        items = [_summary_json(since + 1 + i, r) for i, r in enumerate(rows)]
+        offset = view.details_from - 1
+        items += [view.window[i - offset][1] or entry_json(view.window[i - offset][0]) for i in range(split, end)]
+    head = (
+        f'{{"total":{n},"since":{since},"next":{end if end < n else "null"},"bucket":{bucket},'
+        f'"details_from":{view.details_from},"details_window":{view.log.details if view.log else 0},"iterations":['
+    ).encode()
+    return head + b",".join(items) + b"]}"
+
+
 @dataclass(frozen=True, eq=False)
 class Bodies:
     """The REST bodies of one snapshot, made by the engine when it publishes the snapshot, so that
-    reading the state costs a request no serialization and no engine time."""
+    reading the state costs a request no serialization and no engine time; the history is paged
+    from the snapshot's view (O(page), the entries' JSON made once)."""
 
     state: bytes  # GET /api/state
-    iterations: tuple[bytes, ...]  # one JSON object per history entry
-    history_source: tuple[HistoryEntry, ...]  # the entries they were made from
+    view: HistoryView  # the snapshot's history
 
-    def history(self, since: int = 0) -> bytes:
-        """``GET /api/history``: every iteration after ``since``."""
-        return b'{"iterations":[' + b",".join(self.iterations[since:]) + b"]}"
+    def history(self, since: int = 0, limit: int = 1000, max_points: int | None = None) -> bytes:
+        """``GET /api/history`` (see :func:`history_page`)."""
+        return history_page(self.view, since, limit, max_points)
 
 
 def bodies(s: Snapshot, previous: Bodies | None = None) -> Bodies:
-    """The bodies of s; history entries already serialized for ``previous`` are reused."""
-    done: tuple[bytes, ...] = ()
-    if previous is not None:
-        n = len(previous.history_source)
-        # The history only grows until a reset replaces it: one identity check tells which.
-        if n <= len(s.history) and (n == 0 or s.history[n - 1] is previous.history_source[-1]):
-            done = previous.iterations
-    new = tuple(dumps(history_entry(h)) for h in s.history[len(done) :])
-    return Bodies(dumps(state(s)), done + new, s.history)
+    """The bodies of s: O(1) in the history's length."""
+    return Bodies(dumps(state(s)), s.history)

@@ -13,6 +13,10 @@ from typing import Literal, get_args
 
 import numpy as np
 
+# The history's types live with the history (app.engine.history); readers may name them from here too.
+from app.engine.history import HistoryEntry as HistoryEntry
+from app.engine.history import HistoryView
+from app.engine.history import TargetResult as TargetResult
 from cmp.execution import Execution
 
 
@@ -53,24 +57,6 @@ class WallState:
     normal: tuple[float, float]  # [-], unit, towards the free side
     stiffness: float  # [N/m]
     damping: float  # [N s/m]
-
-
-@dataclass(frozen=True)
-class TargetResult:
-    rms_error_m: float
-    max_error_m: float
-    diverged: str | None
-
-
-@dataclass(frozen=True)
-class HistoryEntry:
-    """One iteration: every target executed once."""
-
-    iteration: int  # 1-based
-    mean_rms_error_m: float
-    max_error_m: float
-    targets: tuple[TargetResult, ...]
-    diverged: bool
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,7 +127,7 @@ class Snapshot:
     preset: str
     y0: tuple[float, float]
     reach: float  # [m]
-    history: tuple[HistoryEntry, ...]
+    history: HistoryView  # every iteration's summary, the recent ones' details (app.engine.history)
     desired: tuple[np.ndarray, ...]  # per target, the DMP's path [m] (K, 2)
     previous_paths: tuple[np.ndarray, ...]  # active target's earlier actual paths, oldest first
     rest_points: np.ndarray  # arm points at the active target's q0 [m] (n + 1, 2)

@@ -10,9 +10,11 @@ import numpy as np
 import viser
 import viser.uplot as up
 
+from app.engine.history import EMPTY, MAX, MEAN, HistoryView, buckets
 from app.engine.snapshot import EVENT_KINDS, EventKind, LabEvent, Playback, Snapshot, TorqueCurves
 from cmp.execution import Execution
 
+MAX_POINTS = 2000  # [-], the most points of the error chart (a long run is downsampled to these)
 JOINT_COLORS = ("#3465a4", "#cc3333", "#2e8b57", "#9b59b6", "#e67e22", "#16a085")
 
 
@@ -53,19 +55,27 @@ MARKER_POINTS = up.Series_Points(show=True, size=9)
 assert {k for *_, kinds in MARKERS.values() for k in kinds} == set(EVENT_KINDS)
 
 
-def error_plot_data(history, events: tuple[LabEvent, ...]) -> tuple[np.ndarray, ...]:
+def error_plot_data(
+    history: HistoryView, events: tuple[LabEvent, ...], max_points: int = MAX_POINTS
+) -> tuple[np.ndarray, ...]:
     """The error chart's columns: iteration, mean RMS [mm], max [mm], then one per MARKERS entry.
 
-    An event after k completed iterations is marked at iteration k + 1, the first that met it, in
+    At most ``max_points`` points whatever the run's length: beyond that, buckets of consecutive
+    iterations (:func:`app.engine.history.buckets`) drawn at their last iteration, with their
+    mean RMS and their largest error, so a spike stays visible. An event after k completed
+    iterations is marked at iteration k + 1, the first that met it (at the bucket holding it), in
     its kind's lane (not drawn before that iteration is complete).
     """
-    if not history:
+    if not len(history):
         return (np.zeros(1), _nan(), _nan(), *(_nan() for _ in MARKERS))
-    it = np.array([h.iteration for h in history], float)
-    cols = [it, np.array([h.mean_rms_error_m for h in history]) * 1e3, np.array([h.max_error_m for h in history]) * 1e3]
+    b = buckets(history, 0, max_points)
+    it = b.last.astype(float)
+    cols = [it, b.values[:, MEAN] * 1e3, b.values[:, MAX] * 1e3]
     for _, lane, kinds in MARKERS.values():
-        met = {e.iteration + 1 for e in events if e.kind in kinds}
-        cols.append(np.where(np.isin(it, list(met)), lane, np.nan))
+        met = np.array([e.iteration + 1 for e in events if e.kind in kinds and e.iteration < history.n], int)
+        at = np.zeros(len(it), bool)
+        at[(met - 1) // b.size] = True  # the bucket of iteration met
+        cols.append(np.where(at, lane, np.nan))
     return tuple(cols)
 
 
@@ -88,7 +98,7 @@ class Plots:
         gui = server.gui
         with gui.add_folder("Plots"):
             self.error = gui.add_uplot(
-                error_plot_data((), ()),
+                error_plot_data(EMPTY, ()),
                 (
                     up.Series(label="iteration"),
                     up.Series(label="mean RMS [mm]", stroke="#3465a4", width=2),
@@ -152,7 +162,7 @@ class Plots:
     def update(self, s: Snapshot, playback: Playback | None) -> None:
         """Reassign the data of the charts whose inputs changed."""
         if (len(s.history), s.events) != self._errors_seen:
-            self._errors_seen = (len(s.history), s.events)
+            self._errors_seen = (len(s.history), s.events)  # O(iterations) numpy, a few times a second at most
             _show(self.error, error_plot_data(s.history, s.events), LOG_ERROR, EMPTY_ERROR)
         if s.torques is not self._torques:
             self._torques = tq = s.torques
