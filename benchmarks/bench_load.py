@@ -12,8 +12,8 @@ Each client polls at ``--rate`` requests per second (default 10: 200 requests/s 
 dashboard's or a script's pace) on a fixed schedule, latency counted from the scheduled time.
 ``--rate 0`` sends back to back: that measures the server's capacity, and its latency is then
 just clients / throughput (Little's law), whatever the server does. History polls ask for what
-is new (``?since=``, as a dashboard polls); ``--full-history`` reads the whole, growing history
-every time (a careless script; on 2 cores the clients' own JSON parsing then dominates).
+is new (``?since=``, as a dashboard polls); ``--full-history`` reads the first page of the history
+(up to 1000 iterations, the default ``limit``) every time, as a careless script would.
 
 The same :func:`run_load` runs, short and small, in ``tests/test_load.py``.
 """
@@ -285,7 +285,9 @@ def main() -> int:
         "--rate", type=float, default=10.0, help="requests per second of each client [1/s]; 0: back to back"
     )
     parser.add_argument(
-        "--full-history", action="store_true", help="every history poll reads the whole history (not ?since=)"
+        "--full-history",
+        action="store_true",
+        help="every history poll reads the first page of the history (not ?since=)",
     )
     parser.add_argument("--browser", action="store_true", help="viewer on, one headless Chromium connected")
     parser.add_argument("--root-browser", action="store_true", help="let Chromium raise its priority as root")

@@ -46,6 +46,17 @@ def user_chromium(chromium: str = CHROMIUM) -> str:
     return path
 
 
+def whole_history(client) -> list[dict]:
+    """Every iteration of ``GET /api/history``, page after page (``next`` until null)."""
+    rows: list[dict] = []
+    since: int | None = 0
+    while since is not None:
+        page = client.get("/api/history", params={"since": since, "limit": 10_000}).json()
+        rows += page["iterations"]
+        since = page["next"]
+    return rows
+
+
 def median_time(fn: Callable[[], object], repeats: int = 30, warmup: int = 2) -> float:
     """Median wall-clock seconds of ``fn()`` over ``repeats`` calls, after ``warmup`` calls."""
     for _ in range(warmup):

@@ -3,7 +3,7 @@
     python -m benchmarks.lab_long_run --minutes 10 [--viewer] [--preset paper]
 
 Starts ``cmp-lab`` on free ports (REST only unless ``--viewer``), presses Start in fast pace, and
-after the given time reads ``GET /api/history``: the mean RMS error at iteration 25, the largest
+after the given time reads ``GET /api/history`` (page after page): the mean RMS error at iteration 25, the largest
 mean over every later iteration (and where), the number of diverged iterations, and the
 iterations learned. Prints one JSON object.
 """
@@ -20,7 +20,7 @@ import time
 
 import httpx
 
-from benchmarks.common import SCRIPT
+from benchmarks.common import SCRIPT, whole_history
 
 
 def _free_port() -> int:
@@ -56,12 +56,12 @@ def main() -> int:
         time.sleep(args.minutes * 60)
         client.post("/api/learning/pause")
         state = client.get("/api/state").json()
-        rows = client.get("/api/history").json()["iterations"]
+        rows = whole_history(client)
     finally:
         lab.terminate()
         lab.wait(30)
     means = [r["mean_rms_error_m"] for r in rows]
-    diverged = sum(1 for r in rows if any(t.get("diverged") for t in r.get("targets", [])) or r.get("diverged"))
+    diverged = sum(1 for r in rows if r["diverged"])
     out: dict = {"minutes": args.minutes, "iterations": len(rows), "status": state["status"], "diverged": diverged}
     if len(means) > 25:
         after = means[25:]

@@ -417,3 +417,19 @@ def test_a_lab_killed_with_sigkill_loses_at_most_the_iteration_under_way(tmp_pat
     finally:
         proc.terminate()
         proc.wait(30)
+
+
+def test_the_command_line_still_takes_the_old_save_interval_and_sets_the_details_window(tmp_path):
+    """--state-interval of older labs is accepted (saves follow every iteration now); --history-details
+    reaches the settings."""
+    import argparse
+
+    from app import server
+
+    parser = argparse.ArgumentParser()
+    server.add_arguments(parser)
+    args = parser.parse_args(
+        ["--state-file", str(tmp_path / "s.db"), "--state-interval", "5", "--history-details", "50"]
+    )
+    s = server.settings_of(args)
+    assert s.state_file == tmp_path / "s.db" and s.history_details == 50

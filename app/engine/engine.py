@@ -10,6 +10,9 @@ between two slices, so a command waits milliseconds, not an iteration. A change 
 or wall applies from the next execution on (the ones under way finish as they began, like a real
 arm's); a reset or a change of targets, DMP or CMP drops the executions under way unlearned, and
 so does Pause.
+With a :class:`Keeper` (``--state-file``), each snapshot of a completed iteration or of a change
+is saved before it is published, on this thread (a fraction of a millisecond; see
+:mod:`app.store.keeper`), so that nothing a reader saw is lost to a kill.
 An exception in the engine becomes ``status == "error"`` with the message; a diverged iteration
 (rolled back by the lab to its last good TP weights) becomes ``status == "diverged"`` with the
 reason. Either way learning pauses and the thread keeps serving commands (Start or Reset recovers).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -102,15 +103,21 @@ def _finite(obj: Any) -> Any:
 
 
 def _number(x: float) -> str:
-    return repr(x) if math.isfinite(x) else "null"
+    return repr(x) if x - x == 0.0 else "null"  # x - x is NaN for NaN and inf
 
 
-def _summary_json(iteration: int, row) -> bytes:
-    m, sd, w, x, d = (float(v) for v in row)
-    return (
-        f'{{"iteration":{iteration},"mean_rms_error_m":{_number(m)},"std_rms_error_m":{_number(sd)},'
-        f'"worst_rms_error_m":{_number(w)},"max_error_m":{_number(x)},"diverged":{"true" if d else "false"}}}'
-    ).encode()
+SUMMARY = (
+    '{"iteration":%d,"mean_rms_error_m":%s,"std_rms_error_m":%s,'
+    '"worst_rms_error_m":%s,"max_error_m":%s,"diverged":%s}'
+)
+
+
+def _summaries_json(first: int, rows) -> bytes:
+    """Summary rows as comma-separated JSON objects, row k being iteration first + k."""
+    out = []
+    for i, (m, sd, w, x, d) in enumerate(rows.tolist()):
+        out.append(SUMMARY % (first + i, _number(m), _number(sd), _number(w), _number(x), "true" if d else "false"))
+    return ",".join(out).encode()
 
 
 def _bucket_json(first: int, last: int, row) -> bytes:
@@ -120,6 +127,19 @@ def _bucket_json(first: int, last: int, row) -> bytes:
         f'"mean_rms_error_m":{_number(m)},"std_rms_error_m":{_number(sd)},"worst_rms_error_m":{_number(w)},'
         f'"max_error_m":{_number(x)},"diverged":{"true" if d else "false"},"diverged_iterations":{int(d)}}}'
     ).encode()
+
+
+def _summary_page(view: HistoryView, since: int, split: int) -> bytes:
+    """The JSON of iterations since + 1..split, all summaries: rows that never change, so the log
+    keeps the last few such segments (a client reading the same old page again costs nothing)."""
+    key = (since, split)
+    cache = view.log.pages if view.log is not None else {}
+    if key not in cache:
+        cache[key] = _summaries_json(since + 1, view.rows(since, split))
+        with contextlib.suppress(StopIteration, RuntimeError):  # two requests trimming at once
+            while len(cache) > PAGES_KEPT:
+                cache.pop(next(iter(cache)), None)  # the oldest
+    return cache[key]
 
 
 def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_points: int | None = None) -> bytes:
@@ -138,8 +158,7 @@ def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_point
     else:
         end, bucket = min(n, since + limit), 1
         split = max(min(view.details_from - 1, end), since)  # iterations since+1..split are summaries
-        rows = view.rows(since, split)
-        items = [_summary_json(since + 1 + i, r) for i, r in enumerate(rows)]
+        items = [_summary_page(view, since, split)] if split > since else []
         offset = view.details_from - 1
         items += [view.window[i - offset][1] or entry_json(view.window[i - offset][0]) for i in range(split, end)]
     head = (
@@ -147,6 +166,9 @@ def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_point
         f'"details_from":{view.details_from},"details_window":{view.log.details if view.log else 0},"iterations":['
     ).encode()
     return head + b",".join(items) + b"]}"
+
+
+PAGES_KEPT = 8  # [-], summary-only history segments each log keeps serialized (<= 1.4 MB each)
 
 
 @dataclass(frozen=True, eq=False)

@@ -121,12 +121,13 @@ class StateKeeper:
             self._writer = None
 
     def status(self) -> dict[str, Any]:
-        """For ``GET /api/health``: saves so far, the last and the longest save [ms], the last error."""
+        """For ``GET /api/health``: saves so far, the last, longest and mean save [ms], the last error."""
         w = self._writer
         return {
             "path": str(self.path),
             "saves": w.saves if w else 0,
             "last_save_ms": round(w.last_save_s * 1e3, 3) if w else None,
             "max_save_ms": round(w.max_save_s * 1e3, 3) if w else None,
+            "mean_save_ms": round(w.total_save_s / w.saves * 1e3, 3) if w and w.saves else None,
             "last_error": self.last_error,
         }

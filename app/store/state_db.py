@@ -74,7 +74,7 @@ class StateWriter:
         self._log: HistoryLog | None = None  # the log the history table mirrors (None: unknown)
         self._rows = 0  # its iterations in the table
         self._details_from = 1  # the first of them whose targets the table still holds
-        self.saves, self.last_save_s, self.max_save_s = 0, 0.0, 0.0
+        self.saves, self.last_save_s, self.max_save_s, self.total_save_s = 0, 0.0, 0.0, 0.0
 
     def adopt(self, view: HistoryView, details_from: int) -> None:
         """The file's history already is ``view`` (just restored from it), details from ``details_from``."""
@@ -139,6 +139,7 @@ class StateWriter:
         self.saves += 1
         self.last_save_s = time.perf_counter() - t0
         self.max_save_s = max(self.max_save_s, self.last_save_s)
+        self.total_save_s += self.last_save_s
 
 
 def read(con: sqlite3.Connection) -> tuple[dict[str, Any], progress.Progress, int] | None:
