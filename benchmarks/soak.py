@@ -7,8 +7,9 @@ temporary folder and presses Start in fast pace. Throughout:
 
 - resident memory (VmRSS of the lab's process) every 10 s; reported: at the first sample after
   iteration 1000 and its largest growth after that (goal <= 30 MB);
-- ``GET /api/history?limit=1000`` latency, twice a second, alternating the first page (old
-  iterations: summaries) and the latest page (the details window): p50 and p99 (goal <= 20 ms);
+- ``GET /api/history?limit=1000`` latency, twice a second, the first page (old iterations:
+  summaries) and the latest page (the details window): p50 and p99 as the client sees it (goal
+  <= 20 ms) and the lab's own time (``Server-Timing``);
 - iterations per second, and the saves' own time (``GET /api/health``: mean and largest).
 
 At the end: a config change (a save that writes config and CMPs too, goal <= 50 ms), the file's
@@ -139,6 +140,7 @@ def soak(lab: Lab, seconds: float) -> list[tuple[str, str, str, str]]:
     samples: list[tuple[float, int, float]] = []  # (t, iteration, rss)
     first_page: list[float] = []
     last_page: list[float] = []
+    server: list[float] = []  # [s], the lab's own time for those requests (Server-Timing)
     next_rss = t0
     while (now := time.monotonic()) < t0 + seconds:
         if now >= next_rss:
@@ -150,6 +152,7 @@ def soak(lab: Lab, seconds: float) -> list[tuple[str, str, str, str]]:
             r = c.get("/api/history", params={"since": since, "limit": 1000})
             out.append(time.perf_counter() - s)
             r.raise_for_status()
+            server.append(float(r.headers["server-timing"].removeprefix("app;dur=")) / 1e3)
             r.json()
         time.sleep(0.5)
     n = lab.iteration()
@@ -168,6 +171,7 @@ def soak(lab: Lab, seconds: float) -> list[tuple[str, str, str, str]]:
         ("growth after iteration 1000", f"{growth:.1f} MB", "<= 30 MB", f"{samples[-1][2]:.0f} MB at the end"),
         ("history?limit=1000, first page p50/p99", f"{ms(fp, 50)} / {ms(fp, 99)}", "p99 <= 20 ms", f"{len(fp)} req."),
         ("history?limit=1000, latest page p50/p99", f"{ms(lp, 50)} / {ms(lp, 99)}", "p99 <= 20 ms", f"{len(lp)} req."),
+        ("history?limit=1000, in the lab p50/p99", f"{ms(server, 50)} / {ms(server, 99)}", "", "Server-Timing"),
         (
             "save after an iteration, mean / max",
             f"{health['mean_save_ms']:.2f} / {health['max_save_ms']:.1f} ms",
