@@ -107,8 +107,7 @@ def _number(x: float) -> str:
 
 
 SUMMARY = (
-    '{"iteration":%d,"mean_rms_error_m":%s,"std_rms_error_m":%s,'
-    '"worst_rms_error_m":%s,"max_error_m":%s,"diverged":%s}'
+    '{"iteration":%d,"mean_rms_error_m":%s,"std_rms_error_m":%s,"worst_rms_error_m":%s,"max_error_m":%s,"diverged":%s}'
 )
 
 
