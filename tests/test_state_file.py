@@ -186,6 +186,21 @@ def test_a_database_with_inconsistent_history_is_refused_and_kept_aside(tmp_path
     assert (tmp_path / "state.sqlite.unreadable").exists()
 
 
+def test_a_tampered_summary_in_the_database_is_refused_with_its_iteration(tmp_path, capsys):
+    """An error < 0 in a summary row (outside the details window, so only the summary checks see
+    it) is refused naming the entry; the lab starts afresh."""
+    path = tmp_path / "state.sqlite"
+    settings = fast(state_file=path, history_details=1)
+    with lab_client(create_app(settings)) as client:
+        for _ in range(3):
+            client.post("/api/learning/step")
+    with sqlite3.connect(path) as con:
+        con.execute("UPDATE history SET max_error_m = -1 WHERE iteration = 2")
+    with lab_client(create_app(settings)) as client:
+        assert client.get("/api/state").json()["iteration"] == 0
+    assert "history[1].max_error_m must be a finite error >= 0 m" in capsys.readouterr().err
+
+
 # --- JSON state files of older labs ---------------------------------------------------------------
 def v2_file(engine: Engine) -> dict:
     """The lab's state as a version-2 JSON file held it (no std or worst errors in the history)."""
