@@ -2,7 +2,7 @@
 
     python -m benchmarks.settings                  # 40 iterations, inertia x5 at 26
     python -m benchmarks.settings --long 3000      # long runs without a change of dynamics
-    python -m benchmarks.settings --law paper      # the paper's literal law
+    python -m benchmarks.settings --law paper      # the paper's literal law (or eq10: ours with Eq. 10's error)
 
 Each setting is a ``cmp-lab reproduce`` command line, parsed by that command's own parser, so
 the numbers are the ones ``cmp-lab reproduce SETTING`` prints (its metrics.json keys). The
@@ -72,7 +72,9 @@ def _measure(setting: str, law: str, long: int | None) -> dict:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--law", default="cmp-lab", choices=["cmp-lab", "paper"])
+    from cmp.experiments import LAWS
+
+    p.add_argument("--law", default="cmp-lab", choices=sorted(LAWS))
     p.add_argument("--long", type=int, default=None, help="long runs of this many iterations, no bump")
     p.add_argument("--setting", action="append", help="a reproduce command line (repeatable); default issue 9's")
     p.add_argument("--jobs", type=int, default=2)

@@ -10,7 +10,7 @@ with sudden stops and a rougher hand.
 Run ``python -m benchmarks.taught_paths`` for the table of the report: for each path the
 feasibility step's changes, the DMP's fit error, and the taught target's error after 30
 iterations at the default gains (REST, as a user would). ``--sweep`` (with ``--jerky``) counts
-how many of 20 random paths of 3-15 s end below 2 mm.
+how many of 20 random paths of 3-15 s end below 2 mm (``--eq10``: with Eq. (10)'s learning error).
 """
 
 from __future__ import annotations
@@ -65,9 +65,10 @@ CASES = (  # (name, seed, duration [s], jerky)
 )
 
 
-def run(path: np.ndarray, iterations: int = 30) -> tuple[dict, list[float], int]:
+def run(path: np.ndarray, iterations: int = 30, error: str | None = None) -> tuple[dict, list[float], int]:
     """Teach ``path`` through REST in a fresh 2-target lab and step ``iterations`` times: the
-    reply, the taught target's RMS error per iteration [m] and the number of diverged iterations."""
+    reply, the taught target's RMS error per iteration [m] and the number of diverged iterations.
+    ``error``: the learning error to use (``"inverse"``, ``"eq10"``; None: the lab's default)."""
     from fastapi.testclient import TestClient
 
     from app.main import create_app
@@ -77,6 +78,8 @@ def run(path: np.ndarray, iterations: int = 30) -> tuple[dict, list[float], int]
     settings = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
     # As a script talks to the lab: to its own address, with X-CMP-Lab (README, Access).
     with TestClient(create_app(settings), base_url=f"http://127.0.0.1:{settings.port}", headers=SCRIPT) as client:
+        if error is not None:
+            client.patch("/api/config", json={"gains": {"learning_error": error}})
         r = client.post("/api/demonstrations", json={"dt": TEACH_DT, "positions": path.tolist()})
         if r.status_code != 200:
             return r.json(), [], 0
@@ -87,13 +90,13 @@ def run(path: np.ndarray, iterations: int = 30) -> tuple[dict, list[float], int]
         return r.json(), [e["targets"][j]["rms_error_m"] for e in h], sum(e["diverged"] for e in h)
 
 
-def sweep(n: int = 20, iterations: int = 30, jerky: bool = False) -> None:
+def sweep(n: int = 20, iterations: int = 30, jerky: bool = False, error: str | None = None) -> None:
     """n random paths (seeds 100..., durations uniform in 3-15 s): how many end below 2 mm."""
     rng = np.random.default_rng(0)
     ok = 0
     for seed in range(100, 100 + n):
         duration = float(rng.uniform(3.0, 15.0))
-        reply, err, n_div = run(hand_drawn_path(seed, duration, jerky=jerky), iterations)
+        reply, err, n_div = run(hand_drawn_path(seed, duration, jerky=jerky), iterations, error)
         good = bool(err) and err[-1] < 0.002 and n_div == 0
         ok += good
         slow = reply.get("feasibility", {}).get("slow_factor", float("nan"))
@@ -121,6 +124,6 @@ def main(iterations: int = 30) -> None:
 
 if __name__ == "__main__":
     if "--sweep" in sys.argv:
-        sweep(jerky="--jerky" in sys.argv)
+        sweep(jerky="--jerky" in sys.argv, error="eq10" if "--eq10" in sys.argv else None)
     else:
         main()

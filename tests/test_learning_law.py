@@ -101,3 +101,16 @@ def test_the_lead_adaptation_can_be_switched_off():
     for _ in range(4):
         c.iterate(arm, sc.initial_configuration(arm))
     assert c.lead == TPParams().lead
+
+
+@pytest.mark.parametrize("link_mass, bump", [(1.0, 5.0), (2.0, 3.0)])
+def test_after_the_change_of_dynamics_learning_is_back_within_10_iterations(link_mass, bump):
+    """Rotational inertia x5 at iteration 26 (the paper's change; x3 on 2 kg links): the mean RMS is back
+    at or below its value at iteration 25 within 10 iterations (the paper: about 10), and below 1 cm
+    within 6 from zero TPs."""
+    sc = ReachingScenario(n_targets=3, arm=ArmParams(link_mass=link_mass))
+    r = run_reaching(sc, iterations=40, bump_at=26, bump_inertia=bump)
+    back = r.readapt_iterations()
+    assert back is not None and back <= 10, back
+    assert r.iterations_to(0.01) <= 6
+    assert r.mean_rms[25] > 10 * r.mean_rms[24]  # the change is felt: the error jumps first

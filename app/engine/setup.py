@@ -68,7 +68,7 @@ class Setup:
     def tp_params_for(self, dmp: PeriodicDMP, lab: TPParams | None = None) -> TPParams:
         """The lab's TP parameters for a CMP of this DMP's period: the forgetting factor lambda
         becomes lambda^(K_ref / K), so that lambda^K, how much of the last execution the TP's
-        regression remembers, is the preset's at every period (departure 1 of
+        regression remembers, is the preset's at every period (departure 3 of
         :mod:`cmp.torque_primitive` states it for K_ref = 200).
 
         Without it a taught period of 15 s (K = 1500) keeps lambda^K = 3e-7: a kernel's
