@@ -58,20 +58,24 @@ def test_the_arm_s_current_dynamics_change_the_result(client):
     assert heavy["conditions"]["robot"]["mass_scale"] == 3.0 and heavy["cmp"]["impulse_Ns"] != light
 
 
-def test_it_warns_when_the_cmp_learned_with_the_wall_present(client):
-    """Two iterations with the wall on, one without: the reply counts 2 and warns; none learned: it says so."""
+def test_executions_that_touch_the_wall_are_not_learned_from(client):
+    """Two iterations with the wall on, whose reach of target 0 hits it, one without: only the last
+    is learned (the reply counts 0 learned with the wall, 1 on this path, and does not warn of a
+    learned push); before any learning it says nothing is learned yet."""
     assert "nothing is learned yet" in wall(client)["warnings"][0]
+    before = client.get("/api/cmp").json()["tp"]["w"]
     client.patch("/api/config", json={"wall": {"enabled": True}})
     client.post("/api/learning/step")
     client.post("/api/learning/step")
+    assert client.get("/api/iterations/2").json()["targets"][0]["impulse_Ns"] > 0
+    assert client.get("/api/cmp").json()["tp"]["w"] == before  # touched the wall: nothing learned
     client.patch("/api/config", json={"wall": {"enabled": False}})
     client.post("/api/learning/step")
+    assert client.get("/api/cmp").json()["tp"]["w"] != before
     r = wall(client)
-    assert r["conditions"]["learned_with_wall_iterations"] == 2
-    assert any("learned with the wall present (2 of its 3 iterations)" in w for w in r["warnings"])
-    client.post("/api/learning/reset", json={"scope": "tp"})
-    client.post("/api/learning/step")
-    assert wall(client)["conditions"]["learned_with_wall_iterations"] == 0
+    assert r["conditions"]["learned_with_wall_iterations"] == 0
+    assert r["conditions"]["learned_on_this_path_iterations"] == 1
+    assert not any("learned with the wall present" in w for w in r["warnings"])
 
 
 def test_a_failed_baseline_search_is_reported_as_the_baseline_s(client, monkeypatch):

@@ -205,7 +205,11 @@ def test_two_tabs_and_a_rest_client_see_the_same_state(browser, lab):
         poll(lambda: slider_value(a, "Kp [N/m]") == 345.0 and slider_value(b, "Kp [N/m]") == 345.0)
         # The iteration counter: learning, both tabs follow; paused, both show the engine's number.
         it = client.get("/api/state").json()["iteration"]
-        poll(lambda: page_status(a)[0] > it and page_status(b)[0] > it, timeout=60)
+        poll(
+            lambda: page_status(a)[0] > it and page_status(b)[0] > it,
+            timeout=60,
+            explain=lambda: f"engine {client.get('/api/state').json()}, tabs {page_status(a)} {page_status(b)}",
+        )
         assert client.post("/api/learning/pause").status_code == 200
         final = poll(lambda: (s := client.get("/api/state").json())["status"] == "paused" and s)
         poll(lambda: page_status(a)[0] == page_status(b)[0] == final["iteration"])

@@ -199,7 +199,11 @@ class Lab:
         """
         c = self.setup.cmps[j]
         reason = ex.diverged
-        if reason is None:
+        # An execution that touched the wall is not learned from: its errors are the wall's doing,
+        # and learning them teaches the arm to push through it (with the torque each step lacked,
+        # measured: the TP pushed until the contact chattered past the joint-speed limit within 30
+        # iterations at Kp 345). The TP learns the task's dynamics in free space, as in the paper.
+        if reason is None and not (self.setup.wall_enabled and ex.impulse > 0):
             c.learn(ex)
             reason = learning_diverged(c)
             self.on_path[j] += 1

@@ -104,9 +104,8 @@ def warnings(setup: WallSetup) -> list[str]:
     if setup.learned_with_wall:
         out.append(
             f"the CMP was learned with the wall present ({setup.learned_with_wall} of its "
-            f"{setup.iteration} iterations): its TP already pushes into the wall, so the CMP's "
-            "impulse measures that learned push, not the compliance of an unforeseen contact. "
-            "Reset TP and learn without the wall first"
+            f"{setup.iteration} iterations, none that touched it: those are not learned from), so the "
+            "wall was foreseeable to it; for an unforeseen contact Reset TP and learn without the wall first"
         )
     if setup.iteration == 0:
         out.append("nothing is learned yet (iteration 0): the CMP is the low-gain feedback alone")
