@@ -200,3 +200,32 @@ def browser_lab(n_targets: int) -> Iterator[dict]:
     require_chromium()
     with running_lab(pace="fast", n_targets=n_targets) as (app, port):
         yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
+
+
+@contextlib.contextmanager
+def html_site(page_for) -> Iterator[str]:
+    """A site of another origin served by a thread of this process: ``page_for(path, port)`` gives
+    the HTML bytes of each GET. Yields ``http://127.0.0.1:<free port>/``."""
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    class Page(BaseHTTPRequestHandler):
+        def do_GET(self) -> None:  # noqa: N802 - http.server's name
+            body = page_for(self.path, self.server.server_address[1])
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args) -> None:
+            pass
+
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{httpd.server_address[1]}/"
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+        thread.join(5)

@@ -8,11 +8,8 @@ by a thread of this process; ``http://localhost:<that port>`` is a third origin,
 
 from __future__ import annotations
 
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-
 import pytest
-from support import browser_lab, poll
+from support import browser_lab, html_site, poll
 
 TIMEOUT_MS = 30_000
 pytestmark = pytest.mark.browser
@@ -38,29 +35,13 @@ def foreign_page(lab: dict, control: str) -> bytes:
 def other_site(lab):
     """http://127.0.0.1:<free port>/ frames the lab; /plain, a page with no framing policy."""
 
-    class Page(BaseHTTPRequestHandler):
-        def do_GET(self) -> None:  # noqa: N802 - http.server's name
-            port = self.server.server_address[1]
-            plain = self.path == "/plain"
-            body = (
-                b"<!doctype html><p>framed fine</p>" if plain else foreign_page(lab, f"http://localhost:{port}/plain")
-            )
-            self.send_response(200)
-            self.send_header("Content-Type", "text/html")
-            self.send_header("Content-Length", str(len(body)))
-            self.end_headers()
-            self.wfile.write(body)
+    def page_for(path: str, port: int) -> bytes:
+        if path == "/plain":
+            return b"<!doctype html><p>framed fine</p>"
+        return foreign_page(lab, f"http://localhost:{port}/plain")
 
-        def log_message(self, *args) -> None:
-            pass
-
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), Page)
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}/"
-    httpd.shutdown()
-    httpd.server_close()
-    thread.join(5)
+    with html_site(page_for) as url:
+        yield url
 
 
 def frame_text(page, element_id: str) -> str | None:

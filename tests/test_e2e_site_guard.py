@@ -12,11 +12,9 @@ case runs in a Chromium with the check switched off, and the lab's own guard ref
 from __future__ import annotations
 
 import re
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
-from support import CHROMIUM, FLAGS, poll, require_chromium, running_lab
+from support import CHROMIUM, FLAGS, html_site, poll, require_chromium, running_lab
 
 from app.api.site_guard import SiteGuard
 
@@ -47,29 +45,11 @@ def browser(playwright):
     b.close()
 
 
-class _Page(BaseHTTPRequestHandler):
-    def do_GET(self) -> None:  # noqa: N802 - http.server's name
-        body = b"<!doctype html><p>another site</p>"
-        self.send_response(200)
-        self.send_header("Content-Type", "text/html")
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
-
-    def log_message(self, *args) -> None:
-        pass
-
-
 @pytest.fixture
 def other_site():
     """A page of another origin: http://127.0.0.1:<free port>/, served by a thread of this process."""
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Page)
-    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
-    thread.start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}/"
-    httpd.shutdown()
-    httpd.server_close()
-    thread.join(5)
+    with html_site(lambda path, port: b"<!doctype html><p>another site</p>") as url:
+        yield url
 
 
 def engine_status(lab) -> str:

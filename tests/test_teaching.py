@@ -135,16 +135,22 @@ def test_an_unstable_loop_pauses_with_advice_that_works(client, gains):
     assert not any(e["diverged"] for e in h) and h[-1]["mean_rms_error_m"] < 0.002
 
 
-def test_overshooting_learning_pauses_with_advice_that_works(client):
-    """With Eq. (10)'s error, alpha_t = 300 overshoots at any adapted gain: after the automatic
-    recoveries learning pauses, naming TP gains and a TP reset; followed, 30 iterations converge below 2 mm."""
-    client.patch("/api/config", json={"gains": {"learning_error": "eq10", "alpha_t": 300.0}})
-    for _ in range(12):
+def step_until_diverged(client, most: int = 12) -> dict:
+    """Step until learning pauses as diverged (after the automatic recoveries); the state then."""
+    for _ in range(most):
         client.post("/api/learning/step")
         if client.get("/api/state").json()["status"] == "diverged":
             break
     s = client.get("/api/state").json()
     assert s["status"] == "diverged", s
+    return s
+
+
+def test_overshooting_learning_pauses_with_advice_that_works(client):
+    """With Eq. (10)'s error, alpha_t = 300 overshoots at any adapted gain: after the automatic
+    recoveries learning pauses, naming TP gains and a TP reset; followed, 30 iterations converge below 2 mm."""
+    client.patch("/api/config", json={"gains": {"learning_error": "eq10", "alpha_t": 300.0}})
+    s = step_until_diverged(client)
     m = re.search(r"Reset TP, set alpha_t ([0-9.e+-]+) and beta_t ([0-9.e+-]+)", s["error"])
     assert m, s["error"]
     alpha, beta = map(float, m.groups())
@@ -160,12 +166,7 @@ def test_an_overshooting_learning_gain_pauses_with_advice_that_works(client):
     learning gain and a TP reset; followed, 30 iterations converge below 2 mm."""
     client.patch("/api/config", json={"gains": {"initial_gain": 10.0}})
     assert client.get("/api/state").json()["gains"]["learning_error"] == "inverse"
-    for _ in range(12):
-        client.post("/api/learning/step")
-        if client.get("/api/state").json()["status"] == "diverged":
-            break
-    s = client.get("/api/state").json()
-    assert s["status"] == "diverged", s
+    s = step_until_diverged(client)
     m = re.search(r"Reset TP, set initial_gain ([0-9.e+-]+)", s["error"])
     assert m, s["error"]
     assert client.post("/api/learning/reset", json={"scope": "tp"}).status_code == 200
