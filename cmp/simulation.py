@@ -160,13 +160,13 @@ def execute_batch_stepwise(
     if joint_paths is not None and (len(paths) != B or any(p.q.shape != (K, n) for p in paths)):
         raise ParameterError(f"joint_paths must be {B} paths of shape {(K, n)}")
     null_learning = None
-    if paths and tp.learn_null_space:
+    if paths and tp.learn_null_space and tp.learning_error == "eq10":  # the inverse error has its own
         # the null space learns at the rate the task space does relative to its feedback (departure);
         # without task feedback (Kp or Kd = 0) that ratio is undefined and the task's own rate applies
         null_learning = (_rate(alpha_t, g.kq, g.kp), _rate(beta_t, g.kn, g.kd))
     q_path = np.stack([p.q for p in paths]) if paths else None
     v_path = np.stack([p.v for p in paths]) if paths else None
-    inverse = None  # the learning error of cmp.learning.learning_error: (M(q_d), q_d'(t + dt)) per path
+    inverse = None  # for the default learning error (cmp.torque_primitive, 1): (M(q_d), q_d'(t + dt)) per path
     if paths and tp.learning_error == "inverse":
         M_path = np.stack([_inertia(p, arm) for p in paths])
         v_next = np.stack([np.vstack([p.v[1:], p.v[-1:] + sim.dt * p.a[-1:]]) for p in paths])

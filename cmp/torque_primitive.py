@@ -101,7 +101,7 @@ class TPParams:
 
 
 LEARNING_ERRORS = ("inverse", "eq10")
-"""The learning errors :attr:`TPParams.learning_error` offers (see :func:`cmp.learning.learning_error`)."""
+"""The learning errors :attr:`TPParams.learning_error` offers (module docstring, departure 1)."""
 
 EQ10_LEAD = 1.0 / (4.0 * BAND)
 """[s], the first lead of the Eq. (10) learning error: a quarter period of the Q band's edge."""

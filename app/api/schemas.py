@@ -16,6 +16,7 @@ from pydantic import Strict as StrictType
 from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
 from app.engine.changes import TP_KERNELS
 from app.engine.checkpoint import MAX_WEIGHT
+from app.engine.cmp_io import OLD_ERROR
 from app.engine.presets import PRESETS
 from app.engine.wall_experiment import WallTest
 from app.engine.workspace import max_wall_stiffness
@@ -183,7 +184,7 @@ class TPParamsModel(BasisModel):
     learning_error: Literal["inverse", "eq10"] = Field(
         "eq10", description="absent: eq10, the only error before the inverse one (CMPs saved then)"
     )
-    initial_gain: Finite = param(TPParams, "initial_gain", 1.0)
+    initial_gain: Finite = param(TPParams, "initial_gain", OLD_ERROR.initial_gain)
     alpha_t: Finite
     beta_t: Finite
     lead: Finite

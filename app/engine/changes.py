@@ -18,12 +18,15 @@ from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.experiments import LAWS
 from cmp.kernels import VonMisesBasis
 from cmp.params import Bounds, bounds_of
-from cmp.torque_primitive import EQ10_LEAD, TPParams
+from cmp.torque_primitive import TPParams
 
-LAW_START = {"inverse": (TPParams.lead, TPParams.initial_gain), "eq10": (EQ10_LEAD, 1.0)}
-"""Each learning error's first lead [s] and learning gain (those of :data:`cmp.experiments.LAWS`)."""
+LAW_START: dict[str, tuple[float, float]] = {
+    law.tp.learning_error: (law.tp.lead, law.tp.initial_gain) for law in (LAWS["eq10"], LAWS["cmp-lab"])
+}
+"""Each learning error's first lead [s] and learning gain, as :data:`cmp.experiments.LAWS` start them."""
 
 TP_KERNELS = Bounds(
     2,

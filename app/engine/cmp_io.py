@@ -14,11 +14,15 @@ import numpy as np
 
 from cmp.controller import Gains
 from cmp.errors import ParameterError
+from cmp.experiments import EQ10_LAW
 from cmp.kernels import VonMisesBasis
 from cmp.learning import CompliantMovementPrimitive
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
 from cmp.regression import RegressionParams
 from cmp.torque_primitive import TPParams
+
+OLD_ERROR = EQ10_LAW.tp
+"""The learning error and first gain of CMPs saved before a CMP said which (Eq. 10's, gain 1)."""
 
 FORMAT_VERSION = 1  # [-], "format_version" of an exported CMP; bumped when the layout changes
 
@@ -130,8 +134,8 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
         regression=RegressionParams(tpp["lam"], tpp["P0"], tpp["w0"]),
         # the learning error and its first gain: absent in CMPs saved while Eq. (10) was the only
         # error, which keep that error and its gain of 1
-        learning_error=tpp.get("learning_error", "eq10"),
-        initial_gain=tpp.get("initial_gain", 1.0),
+        learning_error=tpp.get("learning_error", OLD_ERROR.learning_error),
+        initial_gain=tpp.get("initial_gain", OLD_ERROR.initial_gain),
         alpha_t=tpp["alpha_t"],
         beta_t=tpp["beta_t"],
         lead=tpp["lead"],

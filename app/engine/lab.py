@@ -199,10 +199,8 @@ class Lab:
         """
         c = self.setup.cmps[j]
         reason = ex.diverged
-        # An execution that touched the wall is not learned from: its errors are the wall's doing,
-        # and learning them teaches the arm to push through it (with the torque each step lacked,
-        # measured: the TP pushed until the contact chattered past the joint-speed limit within 30
-        # iterations at Kp 345). The TP learns the task's dynamics in free space, as in the paper.
+        # Not learned from if it touched the wall: learning the wall's errors taught the arm to push
+        # through it until it diverged (30 iterations at Kp 345). The TP learns free-space dynamics.
         if reason is None and not (self.setup.wall_enabled and ex.impulse > 0):
             c.learn(ex)
             reason = learning_diverged(c)
