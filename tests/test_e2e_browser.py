@@ -133,7 +133,12 @@ def test_dropping_a_wall_shows_the_wall_and_a_contact_force(page, lab):
     page.get_by_role("checkbox", name="Wall").first.click(timeout=TIMEOUT_MS)
     poll(lambda: state(lab)["wall"]["enabled"])
     poll(lambda: scene_node(page, "/wall", "visible") is True)
-    poll(lambda: scene_node(page, "/force", "visible") is True, timeout=60, every=0.03)
+    poll(
+        lambda: scene_node(page, "/force", "visible") is True,
+        timeout=60,
+        every=0.03,
+        explain=lambda: f"engine {state(lab)['status']} at iteration {state(lab)['iteration']}: {state(lab)['error']}",
+    )
     it = state(lab)["iteration"]
     forces = httpx.get(f"{lab['api']}/api/iterations/{it}", timeout=10).json()["targets"][0]["force"]
     assert max(abs(f[0]) + abs(f[1]) for f in forces) > 0
