@@ -201,11 +201,14 @@ def batch_steps(
     q0: np.ndarray,
     walls: Sequence[Wall | None] | None = None,
     gains: Sequence[Gains] | None = None,
+    rms_limit: float | None = None,
 ) -> Generator[int, None, list[Execution]]:
     """One execution of each CMP (same period, step and TP parameters) as one batch, a control
     step at a time (:func:`cmp.simulation.execute_batch_stepwise`); nothing is learned.
 
     q0: (n,) for all or (B, n), one each. gains: one set per CMP (default: each CMP's own).
+    rms_limit: stop an execution once it is sure to miss this RMS error [m] (as for
+    :func:`~cmp.simulation.execute_batch_stepwise`).
     """
     p0 = primitives[0].params
     q0 = np.asarray(q0, float)
@@ -221,6 +224,7 @@ def batch_steps(
         walls,
         p0.tp,
         None if any(p is None for p in paths) else paths,  # type: ignore[arg-type]
+        rms_limit,
     )
 
 

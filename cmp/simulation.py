@@ -136,6 +136,7 @@ def execute_batch_stepwise(
     walls: Sequence[Wall | None] | None = None,
     tp: TPParams | None = None,
     joint_paths: Sequence[JointPath] | None = None,
+    rms_limit: float | None = None,
 ) -> Generator[int, None, list[Execution]]:
     """:func:`execute_batch` one control step at a time: a generator that yields the number of
     control steps done after each one and returns the executions (``StopIteration.value``).
@@ -143,6 +144,12 @@ def execute_batch_stepwise(
     A caller can interleave other work between two steps (the lab's engine applies commands
     there), as long as it leaves the arguments alone; ``arm.data`` may be used meanwhile, since
     every step recomputes what it needs from its own state.
+
+    rms_limit [m]: for a search that only asks whether an execution's RMS tracking error stays
+    within it. An execution whose squared errors so far already sum past what that RMS allows
+    over the whole movement stops there, with ``diverged`` saying so (an RMS of the full run
+    could only be larger). A stopped execution, diverged or not, costs nothing more: it leaves
+    the batch.
     """
     sim = sim or SimParams()
     B, n, h = len(references), arm.n, sim.h
@@ -180,38 +187,45 @@ def execute_batch_stepwise(
     q0 = np.tile(q0, (B, 1)) if q0.ndim == 1 else q0  # one start for all, or one each: (B, n)
     if q0.shape != (B, n):
         raise ParameterError(f"q0 must have shape {(n,)} or {(B, n)}, got {q0.shape}")
+    if rms_limit is not None and not (np.isfinite(rms_limit) and rms_limit >= 0):
+        raise ParameterError(f"rms_limit must be finite and >= 0 m, got {rms_limit!r}")
     # (n, B) in column-major order: Pinocchio's batch layout, and every column contiguous
     q = np.asfortranarray(q0.T)
     v, a, dv = (np.zeros((n, B), order="F") for _ in range(3))
     y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
     tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
     v_max, tau_max = sim.max_joint_speed, sim.max_torque
+    # a squared-error sum above this is sure to give an RMS above rms_limit (rounding is ~1e-13 of it)
+    sq_limit = np.inf if rms_limit is None else K * rms_limit**2 * (1 + 1e-9)
+    sq_error = np.zeros(B)  # of the running arms
+    tau_f_all = tau_f
     J, y, y_dd, zero_q = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2)), np.zeros((B, n))
     model, data, pool = arm.model, arm.data, arm.model_pool(B)
-    alive, k_end = np.ones(B, bool), np.full(B, K)
+    k_end = np.full(B, K)
     reasons: list[str | None] = [None] * B
     impulse = np.zeros(B)
     with_ki, with_walls = bool(np.any(g.ki)), any(w is not None for w in walls)
-    all_alive = True
+    # the arms still running: columns of q, v, a and rows of every per-arm array below. An arm that
+    # stops (diverged, or sure to miss rms_limit) is dropped from them, so it costs nothing more
+    arms = np.arange(B)
+    rows: slice | np.ndarray = slice(None)  # the running arms' rows in the records
     for k in range(K):
-        for b in range(B):
-            J[b] = pin.computeFrameJacobian(model, data, q[:, b], arm.ee, _LWA)[:2]
-            y[b] = pin.updateFramePlacement(model, data, arm.ee).translation[:2]
+        for c in range(len(arms)):
+            J[c] = pin.computeFrameJacobian(model, data, q[:, c], arm.ee, _LWA)[:2]
+            y[c] = pin.updateFramePlacement(model, data, arm.ee).translation[:2]
         vb = v.T
         yd = (J @ vb[..., None])[..., 0]
         e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
-            y_dd = np.array([arm.task_acceleration(q[:, b], v[:, b], a[:, b]) for b in range(B)])
+            y_dd = np.array([arm.task_acceleration(q[:, c], v[:, c], a[:, c]) for c in range(len(arms))])
         if q_path is not None and v_path is not None:
             dq, dv = q_path[:, k] - q.T, v_path[:, k] - vb
         else:
             dq, dv = zero_q, -vb
-        tau, e_rec[:, k] = control_and_learning_errors(  # Eqs. (8) and (10)
+        tau, e_rec[rows, k] = control_and_learning_errors(  # Eqs. (8) and (10)
             J, e, e_d, ydd_ref[:, k] - y_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning
         )
-        if not all_alive:
-            tau[~alive] = 0.0
-        y_rec[:, k], yd_rec[:, k], q_rec[:, k], v_rec[:, k], tau_rec[:, k] = y, yd, q.T, vb, tau
+        y_rec[rows, k], yd_rec[rows, k], q_rec[rows, k], v_rec[rows, k], tau_rec[rows, k] = y, yd, q.T, vb, tau
         tau_cols = np.asfortranarray(tau.T)
         v_before = vb.copy() if inverse is not None else None
         for sub in range(sim.substeps):
@@ -219,15 +233,15 @@ def execute_batch_stepwise(
             if with_walls:
                 total = tau_cols.copy(order="F")
                 tips = arm.points_along(q.T)[:, 1:]  # (B, n, 2), all at once: most are far from their wall
-                for b, wall in enumerate(walls):
-                    if wall is not None and alive[b] and not np.all(wall.signed_distance(tips[b]) > 0):
-                        tau_c, F = _contact(arm, wall, q[:, b], v[:, b])
-                        total[:, b] += tau_c
-                        f_rec[b, k] += F / sim.substeps
-                        impulse[b] += float(np.hypot(*F)) * h
-            pin.abaInParallel(1, pool, q, v, total, a)
+                for c, wall in enumerate(walls):
+                    if wall is not None and not np.all(wall.signed_distance(tips[c]) > 0):
+                        tau_c, F = _contact(arm, wall, q[:, c], v[:, c])
+                        total[:, c] += tau_c
+                        f_rec[arms[c], k] += F / sim.substeps
+                        impulse[arms[c]] += float(np.hypot(*F)) * h
+            pin.abaInParallel(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
             if sub == 0:
-                a_rec[:, k] = a.T
+                a_rec[rows, k] = a.T
             v += h * a  # semi-implicit Euler, in place
             q += h * v
         if inverse is not None and v_path is not None and v_before is not None:
@@ -235,19 +249,40 @@ def execute_batch_stepwise(
             # mean acceleration error (the velocity change it missed over dt)
             M_k, vd_next = inverse[0][:, k], inverse[1][:, k]
             acc_error = ((vd_next - v_path[:, k]) - (v.T - v_before)) / sim.dt
-            e_rec[:, k] = tau - tau_f[:, k] + (M_k @ acc_error[..., None])[..., 0]  # learning error
+            e_rec[rows, k] = tau - tau_f[:, k] + (M_k @ acc_error[..., None])[..., 0]  # learning error
+        missing = False
+        if rms_limit is not None:
+            sq_error += e[:, 0] ** 2 + e[:, 1] ** 2
+            missing = bool(sq_error.max() > sq_limit)
         # NaN fails every comparison, so non-finite states are caught here too
-        if not (np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max):
+        if missing or not (np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max):
             ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
-            all_alive = False
-            for b in map(int, np.flatnonzero(alive & ~ok)):
-                reason = _divergence(v[:, b], tau[b], sim) or "non-finite state"
-                reasons[b], k_end[b], alive[b] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1, False
-                q[:, b], v[:, b] = q0[b], 0.0  # park it: finite, no longer recorded
-            if not alive.any():
+            missed = sq_error > sq_limit
+            for c in map(int, np.flatnonzero(~ok | missed)):
+                reason = (_divergence(v[:, c], tau[c], sim) or "non-finite state") if not ok[c] else None
+                reason = reason or f"RMS error over the movement sure to exceed {rms_limit:.3g} m"
+                reasons[arms[c]], k_end[arms[c]] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1
+            keep = ok & ~missed
+            arms = arms[keep]
+            if not arms.size:
                 break
+            rows = arms
+            sq_error = sq_error[keep]
+            q, v, a = (np.asfortranarray(x[:, keep]) for x in (q, v, a))
+            J, y, y_dd, zero_q = J[keep], y[keep], y_dd[keep], zero_q[keep]
+            y_ref, yd_ref, ydd_ref, tau_f = y_ref[keep], yd_ref[keep], ydd_ref[keep], tau_f[keep]
+            g = BatchGains(g.kp[keep], g.kd[keep], g.ki[keep], g.kn[keep], g.kq[keep], g.has_ki)
+            walls = [w for w, kept in zip(walls, keep) if kept]
+            if null_learning is not None:
+                null_learning = (null_learning[0][keep], null_learning[1][keep])
+            if q_path is not None and v_path is not None:
+                q_path, v_path = q_path[keep], v_path[keep]
+            if inverse is not None:
+                inverse = (inverse[0][keep], inverse[1][keep])
         yield k + 1
-    q_end = q.T.copy()  # a diverged execution's is its parked start, never read
+    q_end = q0.copy()  # a stopped execution's is its start, never read
+    if arms.size:
+        q_end[arms] = q.T
     out = []
     for b, r in enumerate(references):
         s = slice(0, int(k_end[b]))
@@ -262,7 +297,7 @@ def execute_batch_stepwise(
                 v=rec["v"][b, s],
                 a=rec["a"][b, s],
                 tau=rec["tau"][b, s],
-                tau_f=np.array(tau_f[b, s]),
+                tau_f=np.array(tau_f_all[b, s]),
                 e_learn=rec["e_learn"][b, s],
                 force=rec["force"][b, s],
                 impulse=float(impulse[b]),

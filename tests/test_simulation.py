@@ -252,3 +252,30 @@ def test_null_space_learning_stays_finite_without_task_feedback(arm):
     q0 = sc.initial_configuration(arm)
     ex = c.execute(arm, q0, gains=Gains(kp=0.0, kd=0.0, kn=2.0, kq=20.0))
     assert np.all(np.isfinite(ex.e_learn)) and np.abs(ex.e_learn).max() < 1e4
+
+
+def test_rms_limit_stops_exactly_the_executions_that_miss_it_and_leaves_the_rest_unchanged(arm, q0):
+    """With rms_limit, an execution stops early iff its full run's RMS error exceeds the limit; the
+    others (and the stopped ones up to where they stop) have the numbers they have without it."""
+    from cmp.simulation import execute_batch, execute_batch_stepwise
+
+    ref = reach_and_return([1.0, 1.5], [1.8, 1.5], 1.0, 0.01)
+    gains = [Gains(kp=kp, kd=20.0) for kp in (50.0, 100.0, 400.0, 1600.0, 6400.0)]
+    zeros = np.zeros((len(gains), ref.n_samples, 3))
+    full = execute_batch(arm, q0, [ref] * len(gains), zeros, gains, SIM)
+    errors = np.array([ex.rms_error for ex in full])
+    limit = float(np.median(errors))  # the middle one meets it exactly and must run to the end
+    steps = execute_batch_stepwise(arm, q0, [ref] * len(gains), zeros, gains, SIM, rms_limit=limit)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            limited = finished.value
+            break
+    for ex, alone, err in zip(limited, full, errors):
+        assert (ex.diverged is not None) == (err > limit)
+        assert (len(ex.t) < ref.n_samples) == (err > limit)
+        np.testing.assert_array_equal(ex.y, alone.y[: len(ex.t)])
+        np.testing.assert_array_equal(ex.tau, alone.tau[: len(ex.t)])
+    assert sum(ex.diverged is not None for ex in limited) == 2
+    assert all("RMS error" in ex.diverged for ex in limited if ex.diverged is not None)
