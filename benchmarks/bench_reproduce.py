@@ -21,14 +21,13 @@ from benchmarks.common import machine, table
 from cmp.experiments import ReachingScenario, run_reaching
 from cmp.learning import CMPParams
 from cmp.torque_primitive import TPParams
-from cmp.wall_test import HIGH_GAIN_1KHZ, run_wall
+from cmp.wall_test import HIGH_GAIN_1KHZ, run_walls
 
 
 def reproduce(batched: bool) -> tuple[float, dict]:
     t0 = time.perf_counter()
     r = run_reaching(ReachingScenario(), 40, 26, batched=batched)
-    w = run_wall(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0])
-    w1 = run_wall(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0], baseline_sim=HIGH_GAIN_1KHZ)
+    w, w1 = run_walls(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0], baseline_sims=(None, HIGH_GAIN_1KHZ))
     seconds = time.perf_counter() - t0
     printed = {
         "mean_rms_mm": [f"{x * 1e3:.2f}" for x in r.mean_rms],

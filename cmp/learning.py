@@ -92,6 +92,7 @@ class CompliantMovementPrimitive:
         self.learning_gain = self.tp.params.initial_gain  # adapted by secant_gain when tp.params.adaptive_gain
         self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
         self._paths: dict[tuple, JointPath] = {}
+        self._shared_paths: dict[tuple, JointPath] = {}  # another CMP's, the same kinematics (feedback_only)
 
     def feedforward(self) -> np.ndarray:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
@@ -108,8 +109,21 @@ class CompliantMovementPrimitive:
             return None
         key = (arm.kinematics_key, np.asarray(q0, float).tobytes())
         if key not in self._paths:
-            self._paths[key] = self._resolve(arm, q0, self.params.posture)
+            shared = self._shared_paths.get(key)
+            self._paths[key] = (
+                shared.with_inertia(arm) if shared is not None else self._resolve(arm, q0, self.params.posture)
+            )
         return self._paths[key]
+
+    def feedback_only(self, gains: Gains, sim: SimParams) -> CompliantMovementPrimitive:
+        """A TP-less CMP on this one's DMP with the default posture, the given gains and control
+        step: the high-gain baseline of :mod:`cmp.wall_test`. Where its joint paths are this
+        CMP's (the same step and posture: they do not depend on the gains), it takes them
+        instead of resolving them again, with M(q_d) of the arm it first runs on, as its own."""
+        other = CompliantMovementPrimitive(self.dmp, self.tp.n_joints, CMPParams(gains=gains, sim=sim))
+        if sim.dt == self.params.sim.dt and other.params.posture == self.params.posture:
+            other._shared_paths = dict(self._paths)
+        return other
 
     def _resolve(self, arm: PlanarArm, q0: np.ndarray, posture: PostureParams) -> JointPath:
         """The joint path at the control step; a step finer than ``posture.max_step`` (the 1 kHz

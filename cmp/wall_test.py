@@ -6,10 +6,13 @@ feedback, the same law (Eq. 8) without TP and with stiffer task gains.
   survive the wall, :func:`tune_high_gain`) or at another one.
 - :func:`run_wall`: learn (or load) one target's CMP of a :class:`~cmp.experiments.ReachingScenario`,
   then run the collision test.
+- :func:`collision_tests`, :func:`run_walls`: the same against baselines at several control
+  steps (``cmp-lab reproduce``'s 10 ms and 1 kHz), the CMP's own runs made once for all.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -163,16 +166,53 @@ def tune_high_gain(
     Returns (gains, a TP-less primitive on that control step, accuracy_matched, margin reached).
     """
     baseline = CompliantMovementPrimitive(dmp, arm.n, CMPParams(gains=base, sim=sim))
+    found = _search(baseline, arm, q0, rms_goal, base, points, refine_points, rounds, margin, wall)
+    return found.gains, baseline, found.matched, found.margin
 
-    def runs(gains: list[Gains]) -> list[Execution]:
-        return drain(batch_steps([baseline] * len(gains), arm, q0, gains=gains))
+
+@dataclass(frozen=True, eq=False)
+class _Found:
+    """What :func:`_search` chose, with the executions of those gains it ran on the way (None:
+    not run, in free space or against the wall)."""
+
+    gains: Gains
+    matched: bool
+    margin: float | None
+    free: Execution | None = None
+    walled: Execution | None = None
+
+
+def _search(
+    baseline: CompliantMovementPrimitive,
+    arm: PlanarArm,
+    q0: np.ndarray,
+    rms_goal: float,
+    base: Gains,
+    points: int,
+    refine_points: int,
+    rounds: int,
+    margin: float | None,
+    wall: Wall | None,
+) -> _Found:
+    """:func:`tune_high_gain` with the TP-less primitive given (on the baseline's control step)."""
+    sim = baseline.params.sim
+    free_of: dict[Gains, Execution] = {}  # every whole free-space run, by its gains
+    walled_of: dict[Gains, Execution] = {}
+
+    def runs(gains: list[Gains], rms_limit: float | None = None) -> list[Execution]:
+        out = drain(batch_steps([baseline] * len(gains), arm, q0, gains=gains, rms_limit=rms_limit))
+        free_of.update((g, ex) for g, ex in zip(gains, out) if ex.diverged is None)
+        return out
 
     def error(ex: Execution) -> float:
         return ex.rms_error if ex.diverged is None else np.inf
 
+    def found(gains: Gains, matched: bool, margin: float | None) -> _Found:
+        return _Found(gains, matched, margin, free_of.get(gains), walled_of.get(gains))
+
     if margin is None:
         family, s_max = (lambda s: stiffer(base, s)), _max_factor(base)
-        return _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin)
+        return found(*_softest_accurate(family, s_max, runs, rms_goal, points, refine_points, rounds), margin)
     path = baseline.joint_path(arm, q0)
     postures = path.q[:: max(1, len(path.q) // 10)] if path is not None else np.atleast_2d(q0)
     loop = SampledLoop(arm, postures, sim.dt, sim.substeps)
@@ -183,7 +223,7 @@ def tune_high_gain(
     softer = (replace(e, kp=max(base.kp, e.kp * f)) for e in edges for f in SOFTER)
     candidates = list({(g.kp, g.kd): g for g in softer}.values())
     if not candidates:  # not even stable: the CMP's own gains are the baseline
-        return base, baseline, False, margin
+        return found(base, False, margin)
     errors = [error(ex) for ex in runs(candidates)]
     ranked = [candidates[i] for i in np.argsort(errors, kind="stable") if np.isfinite(errors[i])]
 
@@ -191,32 +231,36 @@ def tune_high_gain(
         if wall is None:
             return gains
         hits = drain(batch_steps([baseline] * len(gains), arm, q0, [wall] * len(gains), gains=gains))
+        walled_of.update((g, hit) for g, hit in zip(gains, hits))
         return [g for g, hit in zip(gains, hits) if hit.diverged is None]
 
     # the most accurate survivor: the ranked candidates against the wall, a few at a time
     best = next((ok[0] for i in range(0, len(ranked), 4) if (ok := survivors(ranked[i : i + 4]))), None)
     if best is None:
-        return base, baseline, False, margin
+        return found(base, False, margin)
     error_of = dict(zip(((g.kp, g.kd) for g in candidates), errors))
     if error_of[(best.kp, best.kd)] > rms_goal:
-        return best, baseline, False, margin
+        return found(best, False, margin)
     top = min((g for g in ranked if error_of[(g.kp, g.kd)] <= rms_goal), key=lambda g: g.kp)
     family, s_max = (lambda s: replace(top, kp=base.kp * s * s)), float(np.sqrt(top.kp / base.kp))
-    found = _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin)
-    return found if survivors([found[0]]) else (best, baseline, True, margin)
+    gains, matched = _softest_accurate(family, s_max, runs, rms_goal, points, refine_points, rounds)
+    return found(gains, matched, margin) if survivors([gains]) else found(best, True, margin)
 
 
-def _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_points, rounds, baseline, margin):
-    """The grid search of :func:`tune_high_gain` along ``family(s)``, s in [1, s_max]."""
+def _softest_accurate(family, s_max, runs, rms_goal, points, refine_points, rounds) -> tuple[Gains, bool]:
+    """The grid search of :func:`tune_high_gain` along ``family(s)``, s in [1, s_max]: the gains
+    and whether they are accurate. It asks of each run only whether its RMS error is within
+    rms_goal, so a run stops as soon as it is sure to miss it (``rms_limit``)."""
 
     def first_good(factors: np.ndarray) -> int | None:
-        good = [error(ex) <= rms_goal for ex in runs([family(float(f)) for f in factors])]
+        executions = runs([family(float(f)) for f in factors], rms_limit=rms_goal)
+        good = [ex.diverged is None and ex.rms_error <= rms_goal for ex in executions]
         return good.index(True) if True in good else None
 
     factors = np.geomspace(1.0, s_max, points) if s_max > 1.0 else np.array([1.0])
     i = first_good(factors)
     if i is None:
-        return family(s_max), baseline, False, margin
+        return family(s_max), False
     for _ in range(rounds if i > 0 else 0):
         lo, hi = factors[i - 1], factors[i]
         factors = np.geomspace(lo, hi, refine_points + 1)[1:]  # hi itself is known to be good
@@ -225,7 +269,7 @@ def _softest_accurate(family, s_max, runs, error, rms_goal, points, refine_point
         if i == 0:
             factors = np.concatenate([[lo], factors])
             i = 1
-    return family(float(factors[i])), baseline, True, margin
+    return family(float(factors[i])), True
 
 
 def run_wall(
@@ -240,6 +284,21 @@ def run_wall(
 ) -> WallResult:
     """Learn (or load) the CMP of one target, then hit a wall with it and with high gains
     (:func:`collision_test`)."""
+    return run_walls(scenario, target, iterations, tp_weights, fraction, stiffness, damping, [baseline_sim])[0]
+
+
+def run_walls(
+    scenario: ReachingScenario | None = None,
+    target: int = 0,
+    iterations: int = 25,
+    tp_weights: np.ndarray | None = None,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+    baseline_sims: Sequence[SimParams | None] = (None, HIGH_GAIN_1KHZ),
+) -> list[WallResult]:
+    """:func:`run_wall` for one CMP against baselines at several control steps
+    (:func:`collision_tests`; by default ``wall`` and ``wall_1khz`` of ``cmp-lab reproduce``)."""
     sc = scenario or ReachingScenario()
     arm = PlanarArm(sc.arm)
     q0 = sc.initial_configuration(arm)
@@ -250,7 +309,7 @@ def run_wall(
     else:
         for _ in range(iterations):
             cmp_.iterate(arm, q0)
-    return collision_test(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sim)
+    return collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims)
 
 
 def collision_test(
@@ -273,15 +332,39 @@ def collision_test(
     ``baseline_sim`` (e.g. :data:`HIGH_GAIN_1KHZ`) it runs at that step, accuracy-matched, with
     no margin bound beyond valid gains.
     """
+    return collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, [baseline_sim])[0]
+
+
+def collision_tests(
+    cmp_: CompliantMovementPrimitive,
+    arm: PlanarArm,
+    q0: np.ndarray,
+    goal: ArrayLike,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+    baseline_sims: Sequence[SimParams | None] = (None,),
+) -> list[WallResult]:
+    """:func:`collision_test` against one baseline per entry of ``baseline_sims``, the CMP's own
+    runs (free and against the wall) made once for all of them."""
     wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
     cmp_free, cmp_wall = drain(batch_steps([cmp_, cmp_], arm, q0, [None, wall]))  # free and walled, one batch
-    sim = baseline_sim or cmp_.params.sim
-    margin = GAIN_MARGIN if baseline_sim is None else None
-    gains_hg, baseline, matched, reached = tune_high_gain(
-        cmp_.dmp, arm, q0, cmp_free.rms_error, cmp_.params.gains, sim, margin=margin, wall=wall
-    )
-    hg_free, hg_wall = drain(batch_steps([baseline, baseline], arm, q0, [None, wall], [gains_hg, gains_hg]))
-    return WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, gains_hg, sim.dt, matched, reached)
+    out = []
+    for baseline_sim in baseline_sims:
+        sim = baseline_sim or cmp_.params.sim
+        margin = GAIN_MARGIN if baseline_sim is None else None
+        baseline = cmp_.feedback_only(cmp_.params.gains, sim)
+        found = _search(baseline, arm, q0, cmp_free.rms_error, cmp_.params.gains, 16, 8, 2, margin, wall)
+        # the search ran the chosen gains in free space or against the wall or both: run only what it did not
+        missing = [w for w, ex in ((None, found.free), (wall, found.walled)) if ex is None]
+        gains = [found.gains] * len(missing)
+        ran = iter(drain(batch_steps([baseline] * len(missing), arm, q0, missing, gains)) if missing else [])
+        hg_free = found.free if found.free is not None else next(ran)
+        hg_wall = found.walled if found.walled is not None else next(ran)
+        out.append(
+            WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, found.gains, sim.dt, found.matched, found.margin)
+        )
+    return out
 
 
 __all__ = [
@@ -291,7 +374,9 @@ __all__ = [
     "HIGH_GAIN_1KHZ",
     "WallResult",
     "collision_test",
+    "collision_tests",
     "run_wall",
+    "run_walls",
     "stiffest_with_margin",
     "stiffer",
     "tune_high_gain",

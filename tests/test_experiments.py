@@ -6,7 +6,7 @@ import pytest
 from cmp.arm import ArmParams, PlanarArm
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingScenario, default_seed, run_reaching
-from cmp.wall_test import run_wall, wall_across_path
+from cmp.wall_test import run_wall, run_walls, wall_across_path
 
 ITERATIONS, BUMP_AT, N_TARGETS = 10, 5, 2
 
@@ -26,6 +26,12 @@ def reaching():
 @pytest.fixture(scope="module")
 def wall_result():
     return run_wall(ReachingScenario(), target=0, iterations=12)
+
+
+@pytest.fixture(scope="module")
+def walls():
+    """The 10 ms and the 1 kHz collision tests of one CMP, as ``cmp-lab reproduce`` runs them."""
+    return run_walls(ReachingScenario(), target=0, iterations=12)
 
 
 @pytest.mark.parametrize("n, radius, offset", [(8, 1.0, 0.0), (5, 0.6, 30.0), (1, 0.5, -90.0)])
@@ -252,17 +258,48 @@ def test_a_damping_with_which_even_the_cmps_stiffness_lacks_the_margin_gives_no_
 
 
 @pytest.mark.slow
-def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result):
+def test_high_gain_baseline_at_1khz_tracks_at_least_as_well_and_hits_far_harder(wall_result, walls):
     """The second, labelled comparison: at a 1 kHz control loop feedback alone can match the CMP's free-space
     accuracy, and then pushes into the wall with many times the CMP's impulse, and harder than the most
     accurate baseline the 10 ms loop allows."""
-    from cmp.wall_test import HIGH_GAIN_1KHZ
-
-    w = run_wall(ReachingScenario(), target=0, iterations=12, baseline_sim=HIGH_GAIN_1KHZ)
+    w = walls[1]
     assert w.control_period == 0.001 and w.accuracy_matched and w.gain_margin is None
     assert w.high_gain_free.rms_error <= w.cmp_free.rms_error
     assert w.cmp.impulse == pytest.approx(wall_result.cmp.impulse)
     assert w.ratio > 10 and w.ratio > 2 * wall_result.ratio
+
+
+def test_wall_tests_run_together_give_each_the_numbers_it_has_alone(wall_result, walls):
+    """run_walls, which runs the CMP once for both baselines, gives the 10 ms test exactly what run_wall gives."""
+    w = walls[0]
+    assert w.control_period == wall_result.control_period == 0.01
+    assert w.high_gain_gains == wall_result.high_gain_gains and w.ratio == wall_result.ratio
+    for name in ("cmp", "high_gain", "cmp_free", "high_gain_free"):
+        a, b = getattr(w, name), getattr(wall_result, name)
+        np.testing.assert_array_equal(a.y, b.y)
+        np.testing.assert_array_equal(a.force, b.force)
+        assert a.impulse == b.impulse
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_the_baselines_reported_runs_are_what_its_gains_give_when_run_again(walls, which):
+    """The high-gain executions a collision test reports (taken from its gain search where it ran them) equal
+    fresh executions of the chosen gains at that control step, in free space and against the wall."""
+    from cmp.learning import CMPParams, CompliantMovementPrimitive
+    from cmp.wall_test import HIGH_GAIN_1KHZ
+
+    w = walls[which]
+    sc = ReachingScenario()
+    arm = PlanarArm(sc.arm)
+    q0 = sc.initial_configuration(arm)
+    sim = HIGH_GAIN_1KHZ if which else sc.cmp.sim
+    baseline = CompliantMovementPrimitive(sc.primitive(sc.targets()[0], arm.n).dmp, arm.n, CMPParams(sim=sim))
+    for reported, wall in ((w.high_gain_free, None), (w.high_gain, w.wall)):
+        again = baseline.execute(arm, q0, wall=wall, gains=w.high_gain_gains, use_tp=False)
+        assert reported.diverged is None and again.diverged is None
+        np.testing.assert_array_equal(reported.y, again.y)
+        np.testing.assert_array_equal(reported.tau, again.tau)
+        assert reported.impulse == again.impulse
 
 
 def test_high_gain_search_never_leaves_the_valid_gains():

@@ -243,3 +243,22 @@ def test_the_eq10_learning_error_is_eq10(arm, q0, dmp):
             dv * g.kn / g.kd,
         )
         np.testing.assert_allclose(ex.e_learn[k], e, rtol=1e-9, atol=1e-9)
+
+
+def test_a_feedback_only_baseline_takes_the_cmps_joint_path_with_the_inertia_of_its_own_arm(arm, q0, dmp):
+    """feedback_only at the CMP's step and posture reuses the CMP's joint path (the same q_d, not resolved
+    again) with M(q_d) of the arm it runs on; at another step it resolves its own."""
+    from cmp.joint_path import resolve
+    from cmp.wall_test import HIGH_GAIN_1KHZ
+
+    cmp_ = CompliantMovementPrimitive(dmp, arm.n)
+    path = cmp_.joint_path(arm, q0)
+    heavy = arm.with_params(inertia_scale=5.0)
+    shared = cmp_.feedback_only(Gains(kp=1000.0), cmp_.params.sim).joint_path(heavy, q0)
+    assert shared.q is path.q and shared.v is path.v
+    np.testing.assert_array_equal(shared.inertia, np.array([heavy.mass_matrix(q) for q in path.q]))
+    assert not np.allclose(shared.inertia, path.inertia)
+    fresh = resolve(heavy, q0, cmp_.reference, cmp_.params.posture)
+    np.testing.assert_array_equal(shared.q, fresh.q)
+    fine = cmp_.feedback_only(Gains(), HIGH_GAIN_1KHZ)
+    assert fine.joint_path(arm, q0).q.shape == (fine.reference.n_samples, arm.n) != path.q.shape

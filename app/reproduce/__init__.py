@@ -15,7 +15,7 @@ from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
 from cmp.arm import ArmParams
 from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
-from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_wall
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -73,8 +73,7 @@ def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingSce
     reaching = run_reaching(scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, progress=progress)
     bar.set_description("wall test")
     weights = reaching.tp_weights_pre_bump[0]
-    wall = run_wall(replace(scenario), target=0, tp_weights=weights)
-    wall_1khz = run_wall(replace(scenario), target=0, tp_weights=weights, baseline_sim=HIGH_GAIN_1KHZ)
+    wall, wall_1khz = run_walls(replace(scenario), target=0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
     bar.update(2)
     bar.set_description("learning")
     seconds = time.perf_counter() - t0
