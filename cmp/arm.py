@@ -100,6 +100,7 @@ class PlanarArm:
         self.ee = self.model.getFrameId("ee")
         self.tips = [self.model.getFrameId(f"tip{i + 1}") for i in range(self.n)]
         self._pools: dict[int, pin.ModelPool] = {}
+        self._lower = np.tril_indices(self.n, -1)  # strictly below the diagonal
 
     def with_params(self, **changes) -> PlanarArm:
         """A new arm (own model and data) with some parameters changed."""
@@ -135,6 +136,12 @@ class PlanarArm:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian dy/dq, shape (2, n)."""
         return pin.computeFrameJacobian(self.model, self.data, q, self.ee, _LWA)[:2].copy()
+
+    def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector position y and task Jacobian J at q: the numbers of :meth:`task_state`
+        from the one frame's pass (a fifth of its cost)."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee, _LWA)[:2].copy()
+        return pin.updateFramePlacement(self.model, self.data, self.ee).translation[:2].copy(), J
 
     def task_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """End-effector position y, velocity y' = J v and Jacobian J in one kinematic pass."""
@@ -198,8 +205,9 @@ class PlanarArm:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia M(q) by CRBA, shape (n, n), symmetric."""
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q).copy()  # its upper triangle
+        M[self._lower] = M.T[self._lower]
+        return M
 
     def energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """Kinetic plus potential energy [J]."""

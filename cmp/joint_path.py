@@ -26,6 +26,7 @@ torque the learned TP is compared with (:func:`cmp.learning.ideal_path_torques`)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -76,18 +77,20 @@ class JointPath:
         return replace(self, inertia=np.array([arm.mass_matrix(q) for q in self.q]))
 
 
-def _pinv_and_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """J# and its time derivative J#' for a full-rank (m, n) Jacobian and its derivative J'."""
-    Ai = np.linalg.inv(J @ J.T)
-    Jp = J.T @ Ai
-    Jpd = Jd.T @ Ai - J.T @ Ai @ (Jd @ J.T + J @ Jd.T) @ Ai
-    return Jp, Jpd
+def _pinv_rate(J: np.ndarray, Jd: np.ndarray, Ai: np.ndarray) -> np.ndarray:
+    """The time derivative J#' of J# for a full-rank (m, n) Jacobian J, its derivative J' and
+    Ai = (J J^T)^-1."""
+    return Jd.T @ Ai - J.T @ Ai @ (Jd @ J.T + J @ Jd.T) @ Ai
 
 
 def _fk_jacobian(arm: PlanarArm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """End-effector position and task Jacobian at q from one kinematic pass."""
-    y, _, J = arm.task_state(q, np.zeros_like(q))
-    return y, J
+    return arm.position_and_jacobian(q)
+
+
+def _norm(x: np.ndarray) -> float:
+    """np.linalg.norm of a vector, which is sqrt(x . x), without its dispatch (a tenth of the cost)."""
+    return math.sqrt(x.dot(x))
 
 
 def _pinv(J: np.ndarray) -> np.ndarray:
@@ -101,7 +104,7 @@ def _project(
     for _ in range(max_iter):
         f, J = _fk_jacobian(arm, q)
         err = y - f
-        if np.linalg.norm(err) < tol:
+        if _norm(err) < tol:
             return q, f, J
         q = q + J.T @ np.linalg.solve(J @ J.T, err)
     raise ParameterError(f"the task path passes a singularity near y = {np.round(y, 3).tolist()}")
@@ -121,14 +124,16 @@ def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: P
     q, f, J = _project(arm, q_rest.copy(), y[0])
     worst = 0.0
     for k in range(K):
-        if np.linalg.det(J @ J.T) < 1e-10:
+        A = J @ J.T
+        if A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0] < 1e-10:  # det(J J^T) of the planar task's 2 x 2
             raise ParameterError(f"the task path passes a singularity near y = {np.round(y[k], 3).tolist()}")
-        worst = max(worst, float(np.linalg.norm(f - y[k])))
-        Jp = _pinv(J)
+        worst = max(worst, _norm(f - y[k]))
+        Ai = np.linalg.inv(A)
+        Jp = J.T @ Ai  # J# (as _pinv)
         N = eye - Jp @ J
         v = Jp @ yd[k] + k0 * N @ (q_rest - q)  # q_d' = J# y_d' + k_0 N (q_r - q_d)
         Jd = arm.jacobian_time_variation(q, v)
-        Jp, Jpd = _pinv_and_rate(J, Jd)
+        Jpd = _pinv_rate(J, Jd, Ai)
         Nd = -(Jpd @ J + Jp @ Jd)
         qs[k], vs[k] = q, v
         accs[k] = Jpd @ yd[k] + Jp @ ydd[k] + k0 * (Nd @ (q_rest - q) - N @ v)

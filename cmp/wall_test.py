@@ -200,9 +200,13 @@ def _search(
     walled_of: dict[Gains, Execution] = {}
 
     def runs(gains: list[Gains], rms_limit: float | None = None) -> list[Execution]:
-        out = drain(batch_steps([baseline] * len(gains), arm, q0, gains=gains, rms_limit=rms_limit))
-        free_of.update((g, ex) for g, ex in zip(gains, out) if ex.diverged is None)
-        return out
+        new = [g for g in dict.fromkeys(gains) if g not in free_of]  # a whole run is never repeated
+        stopped: dict[Gains, Execution] = {}
+        if new:
+            out = drain(batch_steps([baseline] * len(new), arm, q0, gains=new, rms_limit=rms_limit))
+            free_of.update((g, ex) for g, ex in zip(new, out) if ex.diverged is None)
+            stopped.update((g, ex) for g, ex in zip(new, out) if ex.diverged is not None)
+        return [free_of[g] if g in free_of else stopped[g] for g in gains]
 
     def error(ex: Execution) -> float:
         return ex.rms_error if ex.diverged is None else np.inf

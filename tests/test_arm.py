@@ -80,6 +80,23 @@ def test_task_state_is_consistent_with_kinematics(arm):
         np.testing.assert_allclose(yd, J @ v, atol=1e-14)
 
 
+def test_position_and_jacobian_are_task_states_numbers_exactly(arm):
+    """position_and_jacobian (one frame's pass) gives task_state's y and J to the last bit."""
+    for q in Q_SAMPLES:
+        y, _, J = arm.task_state(q, np.zeros(3))
+        y2, J2 = arm.position_and_jacobian(q)
+        np.testing.assert_array_equal(y2, y)
+        np.testing.assert_array_equal(J2, J)
+
+
+def test_mass_matrix_is_pinocchios_upper_triangle_mirrored(arm):
+    """M(q) is CRBA's upper triangle with its mirror image below, the same numbers on both sides."""
+    for q in Q_SAMPLES:
+        M, upper = arm.mass_matrix(q), np.triu(pin.crba(arm.model, arm.data, q))
+        np.testing.assert_array_equal(np.triu(M), upper)
+        np.testing.assert_array_equal(M, M.T)
+
+
 def test_task_acceleration_equals_second_time_derivative_of_position(arm):
     """y'' = J a + J' v matches finite differences of y along q(t) = q + v t + a t^2 / 2."""
     eps = 1e-4
