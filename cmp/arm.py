@@ -101,6 +101,7 @@ class PlanarArm:
         self.tips = [self.model.getFrameId(f"tip{i + 1}") for i in range(self.n)]
         self._pools: dict[int, pin.ModelPool] = {}
         self._lower = np.tril_indices(self.n, -1)  # strictly below the diagonal
+        self._support = np.tri(self.n, dtype=bool)  # [i, j]: joint j moves the tip of link i
 
     def with_params(self, **changes) -> PlanarArm:
         """A new arm (own model and data) with some parameters changed."""
@@ -132,6 +133,40 @@ class PlanarArm:
         out = np.zeros((len(qs), self.n + 1, 2))
         np.cumsum(steps, axis=1, out=out[:, 1:])
         return out
+
+    def link_tips(self, qs: np.ndarray) -> np.ndarray:
+        """The tip of every link at each of B postures qs (B, n) [m], shape (B, n, 2); the last
+        is the end effector.
+
+        Link k's orientation (cos, sin) is the rotation of link k - 1's by q_k, its tip that of
+        link k - 1 plus l times the orientation: the very products and sums by which Pinocchio
+        composes this model's placements, so the numbers are Pinocchio's to the last bit (a test
+        holds it; numpy's complex product is not, its vector loops may fuse them), for a whole
+        batch at once.
+        """
+        qs = np.asarray(qs, float)
+        c, s = np.cos(qs), np.sin(qs)
+        R = np.empty(qs.shape + (2,))  # (cos, sin) of each link's orientation
+        R[..., 0, 0], R[..., 0, 1] = c[..., 0], s[..., 0]
+        for k in range(1, self.n):
+            C, S = R[..., k - 1, 0], R[..., k - 1, 1]
+            R[..., k, 0] = C * c[..., k] - S * s[..., k]
+            R[..., k, 1] = S * c[..., k] + C * s[..., k]
+        R *= self.params.link_length
+        return np.cumsum(R, axis=-2)
+
+    def tip_jacobians_at(self, tips: np.ndarray) -> np.ndarray:
+        """The Jacobians (n, 2, n) of every link tip at one posture from its :meth:`link_tips` (n, 2).
+
+        Column j of tip i is z x (t_i - p_j) = (p_j,y - t_i,y, t_i,x - p_j,x) for a joint j <= i
+        (joint j at the tip of link j - 1, the first at the origin) and 0 for the others:
+        Pinocchio's frame Jacobians in the world-aligned frame, to the last bit (a test holds it).
+        """
+        joints = np.concatenate([np.zeros((1, 2)), tips[:-1]])
+        Js = np.empty((self.n, 2, self.n))
+        Js[:, 0] = np.where(self._support, joints[None, :, 1] - tips[:, None, 1], 0.0)
+        Js[:, 1] = np.where(self._support, tips[:, None, 0] - joints[None, :, 0], 0.0)
+        return Js
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian dy/dq, shape (2, n)."""

@@ -12,6 +12,7 @@ contact. The force at a point of depth d along the wall normal n is
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -39,16 +40,29 @@ class Wall:
         object.__setattr__(self, "point", (float(p[0]), float(p[1])))
         object.__setattr__(self, "normal", (float(n[0] / norm), float(n[1] / norm)))
 
+    @cached_property
+    def _point(self) -> np.ndarray:  # the tuple as an array, made once (not a field: asdict sees tuples only)
+        return np.array(self.point)
+
+    @cached_property
+    def _normal(self) -> np.ndarray:
+        return np.array(self.normal)
+
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """Distance of points (…, 2) to the wall [m]: positive on the free side."""
-        return (np.asarray(p) - self.point) @ np.asarray(self.normal)
+        return (np.asarray(p) - self._point) @ self._normal
 
     def force(self, p: np.ndarray, p_dot: np.ndarray) -> np.ndarray:
         """Penalty force on points p (…, 2) moving at p_dot [N], shape (…, 2)."""
-        n = np.asarray(self.normal)
-        depth = -self.signed_distance(p)
-        magnitude = np.where(depth > 0, np.maximum(0.0, self.stiffness * depth - self.damping * (p_dot @ n)), 0.0)
-        return magnitude[..., None] * n
+        return self.force_at(self.signed_distance(p), p_dot)
+
+    def force_at(self, distance: np.ndarray, p_dot: np.ndarray) -> np.ndarray:
+        """:meth:`force` on points at a known :meth:`signed_distance` (…) moving at p_dot (…, 2) [N]."""
+        depth = -distance
+        magnitude = np.where(
+            depth > 0, np.maximum(0.0, self.stiffness * depth - self.damping * (p_dot @ self._normal)), 0.0
+        )
+        return magnitude[..., None] * self._normal
 
 
 def impulse(force: np.ndarray, dt: float) -> float:

@@ -48,16 +48,23 @@ class SimParams:
         return self.dt / self.substeps
 
 
-def _contact(arm: PlanarArm, wall: Wall, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Joint torques and total force of the wall on the link tips at (q, v)."""
-    pin.framesForwardKinematics(arm.model, arm.data, q)
-    tips = np.array([arm.data.oMf[f].translation[:2] for f in arm.tips])
-    if np.all(wall.signed_distance(tips) > 0):
-        return np.zeros(arm.n), np.zeros(2)
-    pin.computeJointJacobians(arm.model, arm.data, q)
-    Js = np.array(arm.tip_jacobians())  # (n, 2, n)
-    F = wall.force(tips, Js @ v)  # (n, 2)
+def _contact(
+    arm: PlanarArm, wall: Wall, tips: np.ndarray, distance: np.ndarray, v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Joint torques and total force of the wall on the link tips (n, 2) (:meth:`PlanarArm.link_tips`)
+    at their signed distances (n,) from it, moving with joint speeds v."""
+    Js = arm.tip_jacobians_at(tips)  # (n, 2, n)
+    F = wall.force_at(distance, Js @ v)  # (n, 2)
     return np.einsum("kij,ki->j", Js, F), F.sum(axis=0)
+
+
+def _wall_groups(walls: Sequence[Wall | None]) -> list[tuple[Wall, np.ndarray]]:
+    """Each wall of a batch with the arms (indices) that face it."""
+    groups: dict[int, tuple[Wall, list[int]]] = {}
+    for c, wall in enumerate(walls):
+        if wall is not None:
+            groups.setdefault(id(wall), (wall, []))[1].append(c)
+    return [(wall, np.array(members)) for wall, members in groups.values()]
 
 
 def execute(
@@ -173,11 +180,11 @@ def execute_batch_stepwise(
         null_learning = (_rate(alpha_t, g.kq, g.kp), _rate(beta_t, g.kn, g.kd))
     q_path = np.stack([p.q for p in paths]) if paths else None
     v_path = np.stack([p.v for p in paths]) if paths else None
-    inverse = None  # for the default learning error (cmp.torque_primitive, 1): (M(q_d), q_d'(t + dt)) per path
+    inverse = None  # for the default learning error (cmp.torque_primitive, 1): M(q_d) and q_d'(t + dt) - q_d'(t)
     if paths and tp.learning_error == "inverse":
         M_path = np.stack([_inertia(p, arm) for p in paths])
         v_next = np.stack([np.vstack([p.v[1:], p.v[-1:] + sim.dt * p.a[-1:]]) for p in paths])
-        inverse = (M_path, v_next)
+        inverse = (M_path, v_next - np.stack([p.v for p in paths]))
     y_ref = np.stack([r.y for r in references])
     yd_ref = np.stack([r.yd for r in references])
     ydd_ref = np.stack([r.ydd for r in references])
@@ -200,62 +207,78 @@ def execute_batch_stepwise(
     sq_error = np.zeros(B)  # of the running arms
     tau_f_all = tau_f
     J, y, y_dd, zero_q = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2)), np.zeros((B, n))
-    model, data, pool = arm.model, arm.data, arm.model_pool(B)
+    model, data, pool, ee = arm.model, arm.data, arm.model_pool(B), arm.ee
+    frame_jacobian, frame_placement, aba = pin.computeFrameJacobian, pin.updateFramePlacement, pin.abaInParallel
+    step = np.zeros((n, B), order="F")  # h a, then h v, of a physics step
+    v_abs, tau_abs = np.zeros((n, B), order="F"), np.zeros((B, n))
     k_end = np.full(B, K)
     reasons: list[str | None] = [None] * B
     impulse = np.zeros(B)
     with_ki, with_walls = bool(np.any(g.ki)), any(w is not None for w in walls)
+    wall_groups = _wall_groups(walls)
     # the arms still running: columns of q, v, a and rows of every per-arm array below. An arm that
     # stops (diverged, or sure to miss rms_limit) is dropped from them, so it costs nothing more
     arms = np.arange(B)
     rows: slice | np.ndarray = slice(None)  # the running arms' rows in the records
+    columns = [q[:, c] for c in range(B)]  # views, valid while q is updated in place
     for k in range(K):
-        for c in range(len(arms)):
-            J[c] = pin.computeFrameJacobian(model, data, q[:, c], arm.ee, _LWA)[:2]
-            y[c] = pin.updateFramePlacement(model, data, arm.ee).translation[:2]
+        for c, q_c in enumerate(columns):
+            J[c] = frame_jacobian(model, data, q_c, ee, _LWA)[:2]
+            y[c] = frame_placement(model, data, ee).translation[:2]
         vb = v.T
         yd = (J @ vb[..., None])[..., 0]
         e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
+        e_dd = ydd_ref[:, k]  # unused without Ki
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
             y_dd = np.array([arm.task_acceleration(q[:, c], v[:, c], a[:, c]) for c in range(len(arms))])
+            e_dd = e_dd - y_dd
         if q_path is not None and v_path is not None:
             dq, dv = q_path[:, k] - q.T, v_path[:, k] - vb
         else:
             dq, dv = zero_q, -vb
         tau, e_rec[rows, k] = control_and_learning_errors(  # Eqs. (8) and (10)
-            J, e, e_d, ydd_ref[:, k] - y_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning
+            J, e, e_d, e_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning
         )
         y_rec[rows, k], yd_rec[rows, k], q_rec[rows, k], v_rec[rows, k], tau_rec[rows, k] = y, yd, q.T, vb, tau
         tau_cols = np.asfortranarray(tau.T)
         v_before = vb.copy() if inverse is not None else None
-        for sub in range(sim.substeps):
-            total = tau_cols
-            if with_walls:
+        if with_walls:
+            for sub in range(sim.substeps):
                 total = tau_cols.copy(order="F")
-                tips = arm.points_along(q.T)[:, 1:]  # (B, n, 2), all at once: most are far from their wall
-                for c, wall in enumerate(walls):
-                    if wall is not None and not np.all(wall.signed_distance(tips[c]) > 0):
-                        tau_c, F = _contact(arm, wall, q[:, c], v[:, c])
-                        total[:, c] += tau_c
-                        f_rec[arms[c], k] += F / sim.substeps
-                        impulse[arms[c]] += float(np.hypot(*F)) * h
-            pin.abaInParallel(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
-            if sub == 0:
-                a_rec[rows, k] = a.T
-            v += h * a  # semi-implicit Euler, in place
-            q += h * v
-        if inverse is not None and v_path is not None and v_before is not None:
+                tips = arm.link_tips(q.T)  # (B, n, 2), all at once: most are far from their wall
+                for wall, members in wall_groups:
+                    distance = wall.signed_distance(tips[members])  # (m, n), one wall's arms at once
+                    for c, d in zip(members, distance):
+                        if not np.all(d > 0):
+                            tau_c, F = _contact(arm, wall, tips[c], d, v[:, c])
+                            total[:, c] += tau_c
+                            f_rec[arms[c], k] += F / sim.substeps
+                            impulse[arms[c]] += float(np.hypot(*F)) * h
+                aba(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
+                if sub == 0:
+                    a_rec[rows, k] = a.T
+                v += np.multiply(a, h, out=step)  # semi-implicit Euler, in place
+                q += np.multiply(v, h, out=step)
+        else:
+            aba(1, pool, q, v, tau_cols, a)
+            a_rec[rows, k] = a.T
+            for sub in range(sim.substeps):
+                if sub:
+                    aba(1, pool, q, v, tau_cols, a)
+                v += np.multiply(a, h, out=step)  # semi-implicit Euler, in place
+                q += np.multiply(v, h, out=step)
+        if inverse is not None and v_before is not None:
             # the torque this step lacked: its feedback plus the model's inertia times the step's
             # mean acceleration error (the velocity change it missed over dt)
-            M_k, vd_next = inverse[0][:, k], inverse[1][:, k]
-            acc_error = ((vd_next - v_path[:, k]) - (v.T - v_before)) / sim.dt
+            M_k, dvd = inverse[0][:, k], inverse[1][:, k]
+            acc_error = (dvd - (v.T - v_before)) / sim.dt
             e_rec[rows, k] = tau - tau_f[:, k] + (M_k @ acc_error[..., None])[..., 0]  # learning error
         missing = False
         if rms_limit is not None:
             sq_error += e[:, 0] ** 2 + e[:, 1] ** 2
             missing = bool(sq_error.max() > sq_limit)
         # NaN fails every comparison, so non-finite states are caught here too
-        if missing or not (np.abs(v).max() <= v_max and np.abs(tau).max() <= tau_max):
+        if missing or not (np.abs(v, out=v_abs).max() <= v_max and np.abs(tau, out=tau_abs).max() <= tau_max):
             ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
             missed = sq_error > sq_limit
             for c in map(int, np.flatnonzero(~ok | missed)):
@@ -269,10 +292,13 @@ def execute_batch_stepwise(
             rows = arms
             sq_error = sq_error[keep]
             q, v, a = (np.asfortranarray(x[:, keep]) for x in (q, v, a))
+            step, v_abs, tau_abs = step[:, keep], v_abs[:, keep], tau_abs[keep]
+            columns = [q[:, c] for c in range(len(arms))]
             J, y, y_dd, zero_q = J[keep], y[keep], y_dd[keep], zero_q[keep]
             y_ref, yd_ref, ydd_ref, tau_f = y_ref[keep], yd_ref[keep], ydd_ref[keep], tau_f[keep]
             g = BatchGains(g.kp[keep], g.kd[keep], g.ki[keep], g.kn[keep], g.kq[keep], g.has_ki)
             walls = [w for w, kept in zip(walls, keep) if kept]
+            wall_groups = _wall_groups(walls)
             if null_learning is not None:
                 null_learning = (null_learning[0][keep], null_learning[1][keep])
             if q_path is not None and v_path is not None:

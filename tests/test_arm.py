@@ -89,6 +89,21 @@ def test_position_and_jacobian_are_task_states_numbers_exactly(arm):
         np.testing.assert_array_equal(J2, J)
 
 
+@pytest.mark.parametrize("n_links, length", [(2, 1.3), (3, 1.0), (5, 0.4)])
+def test_link_tips_and_their_jacobians_are_pinocchios_numbers_exactly(n_links, length):
+    """link_tips (a batch at once) and tip_jacobians_at give Pinocchio's frame placements and world-aligned
+    frame Jacobians of every link tip to the last bit, for batches of any size (the wall contact uses them)."""
+    arm = PlanarArm(ArmParams(n_links=n_links, link_length=length))
+    rng = np.random.default_rng(n_links)
+    for B in (1, 2, 7, 300):
+        qs = rng.uniform(-4.0, 4.0, (B, n_links)) * rng.choice([1.0, 1e-3, 10.0], (B, 1))
+        for q, tips in zip(qs, arm.link_tips(qs)):
+            pin.framesForwardKinematics(arm.model, arm.data, q)
+            pin.computeJointJacobians(arm.model, arm.data, q)
+            np.testing.assert_array_equal(tips, [arm.data.oMf[f].translation[:2] for f in arm.tips])
+            np.testing.assert_array_equal(arm.tip_jacobians_at(tips), np.array(arm.tip_jacobians()))
+
+
 def test_mass_matrix_is_pinocchios_upper_triangle_mirrored(arm):
     """M(q) is CRBA's upper triangle with its mirror image below, the same numbers on both sides."""
     for q in Q_SAMPLES:
