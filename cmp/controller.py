@@ -77,7 +77,8 @@ def control_and_learning_errors(
     alpha_t: float,
     beta_t: float,
     null_learning: tuple[np.ndarray | float, np.ndarray | float] | None,
-) -> tuple[np.ndarray, np.ndarray]:
+    eq10: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Eq. (8) and Eq. (10) of a batch at once, with one 2x2 solve through the pseudo-inverse.
 
     With N x = x - J# (J x) for any joint vector x, and x = Kq (q_d - q) + Kn (q_d' - q'),
@@ -93,16 +94,18 @@ def control_and_learning_errors(
 
     Shapes: J (B, 2, n); e, e_d, e_dd (B, 2); dq = q_d - q and dv = q_d' - q', tau_f (B, n);
     gains scalars or (B, 1). Without a joint path pass dq = 0 and dv = -q'.
-    Returns tau (B, n) [N m] and e_learn (B, n).
+    Returns tau (B, n) [N m] and e_learn (B, n), or None with ``eq10=False`` (a learning error of
+    its own follows; tau is the same number either way, each column of the solve being its own).
     """
     x = gains.kq * dq + gains.kn * dv
-    Jt = np.swapaxes(J, -1, -2)
-    rhs = np.empty(e.shape + (2,))  # (B, 2, 2): the two right-hand sides side by side
+    Jt = J.swapaxes(-1, -2)
+    rhs = np.empty(e.shape + (2,)) if eq10 else np.zeros(e.shape + (2,))  # (B, 2, 2): both right-hand sides
     rhs[..., 0] = gains.kp * e + gains.kd * e_d - _mv(J, x)
     if _has_ki(gains):
         rhs[..., 0] += gains.ki * e_dd
-    rhs[..., 1] = alpha_t * e + beta_t * e_d
-    if null_learning is not None:
+    if eq10:
+        rhs[..., 1] = alpha_t * e + beta_t * e_d
+    if eq10 and null_learning is not None:
         x_t = null_learning[0] * dq + null_learning[1] * dv
         rhs[..., 1] -= _mv(J, x_t)
     A = J @ Jt
@@ -110,8 +113,10 @@ def control_and_learning_errors(
     adj = A[..., ::-1, ::-1] * _ADJ_SIGN
     det = np.maximum(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2, 1e-12)  # never divide by 0
     out = Jt @ (adj @ rhs / det[..., None, None])  # J# [task, learning], (B, n, 2)
-    e_learn = out[..., 1] + x_t if null_learning is not None else out[..., 1]
-    return out[..., 0] + x + tau_f, e_learn  # Eq. (8), Eq. (10)
+    tau = out[..., 0] + x + tau_f  # Eq. (8)
+    if not eq10:
+        return tau, None
+    return tau, out[..., 1] + x_t if null_learning is not None else out[..., 1]  # Eq. (10)
 
 
 def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:

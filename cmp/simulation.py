@@ -184,7 +184,7 @@ def execute_batch_stepwise(
     if paths and tp.learning_error == "inverse":
         M_path = np.stack([_inertia(p, arm) for p in paths])
         v_next = np.stack([np.vstack([p.v[1:], p.v[-1:] + sim.dt * p.a[-1:]]) for p in paths])
-        inverse = (M_path, v_next - np.stack([p.v for p in paths]))
+        inverse = list(zip(M_path, v_next - np.stack([p.v for p in paths])))
     y_ref = np.stack([r.y for r in references])
     yd_ref = np.stack([r.yd for r in references])
     ydd_ref = np.stack([r.ydd for r in references])
@@ -205,6 +205,7 @@ def execute_batch_stepwise(
     # a squared-error sum above this is sure to give an RMS above rms_limit (rounding is ~1e-13 of it)
     sq_limit = np.inf if rms_limit is None else K * rms_limit**2 * (1 + 1e-9)
     sq_error = np.zeros(B)  # of the running arms
+    v_end = np.zeros((B, n))  # joint speeds after each execution's last step
     tau_f_all = tau_f
     J, y, y_dd, zero_q = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2)), np.zeros((B, n))
     model, data, pool, ee = arm.model, arm.data, arm.model_pool(B), arm.ee
@@ -236,12 +237,13 @@ def execute_batch_stepwise(
             dq, dv = q_path[:, k] - q.T, v_path[:, k] - vb
         else:
             dq, dv = zero_q, -vb
-        tau, e_rec[rows, k] = control_and_learning_errors(  # Eqs. (8) and (10)
-            J, e, e_d, e_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning
+        tau, e_learn = control_and_learning_errors(  # Eqs. (8) and (10)
+            J, e, e_d, e_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning, inverse is None
         )
+        if e_learn is not None:
+            e_rec[rows, k] = e_learn
         y_rec[rows, k], yd_rec[rows, k], q_rec[rows, k], v_rec[rows, k], tau_rec[rows, k] = y, yd, q.T, vb, tau
         tau_cols = np.asfortranarray(tau.T)
-        v_before = vb.copy() if inverse is not None else None
         if with_walls:
             for sub in range(sim.substeps):
                 total = tau_cols.copy(order="F")
@@ -267,24 +269,19 @@ def execute_batch_stepwise(
                     aba(1, pool, q, v, tau_cols, a)
                 v += np.multiply(a, h, out=step)  # semi-implicit Euler, in place
                 q += np.multiply(v, h, out=step)
-        if inverse is not None and v_before is not None:
-            # the torque this step lacked: its feedback plus the model's inertia times the step's
-            # mean acceleration error (the velocity change it missed over dt)
-            M_k, dvd = inverse[0][:, k], inverse[1][:, k]
-            acc_error = (dvd - (v.T - v_before)) / sim.dt
-            e_rec[rows, k] = tau - tau_f[:, k] + (M_k @ acc_error[..., None])[..., 0]  # learning error
         missing = False
         if rms_limit is not None:
             sq_error += e[:, 0] ** 2 + e[:, 1] ** 2
             missing = bool(sq_error.max() > sq_limit)
         # NaN fails every comparison, so non-finite states are caught here too
-        if missing or not (np.abs(v, out=v_abs).max() <= v_max and np.abs(tau, out=tau_abs).max() <= tau_max):
+        if missing or not (_max(np.abs(v, out=v_abs)) <= v_max and _max(np.abs(tau, out=tau_abs)) <= tau_max):
             ok = (np.abs(v).max(axis=0) <= v_max) & (np.abs(tau).max(axis=1) <= tau_max)
             missed = sq_error > sq_limit
             for c in map(int, np.flatnonzero(~ok | missed)):
                 reason = (_divergence(v[:, c], tau[c], sim) or "non-finite state") if not ok[c] else None
                 reason = reason or f"RMS error over the movement sure to exceed {rms_limit:.3g} m"
                 reasons[arms[c]], k_end[arms[c]] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1
+                v_end[arms[c]] = v[:, c]
             keep = ok & ~missed
             arms = arms[keep]
             if not arms.size:
@@ -303,12 +300,14 @@ def execute_batch_stepwise(
                 null_learning = (null_learning[0][keep], null_learning[1][keep])
             if q_path is not None and v_path is not None:
                 q_path, v_path = q_path[keep], v_path[keep]
-            if inverse is not None:
-                inverse = (inverse[0][keep], inverse[1][keep])
         yield k + 1
     q_end = q0.copy()  # a stopped execution's is its start, never read
     if arms.size:
         q_end[arms] = q.T
+        v_end[arms] = v.T
+    if inverse is not None:
+        for b in range(B):  # the torque each step lacked, from the records, all steps at once
+            _lacked(e_rec[b, : k_end[b]], rec["tau"][b], tau_f_all[b], rec["v"][b], v_end[b], *inverse[b], sim.dt)
     out = []
     for b, r in enumerate(references):
         s = slice(0, int(k_end[b]))
@@ -332,6 +331,35 @@ def execute_batch_stepwise(
             )
         )
     return out
+
+
+def _max(x: np.ndarray) -> float:
+    """x.max() without the method's Python wrapper (NaN propagates the same)."""
+    return _MAXIMUM_REDUCE(x, axis=None)
+
+
+_MAXIMUM_REDUCE = np.maximum.reduce
+
+
+def _lacked(
+    out: np.ndarray,
+    tau: np.ndarray,
+    tau_f: np.ndarray,
+    v: np.ndarray,
+    v_last: np.ndarray,
+    M: np.ndarray,
+    dv_d: np.ndarray,
+    dt: float,
+) -> None:
+    """The default learning error (:mod:`cmp.torque_primitive`, 1) of one execution's K recorded
+    steps into out (K, n): the torque each step lacked, its feedback tau - tau_f plus the model's
+    inertia M(q_d) times the step's mean acceleration error, the velocity change it missed over dt,
+    (q_d'(t + dt) - q_d'(t)) - (q'(t + dt) - q'(t)). v: the recorded q' (>= K, n) and v_last the
+    speeds after step K; M (>= K, n, n) and dv_d (>= K, n) along the path."""
+    K = len(out)
+    v_next = np.concatenate([v[1:K], v_last[None]])
+    acc_error = (dv_d[:K] - (v_next - v[:K])) / dt
+    out[:] = tau[:K] - tau_f[:K] + (M[:K] @ acc_error[..., None])[..., 0]  # learning error
 
 
 def _inertia(path: JointPath, arm: PlanarArm) -> np.ndarray:

@@ -163,3 +163,6 @@ def test_fused_batch_form_equals_eq8_and_eq10_computed_separately(null_learning)
     else:
         want = learning_error(Jp, e, e_d, 20.0, 10.0, N, null_learning[0] * dq / 20.0, null_learning[1] * dv / 10.0)
     np.testing.assert_allclose(e_learn, want, rtol=1e-10, atol=1e-10)
+    alone, none = control_and_learning_errors(J, e, e_d, e_dd, dq, dv, tau_f, gains, 20.0, 10.0, null_learning, False)
+    np.testing.assert_array_equal(alone, tau)  # Eq. (8) without Eq. (10): the same torques, bit for bit
+    assert none is None
