@@ -97,6 +97,32 @@ def chart(page, start: str) -> dict:
     return next((v for k, v in charts(page).items() if k.startswith(start)), {"texts": [], "fills": [], "legend": ""})
 
 
+# uPlot's own view of the error chart (viser registers each chart under window.__viserTestpoints):
+# its x scale, the x values it holds and how often it was built, for a failure's message.
+UPLOT_STATE = """() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(({chart: u, createCount}) => {
+  const xs = u.data[0];
+  return [u.root.querySelector('.u-title')?.textContent, u.scales.x.min, u.scales.x.max, xs[0], xs[xs.length - 1],
+          xs.length, createCount];
+}).filter(([title]) => title && title.startsWith('Tracking error'))"""
+
+
+def error_chart_state(page, lab):
+    """What a failed chart poll saw: the drawn axes, uPlot's x scale and data, the lab's iteration
+    and the viewer's render loop (frames, last error)."""
+
+    def explain() -> str:
+        viewer = lab["app"].state.viewer
+        drawn = axes(chart(page, "Tracking error"))
+        state = api(lab, "GET", "/api/state")
+        return (
+            f"drawn axes {drawn}; uPlot (title, x min, x max, first x, last x, points, builds) "
+            f"{page.evaluate(UPLOT_STATE)}; lab at iteration {state['iteration']} ({state['status']}); "
+            f"viewer frames {viewer.frames}, last error {viewer.last_error!r}"
+        )
+
+    return explain
+
+
 def learn(lab, iterations: int) -> None:
     for _ in range(iterations):
         api(lab, "POST", "/api/learning/step?wait=true")
@@ -106,14 +132,14 @@ def test_a_fresh_page_has_framed_empty_charts(page, lab):
     """Before any learning the error chart shows iterations 0-10 and every decade, no stray axes."""
     api(lab, "POST", "/api/learning/reset", {"scope": "tp"})
     framed = (["0", "5", "10"], [f"{d:,g}" for d in DECADES])
-    poll(lambda: axes(chart(page, "Tracking error")) == framed, explain=lambda: axes(chart(page, "Tracking error")))
+    poll(lambda: axes(chart(page, "Tracking error")) == framed, explain=error_chart_state(page, lab))
 
 
 def test_charts_after_learning_label_their_axes_plainly(page, lab):
     """After three iterations: every decade labelled and none cut at the top, whole iterations only,
     legends that name their series, and every TP chart with two y labels or more (not a lone 0)."""
     learn(lab, 3)
-    poll(lambda: axes(chart(page, "Tracking error"))[0] == ["1", "2", "3"])
+    poll(lambda: axes(chart(page, "Tracking error"))[0] == ["1", "2", "3"], explain=error_chart_state(page, lab))
     error = chart(page, "Tracking error")
     xs, ys = axes(error)
     assert ys == [f"{d:,g}" for d in DECADES]
@@ -138,7 +164,10 @@ def test_an_inertia_bump_is_marked_on_the_error_chart(page, lab):
     n = api(lab, "GET", "/api/state")["iteration"]
     api(lab, "POST", "/api/robot/bump-inertia", {"factor": 2.0})
     learn(lab, 1)
-    poll(lambda: axes(chart(page, "Tracking error"))[0][-1] == str(n + 1) or None)
+    poll(
+        lambda: axes(chart(page, "Tracking error"))[0][-1:] == [str(n + 1)] or None,
+        explain=error_chart_state(page, lab),
+    )
     poll(lambda: colour in chart(page, "Tracking error")["fills"], explain=lambda: chart(page, "Tracking error"))
     page.screenshot(path="/tmp/cmp-lab-page-events.png")
 
@@ -147,7 +176,7 @@ def test_a_reset_leaves_none_of_the_old_axes(page, lab):
     """Reset TP after learning: the error chart is back to iterations 0-10, the TP charts to their
     empty frame (0-2 s, -1 to 1), not the iterations and torques shown before."""
     api(lab, "POST", "/api/learning/reset", {"scope": "tp"})
-    poll(lambda: axes(chart(page, "Tracking error"))[0] == ["0", "5", "10"])
+    poll(lambda: axes(chart(page, "Tracking error"))[0] == ["0", "5", "10"], explain=error_chart_state(page, lab))
     for title, c in charts(page).items():
         if title.startswith("TP of joint"):
             poll(
