@@ -125,7 +125,7 @@ class CompliantMovementPrimitive:
     def execute(
         self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
     ) -> Execution:
-        """One execution from (q0, 0) without learning."""
+        """One execution from q0, moving with the reference (at rest for a reach), without learning."""
         tau_f = self.feedforward() if use_tp else np.zeros((len(self.phi), arm.n))
         return execute(
             arm,

@@ -60,6 +60,25 @@ def _contact(arm: PlanarArm, wall: Wall, q: np.ndarray, v: np.ndarray) -> tuple[
     return np.einsum("kij,ki->j", Js, F), F.sum(axis=0)
 
 
+def start_velocities(arm: PlanarArm, q0: np.ndarray, yd0: np.ndarray, path_v0: np.ndarray | None) -> np.ndarray:
+    """Joint velocities an execution starts with [rad/s], (B, n): moving with its reference.
+
+    ILC learns a repeated error only if every trial starts in the same state as its reference
+    (the identical initial condition, Arimoto et al. 1984); a periodic movement in its rhythm
+    passes phase 0 at the reference's velocity. So an execution starts at (q0, q_d'(0)): the
+    joint path's velocity where there is one (``path_v0``, (B, n)), else the least-squares joint
+    velocity of y_d'(0) (``yd0``, (B, 2)). The paper's reaches start at rest (y_d'(0) = 0), so
+    they start at rest; a taught path, smoothed round its period, rarely does, and starting it
+    at rest cost it an error every iteration that no feedforward can learn (up to 10 mm).
+    """
+    if path_v0 is not None:
+        return np.array(path_v0, float)
+    v0 = np.zeros((len(q0), arm.n))
+    for b in np.flatnonzero(np.any(yd0 != 0.0, axis=1)):
+        v0[b] = np.linalg.lstsq(arm.jacobian(q0[b]), yd0[b], rcond=None)[0]
+    return v0
+
+
 def execute(
     arm: PlanarArm,
     q0: np.ndarray,
@@ -71,7 +90,8 @@ def execute(
     tp: TPParams | None = None,
     joint_path: JointPath | None = None,
 ) -> Execution:
-    """Run one execution from (q0, v = 0) along the reference, K = reference.n_samples steps.
+    """Run one execution along the reference from q0, K = reference.n_samples steps, starting
+    with the reference's velocity (:func:`start_velocities`; at rest for a rest-to-rest reach).
 
     Args:
         arm: the arm (its Data is used and overwritten).
@@ -183,6 +203,7 @@ def execute_batch_stepwise(
     # (n, B) in column-major order: Pinocchio's batch layout, and every column contiguous
     q = np.asfortranarray(q0.T)
     v, a, dv = (np.zeros((n, B), order="F") for _ in range(3))
+    v[:] = start_velocities(arm, q0, yd_ref[:, 0], v_path[:, 0] if v_path is not None else None).T
     y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
     tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
     v_max, tau_max = sim.max_joint_speed, sim.max_torque

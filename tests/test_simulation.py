@@ -11,6 +11,7 @@ from cmp.contact import Wall, impulse
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
+from cmp.joint_path import PostureParams, resolve
 from cmp.reference_forms import learning_error, pseudo_inverse
 from cmp.simulation import SimParams, execute
 from cmp.trajectory import Trajectory, reach_and_return
@@ -35,6 +36,34 @@ def feedback_only(arm, q0, reach):
 def _hold(y, K, dt=0.01):
     y = np.tile(y, (K, 1))
     return Trajectory(dt, y, np.zeros_like(y), np.zeros_like(y))
+
+
+def _circle(q0_y, period=2.0, dt=0.01, radius=0.2):
+    """A circle through q0_y, entered at full speed: y_d'(0) is not zero."""
+    t = np.arange(0.0, period, dt)
+    w = 2 * np.pi / period
+    c = np.asarray(q0_y) - [radius, 0.0]
+    y = c + radius * np.stack([np.cos(w * t), np.sin(w * t)], axis=1)
+    yd = radius * w * np.stack([-np.sin(w * t), np.cos(w * t)], axis=1)
+    return Trajectory(dt, y, yd, -(w**2) * (y - c))
+
+
+def test_an_execution_starts_moving_with_its_reference(arm, q0, reach):
+    """The identical initial condition of ILC: a reference entered at speed starts the arm at the
+    joint path's velocity (J q'(0) = y_d'(0)), or at the least-squares one without a path; a
+    rest-to-rest reach starts at rest."""
+    circle = _circle(arm.forward_kinematics(q0))
+    assert np.linalg.norm(circle.yd[0]) > 0.5
+    path = resolve(arm, q0, circle, PostureParams())
+    zero = np.zeros((circle.n_samples, 3))
+    on_path = execute(arm, q0, circle, zero, LOW, SIM, joint_path=path)
+    np.testing.assert_allclose(on_path.v[0], path.v[0], atol=1e-12)
+    np.testing.assert_allclose(arm.jacobian(q0) @ on_path.v[0], circle.yd[0], atol=1e-9)
+    plain = execute(arm, q0, circle, zero, LOW, SIM)
+    np.testing.assert_allclose(arm.jacobian(q0) @ plain.v[0], circle.yd[0], atol=1e-9)
+    assert np.allclose(np.linalg.pinv(arm.jacobian(q0)) @ circle.yd[0], plain.v[0])  # the least-norm one
+    assert not np.any(execute(arm, q0, reach, np.zeros((reach.n_samples, 3)), LOW, SIM).v[0])
+    np.testing.assert_allclose(on_path.yd[0], circle.yd[0], atol=1e-9)  # no velocity error at phase 0
 
 
 def test_zero_gains_zero_tp_from_rest_stays_at_rest(arm, q0):

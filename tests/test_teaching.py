@@ -53,6 +53,17 @@ def test_a_dragged_path_of_3_to_15_s_learns_below_2_mm_in_30_iterations(client, 
     assert h[-1]["mean_rms_error_m"] < 0.002
 
 
+@pytest.mark.parametrize(("seed", "duration"), [(102, 3.5), pytest.param(118, 6.6, marks=pytest.mark.slow)])
+def test_a_jerky_drag_learns_below_2_mm_in_30_iterations(client, seed, duration):
+    """Straight strokes with sudden stops and a rough hand: smoothed round its period, the path
+    passes its start at speed, and the arm starts each execution moving with it (the identical
+    initial condition of ILC); starting at rest left 9.7 and 3.9 mm on these two."""
+    reply = teach(client, hand_drawn_path(seed, duration, jerky=True))
+    h = steps(client, 30)
+    assert not any(e["diverged"] for e in h)
+    assert h[-1]["targets"][reply["target_index"]]["rms_error_m"] < 0.002
+
+
 def test_the_reply_says_what_was_smoothed_and_slowed(client):
     """A fast jerky drag is smoothed and slowed, and the reply says by how much; the reference it
     became stays within the acceleration limit it states."""
