@@ -71,6 +71,18 @@ class LearningState:
             object.__setattr__(self, "last_error", e)
 
 
+@dataclass(frozen=True)
+class _Update:
+    """One TP update, enough to make it again (:meth:`CompliantMovementPrimitive.retreat`): the
+    weights and covariances before it, the activations and errors it used, and its gain."""
+
+    w: np.ndarray
+    P: np.ndarray
+    psi: np.ndarray
+    e: np.ndarray
+    gain: float
+
+
 class CompliantMovementPrimitive:
     """One task's CMP: its DMP, its TP, and the precomputed reference along one period."""
 
@@ -92,6 +104,7 @@ class CompliantMovementPrimitive:
         self.learning_gain = self.tp.params.initial_gain  # adapted by secant_gain when tp.params.adaptive_gain
         self._last_error: np.ndarray | None = None  # Eq. (10) errors of the last learned execution
         self._paths: dict[tuple, JointPath] = {}
+        self._undo: _Update | None = None  # the last update, for :meth:`retreat`
 
     def feedforward(self) -> np.ndarray:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
@@ -161,7 +174,30 @@ class CompliantMovementPrimitive:
                     self.lead = lead
                     self._psi_lead = self._activations_at_lead()
         self._last_error = e if full else None
-        self.tp.update(self._psi_lead[: len(e)], e, self.dmp.omega, self.learning_gain)  # Eqs. (5)-(6)
+        reg = self.tp.regression
+        self._undo = _Update(reg.w.copy(), reg.P.copy(), self._psi_lead[: len(e)], e, self.learning_gain)
+        self.tp.update(self._undo.psi, e, self.dmp.omega, self.learning_gain)  # Eqs. (5)-(6)
+
+    def retreat(self) -> bool:
+        """The execution after the last update diverged: undo that update and make it again at
+        half its gain (no lower than ``tp.params.gain_bounds[0]``). Backtracking, as a line
+        search does when a step overshoots; called again, it halves again from the same point.
+
+        A divergence is far outside the linear regime the learning error assumes (heavy links
+        under gravity, an arm much lighter than the model), and learning from it is refused, so
+        without this the same weights would execute, and diverge, at every iteration. False when
+        there is no update to undo (none yet, or none since :meth:`restore_learning_state`).
+        """
+        u = self._undo
+        if u is None:
+            return False
+        reg = self.tp.regression
+        reg.w, reg.P = u.w.copy(), u.P.copy()
+        gain = max(self.tp.params.gain_bounds[0], u.gain / 2.0)
+        self._undo = replace(u, gain=gain)
+        self.learning_gain, self._last_error = gain, u.e  # the next gain is judged against this update
+        self.tp.update(u.psi, u.e, self.dmp.omega, gain)
+        return True
 
     def learning_state(self) -> LearningState:
         """A frozen copy of the learning gain, the lead and the last errors of Eq. (10)."""
@@ -182,16 +218,19 @@ class CompliantMovementPrimitive:
         if e is not None and e.shape != shape:
             raise ParameterError(f"last_error must have shape {shape} (samples, joints), got {e.shape}")
         self.learning_gain, self._last_error = state.gain, e
+        self._undo = None
         lead = self.tp.params.lead if state.lead is None else state.lead
         if lead != self.lead:
             self.lead = lead
             self._psi_lead = self._activations_at_lead()
 
     def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
-        """Execute, then learn from it unless it diverged."""
+        """Execute, then learn from it, or :meth:`retreat` if it diverged."""
         ex = self.execute(arm, q0, wall)
         if ex.diverged is None:
             self.learn(ex)
+        else:
+            self.retreat()
         return ex
 
 
@@ -249,6 +288,8 @@ def iterate_batch(
     for c, ex in zip(primitives, executions):
         if ex.diverged is None:
             c.learn(ex)
+        else:
+            c.retreat()
     return executions
 
 

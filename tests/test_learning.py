@@ -92,6 +92,39 @@ def test_iterate_skips_learning_on_a_diverged_execution(arm, q0, dmp):
     np.testing.assert_array_equal(cmp_.tp.P, P)
 
 
+def test_retreat_makes_the_last_update_again_at_half_its_gain(arm, q0, dmp):
+    """retreat() puts the weights back to before the last update and makes it again at half the
+    gain: the same weights as a twin that made that update at half the gain; again, at half that
+    gain, then never below the gain bounds. Before any update there is nothing to undo."""
+    cmp_ = CompliantMovementPrimitive(dmp, arm.n)
+    assert not cmp_.retreat()
+    ex = cmp_.execute(arm, q0)
+    cmp_.learn(ex)
+    gain, floor = cmp_.tp.params.initial_gain, cmp_.tp.params.gain_bounds[0]
+    assert gain / 4 < floor < gain / 2  # the defaults: 0.5, then 0.25, then the floor 0.2
+    for expected in (gain / 2, floor, floor):
+        assert cmp_.retreat()
+        twin = CompliantMovementPrimitive(dmp, arm.n)
+        twin.learning_gain = expected
+        twin.learn(ex)
+        np.testing.assert_allclose(cmp_.tp.w, twin.tp.w, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(cmp_.tp.P, twin.tp.P, rtol=1e-12)
+        assert cmp_.learning_gain == expected
+
+
+def test_heavy_links_under_gravity_learn_by_backing_off_a_diverging_update():
+    """2 kg links under gravity sag 0.8 m before anything is learned; the first updates overshoot
+    and an execution diverges. Learning goes on by retreating (without it, one target executed the
+    same diverging weights for 20 iterations and the mean stalled at 36 mm): at iteration 25 the
+    mean is below 1 mm and the worst target below 3 mm, with at most two divergences."""
+    from cmp.arm import ArmParams
+    from cmp.experiments import ReachingScenario, run_reaching
+
+    r = run_reaching(ReachingScenario(arm=ArmParams(link_mass=2.0, gravity=True)), 25, None)
+    assert r.mean_rms[-1] < 1e-3 and np.nanmax(r.rms_error[-1]) < 3e-3
+    assert sum(d is not None for row in r.diverged for d in row) <= 2
+
+
 def test_iterate_learns_from_a_normal_execution(arm, q0, dmp):
     """A successful execution changes the TP weights."""
     cmp_ = CompliantMovementPrimitive(dmp, arm.n)
