@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -44,10 +45,12 @@ class Execution:
         if self.q_end is not None:
             self.q_end.setflags(write=False)
 
-    @property
+    @cached_property
     def tracking_error(self) -> np.ndarray:
-        """|y_d - y| at every step [m], shape (K,)."""
-        return np.linalg.norm(self.y_d - self.y, axis=1)
+        """|y_d - y| at every step [m], shape (K,) (read-only, computed once)."""
+        e = np.linalg.norm(self.y_d - self.y, axis=1)
+        e.setflags(write=False)
+        return e
 
     @property
     def rms_error(self) -> float:
