@@ -9,6 +9,7 @@ Each :class:`PlanarArm` owns one ``pinocchio.Data``; it must not be shared acros
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -142,9 +143,11 @@ class PlanarArm:
         link k - 1 plus l times the orientation: the very products and sums by which Pinocchio
         composes this model's placements, so the numbers are Pinocchio's to the last bit (a test
         holds it; numpy's complex product is not, its vector loops may fuse them), for a whole
-        batch at once.
+        batch at once; one or two postures in Python floats, which cost a third of that there.
         """
         qs = np.asarray(qs, float)
+        if qs.ndim == 2 and len(qs) <= 2:
+            return np.array([self._link_tips_one(q) for q in qs.tolist()]).reshape(len(qs), self.n, 2)
         c, s = np.cos(qs), np.sin(qs)
         R = np.empty(qs.shape + (2,))  # (cos, sin) of each link's orientation
         R[..., 0, 0], R[..., 0, 1] = c[..., 0], s[..., 0]
@@ -154,6 +157,17 @@ class PlanarArm:
             R[..., k, 1] = S * c[..., k] + C * s[..., k]
         R *= self.params.link_length
         return np.cumsum(R, axis=-2)
+
+    def _link_tips_one(self, q: list[float]) -> list[tuple[float, float]]:
+        """:meth:`link_tips` of one posture, the same operations on Python floats."""
+        l, tips = self.params.link_length, []
+        C, S, x, y = 1.0, 0.0, 0.0, 0.0
+        for k, q_k in enumerate(q):
+            c, s = math.cos(q_k), math.sin(q_k)
+            C, S = (c, s) if k == 0 else (C * c - S * s, S * c + C * s)
+            x, y = (C * l, S * l) if k == 0 else (x + C * l, y + S * l)
+            tips.append((x, y))
+        return tips
 
     def tip_jacobians_at(self, tips: np.ndarray) -> np.ndarray:
         """The Jacobians (n, 2, n) of every link tip at one posture from its :meth:`link_tips` (n, 2).

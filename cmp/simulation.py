@@ -268,12 +268,12 @@ def execute_batch_stepwise(
         if with_walls:
             for sub in range(sim.substeps):
                 total = tau_cols.copy(order="F")
-                tips = arm.link_tips(q.T)  # (B, n, 2), all at once: most are far from their wall
                 for wall, members in wall_groups:
-                    distance = wall.signed_distance(tips[members])  # (m, n), one wall's arms at once
-                    for c, d in zip(members, distance):
+                    tips = arm.link_tips(q.T[members])  # (m, n, 2), one wall's arms at once
+                    distance = wall.signed_distance(tips)  # (m, n): most are far from their wall
+                    for c, t, d in zip(members, tips, distance):
                         if not np.all(d > 0):
-                            tau_c, F = _contact(arm, wall, tips[c], d, v[:, c])
+                            tau_c, F = _contact(arm, wall, t, d, v[:, c])
                             total[:, c] += tau_c
                             f_rec[arms[c], k] += F / sim.substeps
                             impulse[arms[c]] += float(np.hypot(*F)) * h
