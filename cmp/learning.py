@@ -22,7 +22,7 @@ from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
-from cmp.joint_path import JointPath, PostureParams, interpolate, resolve
+from cmp.joint_path import JointPath, PostureParams, interpolate, resolve, resolve_batch
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams, execute, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive, TPParams, lead_step, secant_gain
@@ -266,6 +266,7 @@ def batch_steps(
     p0 = primitives[0].params
     q0 = np.asarray(q0, float)
     q0s = np.tile(q0, (len(primitives), 1)) if q0.ndim == 1 else q0
+    resolve_together(primitives, arm, q0s)
     paths = [c.joint_path(arm, q) for c, q in zip(primitives, q0s)]
     return execute_batch_stepwise(
         arm,
@@ -279,6 +280,25 @@ def batch_steps(
         None if any(p is None for p in paths) else paths,  # type: ignore[arg-type]
         rms_limit,
     )
+
+
+def resolve_together(primitives: Sequence[CompliantMovementPrimitive], arm: PlanarArm, q0s: np.ndarray) -> None:
+    """Resolve the joint paths that CMPs at their own control step do not have yet in one lockstep
+    integration (:func:`cmp.joint_path.resolve_batch`): the paths each would resolve alone."""
+    todo: dict[tuple, dict[tuple, tuple[CompliantMovementPrimitive, np.ndarray, tuple]]] = {}
+    for c, q in zip(primitives, q0s):
+        posture, dt = c.params.posture, c.params.sim.dt
+        key = (arm.kinematics_key, np.asarray(q, float).tobytes())
+        if posture is None or key in c._paths or key in c._shared_paths or posture.max_step / dt * (1 + 1e-9) >= 2:
+            continue  # none wanted, known, shared, or integrated coarser and interpolated (CMP._resolve)
+        todo.setdefault((posture, dt, c.reference.n_samples), {})[(id(c), key)] = (c, q, key)
+    for (posture, _, _), unique in todo.items():
+        group = list(unique.values())
+        if len(group) < 2:
+            continue  # one alone: joint_path resolves it
+        refs, starts = [c.reference for c, _, _ in group], np.array([q for _, q, _ in group])
+        for (c, _, key), path in zip(group, resolve_batch(arm, starts, refs, posture)):
+            c._paths[key] = path.with_inertia(arm)
 
 
 def drain(steps: Generator[int, None, list[Execution]]) -> list[Execution]:

@@ -109,3 +109,24 @@ def test_interpolation_refuses_samples_beyond_the_last_node(case):
 
     with pytest.raises(ParameterError):
         interpolate(path, 0.01, 10, 10 * len(path.q))
+
+
+def test_paths_resolved_in_lockstep_are_the_paths_resolved_one_at_a_time(arm):
+    """resolve_batch over several references (the reaching's targets) gives each the path resolve gives
+    it alone, to the last bit; batch_steps resolves a batch's missing paths that way."""
+    from cmp.experiments import ReachingScenario
+    from cmp.joint_path import resolve_batch
+    from cmp.learning import batch_steps
+
+    sc = ReachingScenario(n_targets=3)
+    q0 = sc.initial_configuration(arm)
+    cmps = [sc.primitive(t, arm.n) for t in sc.targets()]
+    alone = [resolve(arm, q0, c.reference, PostureParams()) for c in cmps]
+    together = resolve_batch(arm, np.tile(q0, (3, 1)), [c.reference for c in cmps], PostureParams())
+    for a, b in zip(alone, together):
+        for name in ("q", "v", "a"):
+            np.testing.assert_array_equal(getattr(b, name), getattr(a, name))
+        assert b.task_error == a.task_error
+    batch_steps(cmps, arm, q0)  # a generator: its paths are resolved when it is made
+    for c, a in zip(cmps, alone):
+        np.testing.assert_array_equal(c.joint_path(arm, q0).q, a.q)
