@@ -195,10 +195,10 @@ def poll_state(client, predicate, timeout: float = 60.0) -> dict:
 
 
 @contextlib.contextmanager
-def browser_lab(n_targets: int) -> Iterator[dict]:
-    """The whole lab for browser tests, fast pace: its app and the REST and viewer URLs."""
+def browser_lab(n_targets: int, **settings) -> Iterator[dict]:
+    """The whole lab for browser tests, fast pace unless told: its app and the REST and viewer URLs."""
     require_chromium()
-    with running_lab(pace="fast", n_targets=n_targets) as (app, port):
+    with running_lab(**{"pace": "fast", **settings}, n_targets=n_targets) as (app, port):
         yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
 
 

@@ -57,8 +57,10 @@ CHARTS = """() => Object.fromEntries([...document.querySelectorAll('.uplot')].ma
 
 @pytest.fixture(scope="module")
 def lab():
-    """The whole lab on free ports, fast pace, 2 targets."""
-    with browser_lab(2) as lab:
+    """The whole lab on free ports, 2 targets, in live pace at 100x: each execution plays once in
+    20 ms and the arm then stands still, so the page draws no 3-D frames while a test reads its
+    charts (in fast pace the last execution loops, and software WebGL keeps a core busy)."""
+    with browser_lab(2, pace="live", speed=100.0) as lab:
         yield lab
 
 

@@ -3,6 +3,8 @@ and turns widget changes and drags into engine commands."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from support import fast, poll
@@ -44,6 +46,48 @@ def test_render_loop_runs_and_follows_learning(lab):
     assert snap.playback is not None
     ee = viewer.scene.ee.position
     assert np.min(np.linalg.norm(snap.playback.points[:, -1] - np.asarray(ee[:2]), axis=1)) < 1e-6
+
+
+def test_a_setting_beyond_its_slider_starts_the_viewer_shown_clipped():
+    """--speed 50 is a valid setting (up to 100) beyond the slider's working range (to 16): the
+    viewer starts, its slider shows 16, and the engine keeps 50 (viser refuses an initial value
+    outside the range, and the lab did not start)."""
+    settings = fast(viewer=True, speed=50.0)
+    engine = Engine(settings)
+    engine.start()
+    try:
+        viewer = Viewer(engine, settings)
+        assert viewer.panels.speed.value == viewer.panels.speed.max == 16.0
+        assert engine.snapshot().speed == 50.0
+        viewer.server.stop()
+    finally:
+        engine.stop()
+
+
+def test_a_still_arm_sends_the_browsers_nothing(monkeypatch):
+    """A live playback that has ended holds its last posture: after it, frames send no scene
+    update (each would make the page render for 250 ms), until the arm moves again."""
+    settings = fast(viewer=True, pace="live", realtime=True, speed=100.0)
+    engine = Engine(settings)
+    engine.start()
+    viewer = Viewer(engine, settings)
+    viewer.draw_without_clients = True
+    viewer.start()
+    sent: list[str] = []
+    links = viewer.scene.links[0]
+    try:
+        engine.call(c.Step())
+        pb = engine.snapshot().playback
+        poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
+        poll(lambda: viewer.frames > 5)
+        cls, prop = type(links), type(links).position
+        monkeypatch.setattr(cls, "position", property(prop.fget, lambda h, v: (sent.append(h.name), prop.fset(h, v))))
+        n = viewer.frames
+        poll(lambda: viewer.frames >= n + 10)
+    finally:
+        viewer.stop()
+        engine.stop()
+    assert sent == []
 
 
 def test_status_text_shows_iteration_and_error(lab):

@@ -49,6 +49,13 @@ START_LOOK: dict[
 }
 
 
+def add_slider(gui: viser.GuiApi, label: str, lo: float, hi: float, step: float, value: float) -> viser.GuiSliderHandle:
+    """A slider over [lo, hi] showing ``value`` clipped to it, as :meth:`Panels.follow` shows it
+    later (viser refuses an initial value outside the range: ``--speed 50`` is valid, the slider
+    ends at 16)."""
+    return gui.add_slider(label, lo, hi, step, type(value)(min(max(value, lo), hi)))
+
+
 def slider_range(cls: type, name: str) -> tuple[float, float]:
     """A slider's (min, max): the working range that the parameter's dataclass declares."""
     return bounds_of(cls, name).slider_range
@@ -90,27 +97,27 @@ class Panels:
             )
             self.pace = gui.add_dropdown("Pace", ("live", "fast"), initial_value=s.pace)
             self.pace.on_update(a.on_change(lambda v: c.Configure(pace=str(v))))
-            self.speed = gui.add_slider("Speed ×", *slider_range(Settings, "speed"), 0.25, float(s.speed))
+            self.speed = add_slider(gui, "Speed ×", *slider_range(Settings, "speed"), 0.25, float(s.speed))
             self.speed.on_update(a.on_change(lambda v: c.Configure(speed=float(v))))
         if after_learning is not None:
             after_learning()
         with gui.add_folder("Gains", expand_by_default=False):
             self.gains: dict[str, viser.GuiSliderHandle[float]] = {}
             for name, (label, cls, step) in GAIN_SLIDERS.items():
-                h = gui.add_slider(label, *slider_range(cls, name), step, float(_value(s, name)))
+                h = add_slider(gui, label, *slider_range(cls, name), step, float(_value(s, name)))
                 h.on_update(a.on_change(_set_gain(name, cls)))
                 self.gains[name] = h
             self.error = gui.add_dropdown("Learning error", LEARNING_ERRORS, initial_value=s.tp.learning_error)
             self.error.on_update(a.on_change(lambda v: c.Configure(tp=TPChange(learning_error=str(v)))))
             lo, hi = TP_KERNELS.slider_range
-            self.kernels = gui.add_slider("TP kernels", int(lo), int(hi), 1, int(s.tp.n_kernels))
+            self.kernels = add_slider(gui, "TP kernels", int(lo), int(hi), 1, int(s.tp.n_kernels))
             self.kernels.on_update(a.on_change(lambda v: c.Configure(tp=TPChange(n_kernels=int(v)))))
         with gui.add_folder("Robot", expand_by_default=False):
             inertia = slider_range(ArmParams, "inertia_scale")
-            self.inertia = gui.add_slider("Inertia ×", *inertia, 0.1, float(s.robot.inertia_scale))
+            self.inertia = add_slider(gui, "Inertia ×", *inertia, 0.1, float(s.robot.inertia_scale))
             self.inertia.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(inertia_scale=float(v)))))
             mass = slider_range(ArmParams, "mass_scale")
-            self.mass = gui.add_slider("Mass ×", *mass, 0.1, float(s.robot.mass_scale))
+            self.mass = add_slider(gui, "Mass ×", *mass, 0.1, float(s.robot.mass_scale))
             self.mass.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(mass_scale=float(v)))))
             self.gravity = gui.add_checkbox("Gravity", s.robot.gravity)
             self.gravity.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(gravity=bool(v)))))
@@ -121,7 +128,7 @@ class Panels:
             self.wall_point = gui.add_vector2("Wall point [m]", s.wall.point, step=0.05)
             self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(point=tuple(v)))))
             lo, hi = slider_range(Wall, "stiffness")  # [N/m], shown in kN/m
-            self.stiffness = gui.add_slider("Stiffness [kN/m]", lo / 1e3, hi / 1e3, 1.0, s.wall.stiffness / 1e3)
+            self.stiffness = add_slider(gui, "Stiffness [kN/m]", lo / 1e3, hi / 1e3, 1.0, s.wall.stiffness / 1e3)
             self.stiffness.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(stiffness=float(v) * 1e3))))
             self.collision = CollisionTest(server, actions)
         with gui.add_folder("Teach", expand_by_default=False):

@@ -205,7 +205,13 @@ class Scene:
         self.ee.position = (float(points[-1][0]), float(points[-1][1]), 0.0)
 
     def update_motion(self, pb: Playback | None, k: int, rest: np.ndarray) -> None:
-        """The arm at step k of the playback, the actual path so far and the contact force."""
+        """The arm at step k of the playback, the actual path so far and the contact force; nothing
+        is sent while that does not change (a finished live playback, the rest posture), so a
+        still arm costs the browsers no frames (each update makes viser's page render for 250 ms)."""
+        last = self._seen.get("motion")
+        if last is not None and last[0] is pb and (last[1] == k if pb is not None else np.array_equal(last[1], rest)):
+            return
+        self._seen["motion"] = (pb, k if pb is not None else rest)
         if pb is None:
             self.update_arm(rest)
             self.actual.visible = False
