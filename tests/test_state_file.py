@@ -105,9 +105,9 @@ def test_a_restarted_lab_learns_on_exactly_as_an_uninterrupted_one(tmp_path):
 
 
 def test_each_save_appends_the_new_iterations_and_drops_details_that_left_the_window(tmp_path):
-    """sqlite's own triggers count what the saves do to the history table: every iteration is
-    inserted once, no row is deleted, and the only updates drop the targets of the iterations that
-    left the 3-iteration details window, once each."""
+    """sqlite's own triggers count what the saves do to the two history tables: every iteration's
+    summary and details are inserted once, nothing is updated, and the only deletes are of the
+    details of the iterations that left the 3-iteration details window, once each."""
     path = tmp_path / "state.sqlite"
     engine = Engine(fast(history_details=3))
     engine.start()
@@ -116,25 +116,32 @@ def test_each_save_appends_the_new_iterations_and_drops_details_that_left_the_wi
         keeper.start()
         engine.call(c.Step())
         con = keeper._writer.con  # the writer's own connection: temp triggers live on it
-        con.execute("CREATE TEMP TABLE seen (op TEXT, iteration INTEGER)")
-        for op, row in (("insert", "NEW"), ("update", "NEW"), ("delete", "OLD")):
-            con.execute(
-                f"CREATE TEMP TRIGGER {op}s AFTER {op.upper()} ON main.history "
-                f"BEGIN INSERT INTO seen VALUES ('{op}', {row}.iteration); END"
-            )
+        con.execute("CREATE TEMP TABLE seen (tab TEXT, op TEXT, iteration INTEGER)")
+        for table in ("history", "history_targets"):
+            for op, row in (("insert", "NEW"), ("update", "NEW"), ("delete", "OLD")):
+                con.execute(
+                    f"CREATE TEMP TRIGGER {table}_{op}s AFTER {op.upper()} ON main.{table} "
+                    f"BEGIN INSERT INTO seen VALUES ('{table}', '{op}', {row}.iteration); END"
+                )
         engine.call(c.Start())
         poll(lambda: engine.snapshot().iteration >= 9, 60)
         engine.call(c.Pause())
         n = engine.snapshot().iteration
-        ops = con.execute("SELECT op, iteration FROM seen ORDER BY rowid").fetchall()
+        ops = con.execute("SELECT tab, op, iteration FROM seen ORDER BY rowid").fetchall()
     finally:
         keeper.stop()
         engine.stop()
-    assert [i for op, i in ops if op == "insert"] == list(range(2, n + 1))
-    assert sorted(i for op, i in ops if op == "update") == list(range(1, n - 2))
-    assert not [op for op, _ in ops if op == "delete"]
-    rows = sqlite3.connect(path).execute("SELECT iteration, targets IS NOT NULL FROM history").fetchall()
-    assert rows == [(i, i > n - 3) for i in range(1, n + 1)]  # the file mirrors what the lab keeps
+
+    def done(table: str, op: str) -> list[int]:
+        return [i for t, o, i in ops if (t, o) == (table, op)]
+
+    assert done("history", "insert") == done("history_targets", "insert") == list(range(2, n + 1))
+    assert done("history_targets", "delete") == list(range(1, n - 2))
+    assert not done("history", "update") + done("history_targets", "update") + done("history", "delete")
+    con = sqlite3.connect(path)
+    assert [i for (i,) in con.execute("SELECT iteration FROM history")] == list(range(1, n + 1))
+    details = [i for (i,) in con.execute("SELECT iteration FROM history_targets")]
+    assert details == list(range(n - 2, n + 1))  # the file mirrors what the lab keeps
 
 
 def test_a_reset_empties_the_saved_history_in_the_same_save(tmp_path):

@@ -5,15 +5,23 @@
     learning  one row per target: TP weights w and covariances P (float64 blobs), learning gain,
               lead and last errors of Eq. (10); these override the weights in ``cmps``
     progress  one row: the iteration count
-    history   one row per iteration: its summary (app.engine.history.COLUMNS); ``targets`` (the
-              per-target errors as GET /api/history lists them) only for the details window
+    history   one row per iteration: its summary (app.engine.history.COLUMNS)
+    history_targets  one row per iteration of the details window: its per-target errors
+              (``targets`` as GET /api/history lists them)
 
 A :class:`StateWriter` remembers which history log and how many of its rows the file holds, so a
-save is one transaction that appends the iterations since the last save, drops the details of
+save is one transaction that appends the iterations since the last save, deletes the details of
 those that left the details window, and rewrites the few per-target rows (and the config and
 CMPs only when they changed): its cost is what changed, not the run's length. A reset (a new
-log) empties the history table in the same transaction. NaN (a diverged iteration's error) is
+log) empties both history tables in the same transaction. NaN (a diverged iteration's error) is
 stored as NULL, as SQLite does.
+
+The details live in their own table so that the file is the summaries (about 60 bytes per
+iteration) plus one window of details: their rows are inserted at one end of its b-tree and
+deleted at the other, so emptied pages go to SQLite's freelist and the next inserts reuse them.
+(Schema version 1 kept them in a ``targets`` column of ``history``, set to NULL when they left
+the window; that freed room inside pages that the appended rows never reach, about 0.8 kB per
+iteration for good. Migration 2 moves them over and rebuilds ``history`` without the column.)
 """
 
 from __future__ import annotations
@@ -46,6 +54,18 @@ MIGRATIONS = (
         iteration INTEGER PRIMARY KEY, mean_rms_error_m REAL, std_rms_error_m REAL, worst_rms_error_m REAL,
         max_error_m REAL, diverged INTEGER NOT NULL, targets TEXT
     );
+    """,
+    """
+    CREATE TABLE history_targets (iteration INTEGER PRIMARY KEY, targets TEXT NOT NULL);
+    INSERT INTO history_targets SELECT iteration, targets FROM history WHERE targets IS NOT NULL;
+    CREATE TABLE history_summary (
+        iteration INTEGER PRIMARY KEY, mean_rms_error_m REAL, std_rms_error_m REAL, worst_rms_error_m REAL,
+        max_error_m REAL, diverged INTEGER NOT NULL
+    );
+    INSERT INTO history_summary
+        SELECT iteration, mean_rms_error_m, std_rms_error_m, worst_rms_error_m, max_error_m, diverged FROM history;
+    DROP TABLE history;
+    ALTER TABLE history_summary RENAME TO history;
     """,
 )
 
@@ -116,23 +136,20 @@ class StateWriter:
             )
             if fresh:
                 con.execute("DELETE FROM history")
-            new = view.rows(rows, view.n)
+                con.execute("DELETE FROM history_targets")
             first_detailed = view.details_from
             con.executemany(
-                "INSERT INTO history VALUES (?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO history VALUES (?, ?, ?, ?, ?, ?)",
                 [
-                    (
-                        rows + 1 + k,
-                        *(None if math.isnan(v) else float(v) for v in row[:-1]),
-                        int(row[-1]),
-                        _targets_json(view[rows + k]) if rows + 1 + k >= first_detailed else None,
-                    )
-                    for k, row in enumerate(new)
+                    (rows + 1 + k, *(None if math.isnan(v) else float(v) for v in row[:-1]), int(row[-1]))
+                    for k, row in enumerate(view.rows(rows, view.n))
                 ],
             )
+            details = ((i, _targets_json(view[i - 1])) for i in range(max(rows + 1, first_detailed), view.n + 1))
+            con.executemany("INSERT INTO history_targets VALUES (?, ?)", [(i, t) for i, t in details if t is not None])
             if dfrom < first_detailed:  # iterations that left the details window keep their summary only
                 con.execute(
-                    "UPDATE history SET targets = NULL WHERE iteration >= ? AND iteration < ?", (dfrom, first_detailed)
+                    "DELETE FROM history_targets WHERE iteration >= ? AND iteration < ?", (dfrom, first_detailed)
                 )
             con.execute("INSERT OR REPLACE INTO progress (id, iteration) VALUES (0, ?)", (view.n,))
         self._log, self._rows, self._details_from = view.log, view.n, max(first_detailed, 1)
@@ -163,7 +180,9 @@ def read(con: sqlite3.Connection) -> tuple[dict[str, Any], progress.Progress, in
     if len(learning) != len(cmps):
         raise ValueError(f"{len(learning)} learning states for {len(cmps)} CMPs")
     (iteration,) = con.execute("SELECT iteration FROM progress WHERE id = 0").fetchone() or (0,)
-    rows = con.execute("SELECT * FROM history ORDER BY iteration").fetchall()
+    rows = con.execute(
+        "SELECT history.*, targets FROM history LEFT JOIN history_targets USING (iteration) ORDER BY iteration"
+    ).fetchall()
     its = np.array([r[0] for r in rows], int)
     if not np.array_equal(its, np.arange(1, len(rows) + 1)):
         raise ValueError(f"the history rows are not iterations 1 to {len(rows)}")
