@@ -80,7 +80,7 @@ class HistoryLog:
         self._chunks: list[np.ndarray] = []
         self._n = 0
         self._window: deque[tuple[HistoryEntry, bytes]] = deque(maxlen=details)
-        self.pages: dict[tuple[int, int], bytes] = {}  # JSON of summary-only segments (app.engine.serialize)
+        self.pages: dict[tuple[int, int], bytes] = {}  # JSON of summary-only pages, by last read (serialize)
 
     def __len__(self) -> int:
         return self._n

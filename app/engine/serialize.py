@@ -128,17 +128,27 @@ def _bucket_json(first: int, last: int, row) -> bytes:
     ).encode()
 
 
-def _summary_page(view: HistoryView, since: int, split: int) -> bytes:
-    """The JSON of iterations since + 1..split, all summaries: rows that never change, so the log
-    keeps the last few such segments (a client reading the same old page again costs nothing)."""
-    key = (since, split)
-    cache = view.log.pages if view.log is not None else {}
-    if key not in cache:
-        cache[key] = _summaries_json(since + 1, view.rows(since, split))
-        with contextlib.suppress(StopIteration, RuntimeError):  # two requests trimming at once
-            while len(cache) > PAGES_KEPT:
-                cache.pop(next(iter(cache)), None)  # the oldest
-    return cache[key]
+def _summary_page(view: HistoryView, since: int, split: int, end: int) -> bytes:
+    """The JSON of iterations since + 1..split, all summaries.
+
+    A page that is summaries from end to end (``split == end``: it lies before the details window)
+    never changes: its rows are final and a reset makes a new log with its own pages. The log keeps
+    the last :data:`PAGES_KEPT` such pages and drops the least recently read first, so a page that
+    clients keep reading (the first) stays made whatever else they read. A segment that stops where
+    the window begins moves with every iteration and would never be read again: it is made each
+    time and not kept, so it cannot push the pages that are read again out.
+    """
+    if split < end or view.log is None:
+        return _summaries_json(since + 1, view.rows(since, split))
+    cache, key = view.log.pages, (since, split)
+    body = cache.pop(key, None)  # read again: to the end of the (insertion-ordered) dict
+    if body is None:
+        body = _summaries_json(since + 1, view.rows(since, split))
+    cache[key] = body
+    with contextlib.suppress(StopIteration, RuntimeError, KeyError):  # two requests trimming at once
+        while len(cache) > PAGES_KEPT:
+            del cache[next(iter(cache))]  # the least recently read
+    return body
 
 
 def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_points: int | None = None) -> bytes:
@@ -157,7 +167,7 @@ def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_point
     else:
         end, bucket = min(n, since + limit), 1
         split = max(min(view.details_from - 1, end), since)  # iterations since+1..split are summaries
-        items = [_summary_page(view, since, split)] if split > since else []
+        items = [_summary_page(view, since, split, end)] if split > since else []
         offset = view.details_from - 1
         items += [view.window[i - offset][1] or entry_json(view.window[i - offset][0]) for i in range(split, end)]
     head = (
@@ -167,7 +177,7 @@ def history_page(view: HistoryView, since: int = 0, limit: int = 1000, max_point
     return head + b",".join(items) + b"]}"
 
 
-PAGES_KEPT = 8  # [-], summary-only history segments each log keeps serialized (<= 1.4 MB each)
+PAGES_KEPT = 8  # [-], pages of summaries only each log keeps serialized (about 0.19 kB per iteration)
 
 
 @dataclass(frozen=True, eq=False)
