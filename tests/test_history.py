@@ -138,3 +138,71 @@ def test_a_snapshot_holds_no_per_iteration_object_beyond_the_window():
         if isinstance(value, tuple | dict) or hasattr(value, "keys"):
             assert len(value) <= 5, name
     assert len(s.archive) == 3 and len(json.loads(bodies.history())["iterations"]) == s.iteration
+
+
+# --- pages of summaries, made once ------------------------------------------------------------------
+def afresh(view: HistoryView) -> HistoryView:
+    """The same history in a new log (no page made yet)."""
+    log = view.log
+    return HistoryLog.restored(view.rows(0, view.n), [h for h, _ in view.window], log.details, log._encode).view()
+
+
+def test_a_page_read_again_is_byte_for_byte_the_page_made_afresh():
+    """The first page read twice, and again after the log grew (a new total and next), is the body
+    a new log of the same history makes."""
+    log = run(3000, 100, spike=7, diverged=11)
+    for _ in range(2):
+        view = log.view()
+        for params in ({"since": 0, "limit": 1000}, {"since": 1000, "limit": 1000}):
+            assert serialize.history_page(view, **params) == serialize.history_page(afresh(view), **params)
+        log.append(entry_of(len(log) + 1, (TargetResult(5e-3, 6e-3, None),)))
+
+
+def remakes(monkeypatch) -> list[int]:
+    """The first iteration of every summary segment serialized from now on."""
+    made: list[int] = []
+    original = serialize._summaries_json
+    monkeypatch.setattr(serialize, "_summaries_json", lambda first, rows: made.append(first) or original(first, rows))
+    return made
+
+
+def test_the_first_page_is_made_once_while_a_client_reads_the_latest_with_a_stale_since(monkeypatch):
+    """The soak's reads: twice a second the first page and the latest, whose ``since`` is sampled
+    every 10 s, so its summary part stops at the moving details window. The first page is made
+    once in 200 reads (the old cache kept those segments too, and remade it about every 8th)."""
+    log = run(3000, 1000)
+    made = remakes(monkeypatch)
+    for read in range(200):
+        if read % 20 == 0:
+            latest_since = len(log) - 1000
+        serialize.history_page(log.view(), 0, 1000)
+        serialize.history_page(log.view(), latest_since, 1000)
+        for _ in range(13):  # 27 iterations/s
+            log.append(entry_of(len(log) + 1, (TargetResult(1e-3, 2e-3, None),)))
+    assert made.count(1) == 1 and len(log.pages) == 1
+
+
+def test_a_page_read_again_outlasts_pages_read_once():
+    """Least recently read out first: a page read between others stays made past PAGES_KEPT others."""
+    log = run(20_000, 10)
+    view = log.view()
+    for k in range(2 * serialize.PAGES_KEPT):
+        serialize.history_page(view, 0, 100)
+        serialize.history_page(view, 1000 * (k + 1), 100)
+    assert len(log.pages) == serialize.PAGES_KEPT and (0, 100) in log.pages
+    assert (1000, 1100) not in log.pages  # the least recently read went
+
+
+def test_a_reset_is_not_served_the_pages_of_the_run_before():
+    """After a reset (and other gains) the first page is the new run's, as a new log makes it."""
+    with lab_client(create_app(fast(history_details=2))) as client:
+        for _ in range(6):
+            client.post("/api/learning/step")
+        before = client.get("/api/history", params={"limit": 3}).content
+        client.post("/api/learning/reset", json={"scope": "tp"})
+        client.patch("/api/config", json={"gains": {"kp": 160.0}})
+        for _ in range(6):
+            client.post("/api/learning/step")
+        after = client.get("/api/history", params={"limit": 3}).content
+        view = client.app.state.engine.snapshot().history
+    assert after != before and after == serialize.history_page(afresh(view), 0, 3)
