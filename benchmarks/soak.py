@@ -12,9 +12,10 @@ temporary folder and presses Start in fast pace. Throughout:
   <= 20 ms) and the lab's own time (``Server-Timing``);
 - iterations per second, and the saves' own time (``GET /api/health``: mean and largest).
 
-At the end: a config change (a save that writes config and CMPs too, goal <= 50 ms), the file's
-size, then a SIGKILL at a random moment while learning and a restart on the same file: the
-iteration the killed lab last reported vs the one restored (goal: nothing reported is lost).
+At the end: a config change (a save that writes config and CMPs too, goal <= 50 ms), the sizes
+of the file and of its write-ahead log (which SQLite resets, not shrinks, at checkpoints), then
+a SIGKILL at a random moment while learning and a restart on the same file: the iteration the
+killed lab last reported vs the one restored (goal: nothing reported is lost).
 ``--compare-seconds N`` first runs the lab N s without a state file and N s with one, for the
 cost of saving after every iteration on fast-pace learning. Prints one table.
 """
@@ -163,7 +164,7 @@ def soak(lab: Lab, seconds: float) -> list[tuple[str, str, str, str]]:
     after = [(t, it, m) for t, it, m in samples if it >= 1000]
     base = after[0] if after else samples[-1]
     growth = max(m for _, _, m in after) - base[2] if after else float("nan")
-    size = sum(f.stat().st_size for f in Path(health["path"]).parent.glob("soak.sqlite*")) / 1e6
+    db, wal = (p.stat().st_size if p.exists() else 0 for p in (Path(health["path"]), Path(health["path"] + "-wal")))
     fp, lp = first_page, last_page
     return [
         ("iterations", f"{n}", "", f"{n / elapsed:.1f}/s over {elapsed / 60:.1f} min"),
@@ -178,7 +179,8 @@ def soak(lab: Lab, seconds: float) -> list[tuple[str, str, str, str]]:
             "",
             f"{health['saves']} saves, on the engine thread",
         ),
-        ("save at the end (config, CMPs, learning)", f"{full_save:.2f} ms", "<= 50 ms", f"file {size:.1f} MB, WAL"),
+        ("save at the end (config, CMPs, learning)", f"{full_save:.2f} ms", "<= 50 ms", ""),
+        ("state file / its WAL", f"{db / 1e6:.1f} / {wal / 1e6:.1f} MB", "", f"file: {db / n:.0f} B per iteration"),
     ]
 
 
