@@ -48,15 +48,21 @@ def main() -> None:
     same = m_batch == m_single
     from benchmarks.naive import naive_reaching
 
+    # the naive loop runs Eqs. (8)-(10) as printed (Eq. 10's error, no joint path, no null-space
+    # learning, a fixed learning gain of 1 and a fixed lead, no Q-filter): the library with the same
+    tp = TPParams(
+        learning_error="eq10",
+        initial_gain=1.0,
+        adaptive_gain=False,
+        adaptive_lead=False,
+        learning_bandwidth=None,
+        leakage=0.0,
+        learn_null_space=False,
+    )
     t0 = time.perf_counter()
-    naive = naive_reaching(args.naive_iterations)
+    naive = naive_reaching(args.naive_iterations, tp=tp)
     t_naive = (time.perf_counter() - t0) * 40 / args.naive_iterations
 
-    # the naive loop runs Eqs. (8)-(10) as printed with a fixed lead (no joint path, no null-space
-    # learning, fixed learning gain and lead, no Q-filter): compare against the library with the same
-    tp = TPParams(
-        adaptive_gain=False, adaptive_lead=False, learning_bandwidth=None, leakage=0.0, learn_null_space=False
-    )
     sc_fixed = ReachingScenario(cmp=CMPParams(tp=tp, posture=None))
     fixed = run_reaching(sc_fixed, args.naive_iterations, 26)
     agree = float(np.abs(fixed.rms_error - naive).max())

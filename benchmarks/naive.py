@@ -15,6 +15,7 @@ import pinocchio as pin
 from cmp.arm import PlanarArm
 from cmp.experiments import ReachingScenario
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.torque_primitive import TPParams
 from cmp.trajectory import reach_and_return
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -55,10 +56,13 @@ def naive_learn(w, P, phi, e_learn, basis, lam, lead_phase):
     return w, P
 
 
-def naive_reaching(iterations: int = 40, bump_at: int = 26, n_targets: int = 8) -> np.ndarray:
-    """The paper's reaching experiment, naively; returns the RMS errors (iterations, targets)."""
+def naive_reaching(
+    iterations: int = 40, bump_at: int = 26, n_targets: int = 8, tp: TPParams | None = None
+) -> np.ndarray:
+    """The paper's reaching experiment, naively; returns the RMS errors (iterations, targets).
+    ``tp``: its kernels, Eq. (10)'s gains, forgetting factor and lead (learning gain 1 always)."""
     sc = ReachingScenario(n_targets=n_targets)
-    tp, g = sc.cmp.tp, sc.cmp.gains
+    tp, g = tp or sc.cmp.tp, sc.cmp.gains
     arm = PlanarArm(sc.arm)
     bumped = arm.with_params(inertia_scale=5.0)
     q0 = sc.initial_configuration(arm)
