@@ -18,9 +18,8 @@ import time
 import numpy as np
 
 from benchmarks.common import machine, table
-from cmp.experiments import ReachingScenario, run_reaching
+from cmp.experiments import PAPER_LAW, ReachingScenario, run_reaching
 from cmp.learning import CMPParams
-from cmp.torque_primitive import TPParams
 from cmp.wall_test import HIGH_GAIN_1KHZ, run_walls
 
 
@@ -48,17 +47,9 @@ def main() -> None:
     same = m_batch == m_single
     from benchmarks.naive import naive_reaching
 
-    # the naive loop runs Eqs. (8)-(10) as printed (Eq. 10's error, no joint path, no null-space
-    # learning, a fixed learning gain of 1 and a fixed lead, no Q-filter): the library with the same
-    tp = TPParams(
-        learning_error="eq10",
-        initial_gain=1.0,
-        adaptive_gain=False,
-        adaptive_lead=False,
-        learning_bandwidth=None,
-        leakage=0.0,
-        learn_null_space=False,
-    )
+    # the naive loop runs Eqs. (5)-(10) as printed: the paper's TP law (Eq. 10's error, no lead, a
+    # fixed gain of 1, no Q-filter, lambda 0.995) without a joint path; the library with the same
+    tp = PAPER_LAW.tp
     t0 = time.perf_counter()
     naive = naive_reaching(args.naive_iterations, tp=tp)
     t_naive = (time.perf_counter() - t0) * 40 / args.naive_iterations

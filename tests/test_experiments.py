@@ -5,9 +5,8 @@ import pytest
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.errors import ParameterError
-from cmp.experiments import ReachingScenario, default_seed, run_reaching
+from cmp.experiments import PAPER_LAW, ReachingScenario, default_seed, run_reaching
 from cmp.learning import CMPParams
-from cmp.torque_primitive import TPParams
 from cmp.wall_test import run_wall, run_walls, wall_across_path
 
 ITERATIONS, BUMP_AT, N_TARGETS = 10, 5, 2
@@ -366,19 +365,11 @@ def test_high_gain_tuning_finds_the_narrow_stable_window_of_a_light_arm():
 
 def test_the_printed_law_agrees_with_a_naive_loop_written_from_the_paper():
     """An independent implementation (benchmarks/naive.py: pinv, one ABA call and one regression
-    sample at a time) of Eqs. (8)-(10) as printed, with a fixed gain and lead, gives the library's
+    sample at a time) of Eqs. (8)-(10) as printed, under the paper's TP law, gives the library's
     RMS errors under the same law to rounding, over iterations that learn and the inertia bump."""
     from benchmarks.naive import naive_reaching
 
-    tp = TPParams(
-        learning_error="eq10",
-        initial_gain=1.0,
-        adaptive_gain=False,
-        adaptive_lead=False,
-        learning_bandwidth=None,
-        leakage=0.0,
-        learn_null_space=False,
-    )
+    tp = PAPER_LAW.tp
     naive = naive_reaching(3, bump_at=3, n_targets=2, tp=tp)
     library = run_reaching(ReachingScenario(n_targets=2, cmp=CMPParams(tp=tp, posture=None)), 3, 3)
     assert naive[-1].min() != naive[0].min()  # it learned and met the bump
