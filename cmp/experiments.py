@@ -17,16 +17,9 @@ from cmp.arm import ArmParams, PlanarArm
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
+from cmp.ideal_torques import feedback_share, ideal_path_torques, ideal_torques, relative_rms
 from cmp.joint_path import posture_return
-from cmp.learning import (
-    CMPParams,
-    CompliantMovementPrimitive,
-    feedback_share,
-    ideal_path_torques,
-    ideal_torques,
-    iterate_batch,
-    relative_rms,
-)
+from cmp.learning import CMPParams, CompliantMovementPrimitive, iterate_batch
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
 from cmp.regression import RegressionParams
 from cmp.torque_primitive import EQ10_LEAD, TPParams
@@ -118,7 +111,7 @@ class ReachingResult:
     1, at the iteration before the change of dynamics, and the last. tp_history: TP of the
     detail target along its period at every iteration [N m], (iterations, K, n).
     ideal: inverse dynamics of the desired motion, RNEA(q_d, q_d', q_d'') along the joint path
-    that realises y_d (:func:`cmp.learning.ideal_path_torques`), per target (K, n), on the
+    that realises y_d (:func:`cmp.ideal_torques.ideal_path_torques`), per target (K, n), on the
     pre-bump arm. tp_vs_id: the pre-bump TP against it, relative RMS per target.
     tp_vs_rnea: the TP against RNEA of the executed motion, which equals the applied torque, so
     it is only the feedback share (kept for comparison). feedback: ||tau - tau_f|| / ||tau||

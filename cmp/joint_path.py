@@ -21,7 +21,7 @@ J q_d'' + J' q_d' = y_d'' hold to rounding (tests check both).
 
 The controller tracks this path in the null space and the torque primitive learns its null-space
 error too (:mod:`cmp.controller`); its inverse dynamics RNEA(q_d, q_d', q_d'') is the ideal
-torque the learned TP is compared with (:func:`cmp.learning.ideal_path_torques`).
+torque the learned TP is compared with (:func:`cmp.ideal_torques.ideal_path_torques`).
 """
 
 from __future__ import annotations

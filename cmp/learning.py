@@ -329,31 +329,3 @@ def iterate_batch(
         else:
             c.retreat()
     return executions
-
-
-def ideal_torques(arm: PlanarArm, execution: Execution) -> np.ndarray:
-    """RNEA torques of the executed joint motion (q, q', q'') [N m], shape (K, n).
-
-    With ABA's own accelerations this is the torque that was applied (plus contact), to
-    rounding: comparing the TP with it measures only the feedback share, not the TP.
-    """
-    return np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(execution.q, execution.v, execution.a)])
-
-
-def ideal_path_torques(arm: PlanarArm, path: JointPath) -> np.ndarray:
-    """Inverse dynamics of the desired motion, RNEA(q_d, q_d', q_d'') along the joint path that
-    realises y_d (:mod:`cmp.joint_path`) [N m], shape (K, n): the torque a perfect TP would
-    give (Fig. 2's ideal)."""
-    return np.array([arm.inverse_dynamics(q, v, a) for q, v, a in zip(path.q, path.v, path.a)])
-
-
-def feedback_share(execution: Execution) -> float:
-    """||tau - tau_f|| / ||tau|| over the execution: the share of the applied torque that came
-    from feedback (what "TP vs RNEA of the executed motion" measured)."""
-    total = float(np.linalg.norm(execution.tau))
-    return float(np.linalg.norm(execution.tau - execution.tau_f)) / max(total, 1e-12)
-
-
-def relative_rms(a: np.ndarray, b: np.ndarray) -> float:
-    """RMS of (a - b) relative to the RMS of b, over all samples and joints."""
-    return float(np.sqrt(np.mean((a - b) ** 2)) / max(np.sqrt(np.mean(b**2)), 1e-12))

@@ -5,7 +5,8 @@ import pytest
 
 from cmp.controller import Gains
 from cmp.errors import ParameterError
-from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, ideal_torques, relative_rms
+from cmp.ideal_torques import ideal_torques, relative_rms
+from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.simulation import SimParams
 from cmp.torque_primitive import TPParams

@@ -27,7 +27,8 @@ from app.engine.snapshot import EventKind, LabEvent, Playback, TargetResult, Tor
 from app.engine.wall_experiment import WallSetup
 from cmp.arm import PlanarArm
 from cmp.execution import Execution
-from cmp.learning import batch_steps, ideal_path_torques, ideal_torques
+from cmp.ideal_torques import ideal_path_torques, ideal_torques
+from cmp.learning import batch_steps
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 MAX_EVENTS = 1000  # [-], the latest events kept for the error plot (a script toggling the wall all day)
