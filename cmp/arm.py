@@ -1,8 +1,10 @@
-"""The N-link planar arm as a Pinocchio model built in code.
+"""The paper's N-link planar arm as a Pinocchio model built in code, and the dynamics
+conditions every robot shares (:class:`ArmParams`).
 
 Revolute joints about the world z axis, links along their local x axis, the task space is the
 end effector's (x, y) position in the plane. Forward dynamics is Pinocchio's ABA, inverse
-dynamics its RNEA; nothing here writes dynamics by hand.
+dynamics its RNEA; nothing here writes dynamics by hand. The generic part is
+:class:`cmp.robot.Robot`; :class:`PlanarArm` adds the closed forms its planar chain allows.
 
 Each :class:`PlanarArm` owns one ``pinocchio.Data``; it must not be shared across threads.
 """
@@ -14,19 +16,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike
 
 from cmp.errors import ParameterError
 from cmp.params import bounded, check_bounds
-
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+from cmp.robot import Robot, scaled_model
 
 
 @dataclass(frozen=True)
 class ArmParams:
-    """Geometry and inertia of the planar arm (all links alike).
+    """The dynamics conditions of a robot, and the geometry of the planar arm (all links alike).
 
-    The two scales are the paper's "inertia parameter" and a harder variant: ``inertia_scale``
+    ``n_links``, ``link_length``, ``link_mass``, ``com_ratio`` and ``link_inertia`` shape the
+    planar arm only; a URDF robot (:mod:`cmp.robots`) has its own. The rest applies to every
+    robot. The two scales are the paper's "inertia parameter" and a harder variant: ``inertia_scale``
     multiplies each link's rotational inertia about its centre of mass; ``mass_scale`` makes
     each link heavier as a body of the same shape would be, multiplying its mass and its
     rotational inertia.
@@ -41,8 +43,12 @@ class ArmParams:
         1.0, 1e-3, 1e3, "", "rotational inertia about the CoM x this (Sec. 3: x5)", slider=(0.1, 50.0)
     )
     mass_scale: float = bounded(1.0, 1e-3, 1e3, "", "mass and rotational inertia x this", slider=(0.1, 10.0))
-    gravity: bool = False  # gravity -g * y_hat in the plane of motion (a vertical arm)
+    gravity: bool = False  # planar: gravity -g * y_hat in the plane of motion (a vertical arm); 3-D: -g * z_hat
     g: float = bounded(9.81, 0.0, 100.0, "m/s^2", "gravitational acceleration")
+    payload_kg: float = bounded(0.0, 0.0, 100.0, "kg", "a point mass at the end effector", slider=(0.0, 5.0))
+    # the controller adds g(q) of the model it knows (the arm before any change), as torque-controlled
+    # arms do in their own controller; only with gravity on
+    gravity_compensation: bool = False
 
     def __post_init__(self) -> None:
         check_bounds(self)
@@ -84,36 +90,43 @@ def build_model(params: ArmParams) -> pin.Model:
         parent = jid
     model.addFrame(pin.Frame("ee", parent, 0, pin.SE3(np.eye(3), np.array([l, 0.0, 0.0])), pin.FrameType.OP_FRAME))
     model.gravity = pin.Motion(np.array([0.0, -params.g if params.gravity else 0.0, 0.0]), np.zeros(3))
+    if params.payload_kg > 0:
+        model = scaled_model(model, 1.0, 1.0, params.payload_kg, model.getFrameId("ee"))
     return model
 
 
-class PlanarArm:
-    """Kinematics and dynamics of the planar arm through Pinocchio.
+class PlanarArm(Robot):
+    """The paper's planar arm (:class:`cmp.robot.Robot`), with closed forms of its own.
 
     Shapes: q, v, a, tau (n,); task positions y (2,); task Jacobian J (2, n).
     """
 
-    def __init__(self, params: ArmParams | None = None):
+    def __init__(self, params: ArmParams | None = None, gravity_model: pin.Model | None = None):
         self.params = params or ArmParams()
-        self.model = build_model(self.params)
-        self.data = self.model.createData()
-        self.n = self.model.nv
-        self.ee = self.model.getFrameId("ee")
-        self.tips = [self.model.getFrameId(f"tip{i + 1}") for i in range(self.n)]
-        self._pools: dict[int, pin.ModelPool] = {}
-        self._lower = np.tril_indices(self.n, -1)  # strictly below the diagonal
-        self._support = np.tri(self.n, dtype=bool)  # [i, j]: joint j moves the tip of link i
+        model = build_model(self.params)
+        if gravity_model is None and self.params.gravity and self.params.gravity_compensation:
+            gravity_model = model.copy()  # the controller knows the arm as it is now
+        self._support = np.tri(self.params.n_links, dtype=bool)  # [i, j]: joint j moves the tip of link i
+        super().__init__(
+            model,
+            "ee",
+            2,
+            "planar3" if self.params.n_links == 3 else f"planar{self.params.n_links}",
+            gravity_model=gravity_model,
+            kinematics_key=(self.params.n_links, self.params.link_length),
+        )
+
+    def _contact_frames(self) -> list[int]:
+        return [self.model.getFrameId(f"tip{i + 1}") for i in range(self.params.n_links)]
 
     def with_params(self, **changes) -> PlanarArm:
-        """A new arm (own model and data) with some parameters changed."""
-        return PlanarArm(replace(self.params, **changes))
+        """A new arm (own model and data) with some parameters changed; a compensating controller
+        keeps the model it knew (a change of dynamics is what the TP has to learn)."""
+        params = replace(self.params, **changes)
+        keep = self.gravity_model if params.gravity and params.gravity_compensation else None
+        return PlanarArm(params, gravity_model=keep)
 
-    # --- kinematics -------------------------------------------------------------------------
-    def forward_kinematics(self, q: np.ndarray) -> np.ndarray:
-        """End-effector position y [m], shape (2,)."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return self.data.oMf[self.ee].translation[:2].copy()
-
+    # --- kinematics: closed forms -----------------------------------------------------------
     def points(self, q: np.ndarray) -> np.ndarray:
         """Base, joints and end effector in the plane [m], shape (n + 1, 2)."""
         pin.framesForwardKinematics(self.model, self.data, q)
@@ -169,7 +182,7 @@ class PlanarArm:
             tips.append((x, y))
         return tips
 
-    def tip_jacobians_at(self, tips: np.ndarray) -> np.ndarray:
+    def tip_jacobians_at(self, tips: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
         """The Jacobians (n, 2, n) of every link tip at one posture from its :meth:`link_tips` (n, 2).
 
         Column j of tip i is z x (t_i - p_j) = (p_j,y - t_i,y, t_i,x - p_j,x) for a joint j <= i
@@ -182,84 +195,6 @@ class PlanarArm:
         Js[:, 1] = np.where(self._support, tips[:, None, 0] - joints[None, :, 0], 0.0)
         return Js
 
-    def jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Task Jacobian dy/dq, shape (2, n)."""
-        return pin.computeFrameJacobian(self.model, self.data, q, self.ee, _LWA)[:2].copy()
-
-    def position_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """End-effector position y and task Jacobian J at q: the numbers of :meth:`task_state`
-        from the one frame's pass (a fifth of its cost)."""
-        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee, _LWA)[:2].copy()
-        return pin.updateFramePlacement(self.model, self.data, self.ee).translation[:2].copy(), J
-
-    def task_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """End-effector position y, velocity y' = J v and Jacobian J in one kinematic pass."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        J = pin.getFrameJacobian(self.model, self.data, self.ee, _LWA)[:2]
-        return self.data.oMf[self.ee].translation[:2].copy(), J @ v, J.copy()
-
-    def jacobian_time_variation(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """dJ/dt of the task Jacobian at (q, v), shape (2, n) (Pinocchio's frame Jacobian time variation)."""
-        pin.computeJointJacobiansTimeVariation(self.model, self.data, q, v)
-        pin.updateFramePlacements(self.model, self.data)
-        return pin.getFrameJacobianTimeVariation(self.model, self.data, self.ee, _LWA)[:2].copy()
-
-    @property
-    def kinematics_key(self) -> tuple:
-        """What fixes the arm's kinematics (not its inertia): equal keys, equal joint paths."""
-        return (self.params.n_links, self.params.link_length)
-
-    def tip_jacobians(self) -> list[np.ndarray]:
-        """Jacobians (2, n) of every link tip, valid after :meth:`task_state` or :meth:`points`
-        followed by ``computeJointJacobians`` on the same q."""
-        return [pin.getFrameJacobian(self.model, self.data, f, _LWA)[:2] for f in self.tips]
-
-    def task_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """End-effector acceleration y'' = J a + J' v [m/s^2], shape (2,)."""
-        pin.forwardKinematics(self.model, self.data, q, v, a)
-        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.ee, _LWA)
-        return acc.linear[:2].copy()
-
-    def inverse_kinematics(
-        self, y: ArrayLike, q_seed: ArrayLike, tol: float = 1e-10, max_iter: int = 200
-    ) -> np.ndarray:
-        """Joint angles placing the end effector at y, by damped least squares from q_seed."""
-        y = np.asarray(y, float)
+    def check_reach(self, y: np.ndarray) -> None:
         if np.linalg.norm(y) > self.params.reach * (1 - 1e-6):
             raise ParameterError(f"point {y.tolist()} is out of reach ({self.params.reach} m)")
-        q = np.array(q_seed, float)
-        for _ in range(max_iter):
-            err = y - self.forward_kinematics(q)
-            if np.linalg.norm(err) < tol:
-                return q
-            J = self.jacobian(q)
-            q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(2), err)
-        raise ParameterError(f"inverse kinematics did not converge for {y.tolist()}")
-
-    # --- dynamics -------------------------------------------------------------------------
-    def model_pool(self, size: int) -> pin.ModelPool:
-        """A pool of ``size`` model/data pairs for batched ABA (``pinocchio.abaInParallel``)."""
-        if size not in self._pools:
-            self._pools[size] = pin.ModelPool(self.model, size)
-        return self._pools[size]
-
-    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Joint accelerations by Pinocchio's ABA, shape (n,)."""
-        return pin.aba(self.model, self.data, q, v, tau).copy()
-
-    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """Joint torques by Pinocchio's RNEA [N m], shape (n,)."""
-        return pin.rnea(self.model, self.data, q, v, a).copy()
-
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """Joint-space inertia M(q) by CRBA, shape (n, n), symmetric."""
-        M = pin.crba(self.model, self.data, q).copy()  # its upper triangle
-        M[self._lower] = M.T[self._lower]
-        return M
-
-    def energy(self, q: np.ndarray, v: np.ndarray) -> float:
-        """Kinetic plus potential energy [J]."""
-        return float(
-            pin.computeKineticEnergy(self.model, self.data, q, v) + pin.computePotentialEnergy(self.model, self.data, q)
-        )

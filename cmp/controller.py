@@ -3,7 +3,8 @@
     tau = J# (Kp (y_d - y) + Kd (y_d' - y') + Ki (y_d'' - y''))
           + N (Kq (q_d - q) + Kn (q_d' - q')) + tau_f(phi)                   Eq. (8), departure
 
-J# = J^T (J J^T)^-1 is the right pseudo-inverse of the 2 x n task Jacobian and N = I - J# J
+J# = J^T (J J^T)^-1 is the right pseudo-inverse of the d x n task Jacobian (d = 2 for the planar
+arm, 3 for a 3-D one) and N = I - J# J
 projects onto its null space. The paper writes "+ N Kn q'" with Kn left unspecified: it only
 damps self-motion, and under low gains the redundant arm then drifts through its null space
 (the wrist ends a reach up to 2.4 rad from where it began). Here the null space tracks the joint
@@ -79,7 +80,7 @@ def control_and_learning_errors(
     null_learning: tuple[np.ndarray | float, np.ndarray | float] | None,
     eq10: bool = True,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Eq. (8) and Eq. (10) of a batch at once, with one 2x2 solve through the pseudo-inverse.
+    """Eq. (8) and Eq. (10) of a batch at once, with one d x d solve through the pseudo-inverse.
 
     With N x = x - J# (J x) for any joint vector x, and x = Kq (q_d - q) + Kn (q_d' - q'),
 
@@ -88,11 +89,11 @@ def control_and_learning_errors(
 
     where x_t = alpha_t (q_d - q) + beta_t (q_d' - q') when the TP also learns the null space
     (``learn_null_space``, departure) and e_learn = J# (alpha_t e + beta_t e') otherwise (the
-    paper). Both J# products are one 2x2 solve with J J^T (closed form, the adjugate) and one
-    product with J^T; N is never formed. :mod:`cmp.reference_forms` has the literal forms, and
+    paper). Both J# products are one d x d solve with J J^T (for d = 2 in closed form, the
+    adjugate) and one product with J^T; N is never formed. :mod:`cmp.reference_forms` has the literal forms, and
     a test checks this function against them.
 
-    Shapes: J (B, 2, n); e, e_d, e_dd (B, 2); dq = q_d - q and dv = q_d' - q', tau_f (B, n);
+    Shapes: J (B, d, n); e, e_d, e_dd (B, d); dq = q_d - q and dv = q_d' - q', tau_f (B, n);
     gains scalars or (B, 1). Without a joint path pass dq = 0 and dv = -q'.
     Returns tau (B, n) [N m] and e_learn (B, n), or None with ``eq10=False`` (a learning error of
     its own follows; tau is the same number either way, each column of the solve being its own).
@@ -109,10 +110,13 @@ def control_and_learning_errors(
         x_t = null_learning[0] * dq + null_learning[1] * dv
         rhs[..., 1] -= _mv(J, x_t)
     A = J @ Jt
-    # (J J^T)^-1 = adj(A) / det(A), with the adjugate of the symmetric 2x2 as [[d, -b], [-b, a]]
-    adj = A[..., ::-1, ::-1] * _ADJ_SIGN
-    det = np.maximum(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2, 1e-12)  # never divide by 0
-    out = Jt @ (adj @ rhs / det[..., None, None])  # J# [task, learning], (B, n, 2)
+    if A.shape[-1] == 2:
+        # (J J^T)^-1 = adj(A) / det(A), with the adjugate of the symmetric 2x2 as [[d, -b], [-b, a]]
+        adj = A[..., ::-1, ::-1] * _ADJ_SIGN
+        det = np.maximum(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2, 1e-12)  # never divide by 0
+        out = Jt @ (adj @ rhs / det[..., None, None])  # J# [task, learning], (B, n, 2)
+    else:
+        out = Jt @ np.linalg.solve(A, rhs)
     tau = out[..., 0] + x + tau_f  # Eq. (8)
     if not eq10:
         return tau, None

@@ -13,13 +13,16 @@ class Execution:
     """What one execution recorded at each of its K control steps (read-only arrays).
 
     Attributes:
-        t: [s] (K,). y_d, y: desired and actual end-effector positions [m] (K, 2).
-        yd_d, yd: velocities [m/s] (K, 2). q, v: joint angles [rad] and speeds [rad/s] (K, n).
+        t: [s] (K,). y_d, y: desired and actual end-effector positions [m] (K, d), d the task's
+        dimension (2 for the planar arm, 3 for a 3-D one). yd_d, yd: velocities [m/s] (K, d).
+        q, v: joint angles [rad] and speeds [rad/s] (K, n).
         a: joint accelerations by ABA at the start of each step [rad/s^2] (K, n).
-        tau: applied torques of Eq. (8) [N m] (K, n). tau_f: their TP part [N m] (K, n).
+        tau: the torques of Eq. (8) [N m] (K, n). tau_f: their TP part [N m] (K, n).
         e_learn: errors of Eq. (10) (K, n). force: contact force on the arm, mean over the
-        step [N] (K, 2). impulse: integral of |force| [N s]. q_end: joint angles at the end of
-        the last step [rad] (n,).
+        step [N] (K, d). impulse: integral of |force| [N s]. q_end: joint angles at the end of
+        the last step [rad] (n,). tau_g: the gravity compensation the controller added on top
+        of tau [N m] (K, n), or None without. clipped: control steps at which the applied
+        torque (tau + tau_g) exceeded a joint's effort limit and was clipped to it.
         diverged: None, or why the execution stopped early (arrays then end there).
     """
 
@@ -38,12 +41,15 @@ class Execution:
     impulse: float
     diverged: str | None = None
     q_end: np.ndarray | None = None
+    tau_g: np.ndarray | None = None
+    clipped: int = 0
 
     def __post_init__(self) -> None:
         for name in ("t", "y_d", "y", "yd_d", "yd", "q", "v", "a", "tau", "tau_f", "e_learn", "force"):
             getattr(self, name).setflags(write=False)
-        if self.q_end is not None:
-            self.q_end.setflags(write=False)
+        for name in ("q_end", "tau_g"):
+            if getattr(self, name) is not None:
+                getattr(self, name).setflags(write=False)
 
     @cached_property
     def tracking_error(self) -> np.ndarray:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cmp.arm import ArmParams, PlanarArm
+from cmp.arm import ArmParams
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
@@ -22,6 +22,8 @@ from cmp.joint_path import posture_return
 from cmp.learning import CMPParams, CompliantMovementPrimitive, iterate_batch
 from cmp.periodic_dmp import DMPParams, PeriodicDMP
 from cmp.regression import RegressionParams
+from cmp.robot import Robot
+from cmp.robots import ROBOTS, RobotParams, arm_defaults, make_robot
 from cmp.torque_primitive import EQ10_LEAD, TPParams
 from cmp.trajectory import reach_and_return
 
@@ -56,17 +58,32 @@ error, and the paper's."""
 
 @dataclass(frozen=True)
 class ReachingScenario:
-    """The paper's reaching task (Sec. 3); every field can be varied."""
+    """The paper's reaching task (Sec. 3); every field can be varied. :meth:`on` gives it on
+    another robot (:mod:`cmp.robots`), with that robot's start, circle and posture."""
 
-    y0: tuple[float, float] = (1.0, 1.5)  # [m], initial end-effector position
+    y0: tuple[float, ...] = (1.0, 1.5)  # [m], initial end-effector position (2 or 3 numbers)
     radius: float = 1.0  # [m], targets on a circle of this radius around y0
     n_targets: int = 8  # [-]
     angle_offset_deg: float = 0.0  # [deg], angle of the first target (0: to the right)
     period: float = 2.0  # [s], reach (half the period) and return
     q0_seed: tuple[float, ...] = (2.4, -1.7, -0.5)  # [rad], seed of the IK for the initial posture
-    arm: ArmParams = field(default_factory=ArmParams)
+    arm: ArmParams = field(default_factory=ArmParams)  # the dynamics conditions (and the planar geometry)
     dmp: DMPParams = field(default_factory=DMPParams)
     cmp: CMPParams = field(default_factory=CMPParams)
+    robot: RobotParams = field(default_factory=RobotParams)
+    # two orthonormal task-space axes the circle spans (angle 0 along the first); None: x and y
+    plane: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+    @classmethod
+    def on(cls, robot: str | RobotParams, **changes) -> ReachingScenario:
+        """The paper's task on a robot: its preset's start y0, circle (radius, plane), IK seed and
+        dynamics conditions (3-D robots in gravity, compensated), then ``changes``."""
+        robot = robot if isinstance(robot, RobotParams) else RobotParams(robot)
+        preset = ROBOTS.get(robot.model)
+        base: dict = {"robot": robot, "arm": arm_defaults(robot)}
+        if preset is not None and not robot.is_planar:
+            base.update(y0=preset.y0, radius=preset.radius, plane=preset.plane, q0_seed=preset.ready)
+        return cls(**{**base, **changes})
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.radius) and 0.0 < self.radius):
@@ -75,6 +92,13 @@ class ReachingScenario:
             raise ParameterError(f"n_targets must be in [1, 64], got {self.n_targets!r}")
         if not (np.isfinite(self.period) and 0.2 <= self.period <= 60.0):
             raise ParameterError(f"period must be in [0.2, 60] s, got {self.period!r}")
+        if not all(np.isfinite(x) for x in self.y0):
+            raise ParameterError(f"y0 must be finite, got {self.y0!r}")
+        u, v = self.axes
+        if not (len(u) == len(v) == len(self.y0) and abs(np.dot(u, v)) < 1e-9 and np.allclose([u @ u, v @ v], 1.0)):
+            raise ParameterError(f"plane must be two orthonormal {len(self.y0)}-vectors, got {self.plane!r}")
+        if not self.robot.is_planar:
+            return  # a 3-D robot's reach is checked by its inverse kinematics and joint paths
         if len(self.q0_seed) != self.arm.n_links:
             object.__setattr__(self, "q0_seed", default_seed(self.arm.n_links))
         reach = self.arm.reach
@@ -82,14 +106,35 @@ class ReachingScenario:
             if np.linalg.norm(t) >= 0.98 * reach:
                 raise ParameterError(f"target {np.round(t, 3).tolist()} is out of the arm's reach ({reach} m)")
 
-    def targets(self) -> np.ndarray:
-        """Target positions [m], shape (n_targets, 2), counter-clockwise from the offset angle."""
-        ang = np.deg2rad(self.angle_offset_deg) + 2 * np.pi * np.arange(self.n_targets) / self.n_targets
-        return np.asarray(self.y0) + self.radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The circle's two in-plane unit axes."""
+        if self.plane is None:
+            d = len(self.y0)
+            return np.eye(d)[0], np.eye(d)[1]
+        return np.asarray(self.plane[0], float), np.asarray(self.plane[1], float)
 
-    def initial_configuration(self, arm: PlanarArm) -> np.ndarray:
-        """Joint angles q0 at y0 (the same for every target and iteration)."""
-        return arm.inverse_kinematics(self.y0, self.q0_seed)
+    def make_robot(self) -> Robot:
+        """The robot this scenario runs on, under its dynamics conditions."""
+        return make_robot(self.robot, self.arm)
+
+    def targets(self) -> np.ndarray:
+        """Target positions [m], shape (n_targets, d), counter-clockwise from the offset angle in
+        the plane of :attr:`axes`."""
+        ang = np.deg2rad(self.angle_offset_deg) + 2 * np.pi * np.arange(self.n_targets) / self.n_targets
+        if self.plane is None and len(self.y0) == 2:  # the planar arm's, as they always were
+            return np.asarray(self.y0) + self.radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        u, v = self.axes
+        return np.asarray(self.y0) + self.radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+
+    def initial_configuration(self, arm: Robot) -> np.ndarray:
+        """Joint angles q0 at y0 (the same for every target and iteration), inside the joint limits."""
+        seed = self.q0_seed if len(self.q0_seed) == arm.n else np.clip(0.0, arm.position_lower, arm.position_upper)
+        q0 = arm.inverse_kinematics(self.y0, seed)
+        why = arm.limit_violation(q0)
+        if why is not None:
+            raise ParameterError(f"the start y0 = {list(self.y0)}: {why}")
+        return q0
 
     def primitive(self, target: np.ndarray, n_joints: int) -> CompliantMovementPrimitive:
         """A fresh CMP (zero TP) whose DMP is learned from a reach-and-return demonstration."""
@@ -166,6 +211,7 @@ def run_reaching(
     bump_at: int | None = 26,
     bump_inertia: float = 5.0,
     bump_mass: float = 1.0,
+    bump_payload_kg: float = 0.0,
     detail_target: int = 0,
     progress: Progress | None = None,
     batched: bool = True,
@@ -176,16 +222,21 @@ def run_reaching(
     step for all); False runs them one at a time. Both give the same numbers.
 
     From iteration ``bump_at`` on (1-based; None for no change) the arm's rotational inertia is
-    multiplied by ``bump_inertia`` and its masses by ``bump_mass``, and learning continues.
+    multiplied by ``bump_inertia`` and its masses by ``bump_mass``, a payload of
+    ``bump_payload_kg`` is added at the hand, and learning continues.
     """
     sc = scenario or ReachingScenario()
     if iterations < 1:
         raise ParameterError("iterations must be at least 1")
     if bump_at is not None and bump_at < 2:
         raise ParameterError(f"bump_at must be >= 2 (an iteration before the change sets the level), got {bump_at}")
-    arm = PlanarArm(sc.arm)
+    arm = sc.make_robot()
     bumped = (
-        arm.with_params(inertia_scale=sc.arm.inertia_scale * bump_inertia, mass_scale=sc.arm.mass_scale * bump_mass)
+        arm.with_params(
+            inertia_scale=sc.arm.inertia_scale * bump_inertia,
+            mass_scale=sc.arm.mass_scale * bump_mass,
+            payload_kg=sc.arm.payload_kg + bump_payload_kg,
+        )
         if bump_at
         else arm
     )
@@ -252,7 +303,7 @@ def run_reaching(
     )
 
 
-def _path(c: CompliantMovementPrimitive, arm: PlanarArm, q0: np.ndarray, sc: ReachingScenario):
+def _path(c: CompliantMovementPrimitive, arm: Robot, q0: np.ndarray, sc: ReachingScenario):
     """The joint path the ideal torques follow: the CMP's own, or, under a law without one (the
     paper's), the one the default posture would resolve (the same definition for both laws)."""
     path = c.joint_path(arm, q0)

@@ -13,12 +13,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.execution import Execution
 from cmp.learning import CMPParams, CompliantMovementPrimitive, batch_steps, drain
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robot import Robot
 from cmp.simulation import SimParams
 from cmp.stability import SampledLoop
 
@@ -89,7 +89,7 @@ def stiffest_with_margin(loop: SampledLoop, base: Gains, margin: float = GAIN_MA
 
 def tune_high_gain(
     dmp: PeriodicDMP,
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     rms_goal: float,
     base: Gains,
@@ -139,7 +139,7 @@ class _Found:
 
 def _search(
     baseline: CompliantMovementPrimitive,
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     rms_goal: float,
     base: Gains,

@@ -32,9 +32,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
 from cmp.params import bounded, check_bounds
+from cmp.robot import Robot
 from cmp.trajectory import Trajectory
 
 
@@ -73,7 +73,7 @@ class JointPath:
             if getattr(self, name) is not None:
                 getattr(self, name).setflags(write=False)
 
-    def with_inertia(self, arm: PlanarArm) -> JointPath:
+    def with_inertia(self, arm: Robot) -> JointPath:
         """This path with ``arm``'s M(q_d) at every sample (CRBA)."""
         return replace(self, inertia=np.array([arm.mass_matrix(q) for q in self.q]))
 
@@ -89,12 +89,12 @@ def _norm(x: np.ndarray) -> float:
 
 
 def _project(
-    arm: PlanarArm, q: np.ndarray, y: np.ndarray, tol: float = 1e-12, max_iter: int = 20
+    arm: Robot, q: np.ndarray, y: np.ndarray, tol: float = 1e-12, max_iter: int = 20
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For each of B postures q (B, n), the nearest point of {q : f(q) = y} (y (B, 2)) along the
+    """For each of B postures q (B, n), the nearest point of {q : f(q) = y} (y (B, d)) along the
     range of J# (Newton steps, each posture until its own error is below tol); returns q, f(q), J(q)."""
     q = q.copy()
-    f, J = np.zeros((len(q), 2)), np.zeros((len(q), 2, arm.n))
+    f, J = np.zeros((len(q), arm.d)), np.zeros((len(q), arm.d, arm.n))
     todo = range(len(q))
     for _ in range(max_iter):
         for b in todo:
@@ -108,7 +108,7 @@ def _project(
     raise ParameterError(f"the task path passes a singularity near y = {np.round(y[todo[0]], 3).tolist()}")
 
 
-def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: PostureParams) -> JointPath:
+def resolve(arm: Robot, q_rest: np.ndarray, reference: Trajectory, params: PostureParams) -> JointPath:
     """The joint path of the module docstring along ``reference``, from q_r = ``q_rest``.
 
     Integrated by Heun's method at the reference's step (the task velocity is known at both ends
@@ -118,7 +118,7 @@ def resolve(arm: PlanarArm, q_rest: np.ndarray, reference: Trajectory, params: P
 
 
 def resolve_batch(
-    arm: PlanarArm, q_rest: np.ndarray, references: Sequence[Trajectory], params: PostureParams
+    arm: Robot, q_rest: np.ndarray, references: Sequence[Trajectory], params: PostureParams
 ) -> list[JointPath]:
     """:func:`resolve` for B references with the same step and length, from q_rest (B, n), in
     lockstep: the same numbers as one at a time (every product is each path's own), a third of
@@ -135,7 +135,10 @@ def resolve_batch(
     for k in range(K):
         Jt = J.swapaxes(-1, -2)
         A = J @ Jt
-        singular = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0] < 1e-10  # det(J J^T), the planar task's 2 x 2
+        if arm.d == 2:
+            singular = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0] < 1e-10  # det(J J^T), the planar task's 2 x 2
+        else:
+            singular = np.linalg.det(A) < 1e-10
         if singular.any():
             where = y[int(np.argmax(singular)), k]
             raise ParameterError(f"the task path passes a singularity near y = {np.round(where, 3).tolist()}")
@@ -157,6 +160,11 @@ def resolve_batch(
             Jqp = Jqt @ np.linalg.inv(Jq @ Jqt)
             v_next = _mv(Jqp, yd[:, k + 1]) + k0 * (q_rest - predictor - _mv(Jqp, _mv(Jq, q_rest - predictor)))
             q, f, J = _project(arm, q + 0.5 * dt * (v + v_next), y[:, k + 1])
+    for b in range(B):
+        why = arm.limit_violation(qs[b])
+        if why is not None:
+            k = int(np.argmax(np.any((qs[b] < arm.position_lower) | (qs[b] > arm.position_upper), axis=1)))
+            raise ParameterError(f"{why} near y = {np.round(y[b, k], 3).tolist()}")
     return [JointPath(qs[b], vs[b], accs[b], worst[b]) for b in range(B)]
 
 

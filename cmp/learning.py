@@ -17,13 +17,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.joint_path import JointPath, PostureParams, interpolate, resolve, resolve_batch
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robot import Robot
 from cmp.simulation import SimParams, execute, execute_batch_stepwise
 from cmp.torque_primitive import TorquePrimitive, TPParams, lead_step, secant_gain
 
@@ -111,7 +111,7 @@ class CompliantMovementPrimitive:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
         return self._psi_norm @ self.tp.w  # Eq. (9)
 
-    def joint_path(self, arm: PlanarArm, q0: np.ndarray) -> JointPath | None:
+    def joint_path(self, arm: Robot, q0: np.ndarray) -> JointPath | None:
         """The joint path of :mod:`cmp.joint_path` that realises the DMP's y_d from the rest
         posture q0 (None without a posture, ``params.posture=None``). Computed once per
         kinematics and q0: it does not depend on the arm's inertia. It carries the inertia
@@ -138,7 +138,7 @@ class CompliantMovementPrimitive:
             other._shared_paths = dict(self._paths)
         return other
 
-    def _resolve(self, arm: PlanarArm, q0: np.ndarray, posture: PostureParams) -> JointPath:
+    def _resolve(self, arm: Robot, q0: np.ndarray, posture: PostureParams) -> JointPath:
         """The joint path at the control step; a step finer than ``posture.max_step`` (the 1 kHz
         baseline) integrates at a multiple of it no coarser than that and interpolates."""
         ref, dt = self.reference, self.params.sim.dt
@@ -150,7 +150,7 @@ class CompliantMovementPrimitive:
         return interpolate(coarse, dt * factor, factor, ref.n_samples).with_inertia(arm)
 
     def execute(
-        self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
+        self, arm: Robot, q0: np.ndarray, wall: Wall | None = None, gains: Gains | None = None, use_tp: bool = True
     ) -> Execution:
         """One execution from q0, moving with the reference (at rest for a reach), without learning."""
         tau_f = self.feedforward() if use_tp else np.zeros((len(self.phi), arm.n))
@@ -238,7 +238,7 @@ class CompliantMovementPrimitive:
             self.lead = lead
             self._psi_lead = self._activations_at_lead()
 
-    def iterate(self, arm: PlanarArm, q0: np.ndarray, wall: Wall | None = None) -> Execution:
+    def iterate(self, arm: Robot, q0: np.ndarray, wall: Wall | None = None) -> Execution:
         """Execute, then learn from it, or :meth:`retreat` if it diverged."""
         ex = self.execute(arm, q0, wall)
         if ex.diverged is None:
@@ -250,7 +250,7 @@ class CompliantMovementPrimitive:
 
 def batch_steps(
     primitives: Sequence[CompliantMovementPrimitive],
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     walls: Sequence[Wall | None] | None = None,
     gains: Sequence[Gains] | None = None,
@@ -282,7 +282,7 @@ def batch_steps(
     )
 
 
-def resolve_together(primitives: Sequence[CompliantMovementPrimitive], arm: PlanarArm, q0s: np.ndarray) -> None:
+def resolve_together(primitives: Sequence[CompliantMovementPrimitive], arm: Robot, q0s: np.ndarray) -> None:
     """Resolve the joint paths that CMPs at their own control step do not have yet in one lockstep
     integration (:func:`cmp.joint_path.resolve_batch`): the paths each would resolve alone."""
     todo: dict[tuple, dict[tuple, tuple[CompliantMovementPrimitive, np.ndarray, tuple]]] = {}
@@ -312,7 +312,7 @@ def drain(steps: Generator[int, None, list[Execution]]) -> list[Execution]:
 
 def iterate_batch(
     primitives: Sequence[CompliantMovementPrimitive],
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     walls: Sequence[Wall | None] | None = None,
 ) -> list[Execution]:

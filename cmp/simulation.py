@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import BatchGains, Gains, control_and_learning_errors
 from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.joint_path import JointPath
 from cmp.params import bounded, check_bounds
+from cmp.robot import Robot
 from cmp.torque_primitive import TPParams
 from cmp.trajectory import Trajectory
 
@@ -49,12 +49,12 @@ class SimParams:
 
 
 def _contact(
-    arm: PlanarArm, wall: Wall, tips: np.ndarray, distance: np.ndarray, v: np.ndarray
+    arm: Robot, wall: Wall, tips: np.ndarray, distance: np.ndarray, q: np.ndarray, v: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Joint torques and total force of the wall on the link tips (n, 2) (:meth:`PlanarArm.link_tips`)
-    at their signed distances (n,) from it, moving with joint speeds v."""
-    Js = arm.tip_jacobians_at(tips)  # (n, 2, n)
-    F = wall.force_at(distance, Js @ v)  # (n, 2)
+    """Joint torques and total force of the wall on the contact points (m, d) (:meth:`Robot.link_tips`)
+    at their signed distances (m,) from it, at posture q moving with joint speeds v."""
+    Js = arm.tip_jacobians_at(tips, q)  # (m, d, n)
+    F = wall.force_at(distance, Js @ v)  # (m, d)
     return np.einsum("kij,ki->j", Js, F), F.sum(axis=0)
 
 
@@ -67,14 +67,14 @@ def _wall_groups(walls: Sequence[Wall | None]) -> list[tuple[Wall, np.ndarray]]:
     return [(wall, np.array(members)) for wall, members in groups.values()]
 
 
-def start_velocities(arm: PlanarArm, q0: np.ndarray, yd0: np.ndarray, path_v0: np.ndarray | None) -> np.ndarray:
+def start_velocities(arm: Robot, q0: np.ndarray, yd0: np.ndarray, path_v0: np.ndarray | None) -> np.ndarray:
     """Joint velocities an execution starts with [rad/s], (B, n): moving with its reference.
 
     ILC learns a repeated error only if every trial starts in the same state as its reference
     (the identical initial condition, Arimoto et al. 1984); a periodic movement in its rhythm
     passes phase 0 at the reference's velocity. So an execution starts at (q0, q_d'(0)): the
     joint path's velocity where there is one (``path_v0``, (B, n)), else the least-squares joint
-    velocity of y_d'(0) (``yd0``, (B, 2)). The paper's reaches start at rest (y_d'(0) = 0), so
+    velocity of y_d'(0) (``yd0``, (B, d)). The paper's reaches start at rest (y_d'(0) = 0), so
     they start at rest; a taught path, smoothed round its period, rarely does, and starting it
     at rest cost it an error every iteration that no feedforward can learn (up to 10 mm).
     """
@@ -87,7 +87,7 @@ def start_velocities(arm: PlanarArm, q0: np.ndarray, yd0: np.ndarray, path_v0: n
 
 
 def execute(
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     reference: Trajectory,
     tau_f: np.ndarray,
@@ -103,7 +103,7 @@ def execute(
     Args:
         arm: the arm (its Data is used and overwritten).
         q0: initial joint angles [rad], shape (n,).
-        reference: desired y_d, y_d', y_d'' at the control step, shape (K, 2) each.
+        reference: desired y_d, y_d', y_d'' at the control step, shape (K, d) each.
         tau_f: feed-forward TP torques at each control step [N m], shape (K, n) (Eq. 9
             evaluated along the phase once per execution); zeros for pure feedback.
         gains: feedback gains of Eq. (8).
@@ -122,7 +122,7 @@ def execute(
 
 
 def execute_batch(
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     references: Sequence[Trajectory],
     tau_f: np.ndarray,
@@ -154,7 +154,7 @@ def execute_batch(
 
 
 def execute_batch_stepwise(
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     references: Sequence[Trajectory],
     tau_f: np.ndarray,
@@ -179,7 +179,7 @@ def execute_batch_stepwise(
     the batch.
     """
     sim = sim or SimParams()
-    B, n, h = len(references), arm.n, sim.h
+    B, n, d, h = len(references), arm.n, arm.d, sim.h
     K = references[0].n_samples
     for r in references:
         if abs(r.dt - sim.dt) > 1e-12 or r.n_samples != K:
@@ -209,7 +209,8 @@ def execute_batch_stepwise(
     yd_ref = np.stack([r.yd for r in references])
     ydd_ref = np.stack([r.ydd for r in references])
     rec = {k: np.zeros((B, K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
-    rec.update({k: np.zeros((B, K, 2)) for k in ("y", "yd", "force")})
+    rec.update({k: np.zeros((B, K, d)) for k in ("y", "yd", "force")})
+    rec["tau_g"] = np.zeros((B, K, n)) if arm.compensates_gravity else np.zeros((B, 0, n))
     q0 = np.asarray(q0, float)
     q0 = np.tile(q0, (B, 1)) if q0.ndim == 1 else q0  # one start for all, or one each: (B, n)
     if q0.shape != (B, n):
@@ -228,7 +229,12 @@ def execute_batch_stepwise(
     sq_error = np.zeros(B)  # of the running arms
     v_end = np.zeros((B, n))  # joint speeds after each execution's last step
     tau_f_all = tau_f
-    J, y, y_dd, zero_q = np.zeros((B, 2, n)), np.zeros((B, 2)), np.zeros((B, 2)), np.zeros((B, n))
+    J, y, y_dd, zero_q = np.zeros((B, d, n)), np.zeros((B, d)), np.zeros((B, d)), np.zeros((B, n))
+    compensate, gravity = arm.compensates_gravity, arm.gravity_torques
+    limit = arm.effort_limit
+    limited = bool(np.any(np.isfinite(limit)))
+    clipped = np.zeros(B, int)  # control steps at which a torque was clipped to its limit
+    tau_g = np.zeros((B, n))
     model, data, pool, ee = arm.model, arm.data, arm.model_pool(B), arm.ee
     frame_jacobian, frame_placement, aba = pin.computeFrameJacobian, pin.updateFramePlacement, pin.abaInParallel
     step = np.zeros((n, B), order="F")  # h a, then h v, of a physics step
@@ -245,8 +251,10 @@ def execute_batch_stepwise(
     columns = [q[:, c] for c in range(B)]  # views, valid while q is updated in place
     for k in range(K):
         for c, q_c in enumerate(columns):
-            J[c] = frame_jacobian(model, data, q_c, ee, _LWA)[:2]
-            y[c] = frame_placement(model, data, ee).translation[:2]
+            J[c] = frame_jacobian(model, data, q_c, ee, _LWA)[:d]
+            y[c] = frame_placement(model, data, ee).translation[:d]
+            if compensate:
+                tau_g[c] = gravity(q_c)
         vb = v.T
         yd = (J @ vb[..., None])[..., 0]
         e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
@@ -264,19 +272,28 @@ def execute_batch_stepwise(
         if e_learn is not None:
             e_rec[rows, k] = e_learn
         y_rec[rows, k], yd_rec[rows, k], q_rec[rows, k], v_rec[rows, k], tau_rec[rows, k] = y, yd, q.T, vb, tau
-        tau_cols = np.asfortranarray(tau.T)
+        applied = tau
+        if compensate:
+            rec["tau_g"][rows, k] = tau_g
+            applied = tau + tau_g
+        if limited:  # the URDF's effort limits: what the motors cannot give is clipped, and counted
+            over = np.any(np.abs(applied) > limit, axis=1)
+            if over.any():
+                clipped[arms[over]] += 1
+                applied = np.clip(applied, -limit, limit)
+        tau_cols = np.asfortranarray(applied.T)
         if with_walls:
             for sub in range(sim.substeps):
                 total = tau_cols.copy(order="F")
                 for wall, members in wall_groups:
-                    tips = arm.link_tips(q.T[members])  # (m, n, 2), one wall's arms at once
-                    distance = wall.signed_distance(tips)  # (m, n): most are far from their wall
-                    for c, t, d in zip(members, tips, distance):
-                        if not np.all(d > 0):
-                            tau_c, F = _contact(arm, wall, t, d, v[:, c])
+                    tips = arm.link_tips(q.T[members])  # (m, points, d), one wall's arms at once
+                    distance = wall.signed_distance(tips)  # (m, points): most are far from their wall
+                    for c, t, dist in zip(members, tips, distance):
+                        if not np.all(dist > 0):
+                            tau_c, F = _contact(arm, wall, t, dist, q[:, c], v[:, c])
                             total[:, c] += tau_c
                             f_rec[arms[c], k] += F / sim.substeps
-                            impulse[arms[c]] += float(np.hypot(*F)) * h
+                            impulse[arms[c]] += _magnitude(F) * h
                 aba(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
                 if sub == 0:
                     a_rec[rows, k] = a.T
@@ -292,7 +309,7 @@ def execute_batch_stepwise(
                 q += np.multiply(v, h, out=step)
         missing = False
         if rms_limit is not None:
-            sq_error += e[:, 0] ** 2 + e[:, 1] ** 2
+            sq_error += e[:, 0] ** 2 + e[:, 1] ** 2 if d == 2 else np.einsum("bi,bi->b", e, e)
             missing = bool(sq_error.max() > sq_limit)
         # NaN fails every comparison, so non-finite states are caught here too
         if missing or not (_max(np.abs(v, out=v_abs)) <= v_max and _max(np.abs(tau, out=tau_abs)) <= tau_max):
@@ -312,7 +329,7 @@ def execute_batch_stepwise(
             q, v, a = (np.asfortranarray(x[:, keep]) for x in (q, v, a))
             step, v_abs, tau_abs = step[:, keep], v_abs[:, keep], tau_abs[keep]
             columns = [q[:, c] for c in range(len(arms))]
-            J, y, y_dd, zero_q = J[keep], y[keep], y_dd[keep], zero_q[keep]
+            J, y, y_dd, zero_q, tau_g = J[keep], y[keep], y_dd[keep], zero_q[keep], tau_g[keep]
             y_ref, yd_ref, ydd_ref, tau_f = y_ref[keep], yd_ref[keep], ydd_ref[keep], tau_f[keep]
             g = BatchGains(g.kp[keep], g.kd[keep], g.ki[keep], g.kn[keep], g.kq[keep], g.has_ki)
             walls = [w for w, kept in zip(walls, keep) if kept]
@@ -349,9 +366,16 @@ def execute_batch_stepwise(
                 impulse=float(impulse[b]),
                 diverged=reasons[b],
                 q_end=q_end[b].copy(),
+                tau_g=rec["tau_g"][b, s] if compensate else None,
+                clipped=int(clipped[b]),
             )
         )
     return out
+
+
+def _magnitude(F: np.ndarray) -> float:
+    """|F| of one force (2,) or (3,) (np.hypot for the planar arm's, as its numbers always were)."""
+    return float(np.hypot(*F)) if len(F) == 2 else float(np.sqrt(F @ F))
 
 
 def _max(x: np.ndarray) -> float:
@@ -383,7 +407,7 @@ def _lacked(
     out[:] = tau[:K] - tau_f[:K] + (M[:K] @ acc_error[..., None])[..., 0]  # learning error
 
 
-def _inertia(path: JointPath, arm: PlanarArm) -> np.ndarray:
+def _inertia(path: JointPath, arm: Robot) -> np.ndarray:
     """The learner's model inertia along ``path``: its own, or (a path made without) ``arm``'s."""
     inertia = path.inertia if path.inertia is not None else path.with_inertia(arm).inertia
     assert inertia is not None

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cmp.arm import PlanarArm
 from cmp.controller import Gains
+from cmp.robot import Robot
 
 
 class SampledLoop:
@@ -27,7 +27,7 @@ class SampledLoop:
     on the gains computed once (the substeps' transition, J# J and N per posture), so that the
     spectral radius of another set of gains costs a few small products and eigenvalues."""
 
-    def __init__(self, arm: PlanarArm, qs: np.ndarray, dt: float, substeps: int):
+    def __init__(self, arm: Robot, qs: np.ndarray, dt: float, substeps: int):
         qs = np.atleast_2d(np.asarray(qs, float))
         n, h = arm.n, dt / substeps
         A = np.block([[np.eye(n), h * np.eye(n)], [np.zeros((n, n)), np.eye(n)]])
@@ -57,11 +57,11 @@ class SampledLoop:
         return float(np.max(np.abs(np.linalg.eigvals(self.matrices(gains)))))
 
 
-def loop_matrix(arm: PlanarArm, q: np.ndarray, gains: Gains, dt: float, substeps: int) -> np.ndarray:
+def loop_matrix(arm: Robot, q: np.ndarray, gains: Gains, dt: float, substeps: int) -> np.ndarray:
     """The one-control-step error transition (2n, 2n) of the linearised loop at posture q."""
     return SampledLoop(arm, q, dt, substeps).matrices(gains)[0]
 
 
-def spectral_radius(arm: PlanarArm, qs: np.ndarray, gains: Gains, dt: float, substeps: int) -> float:
+def spectral_radius(arm: Robot, qs: np.ndarray, gains: Gains, dt: float, substeps: int) -> float:
     """The largest spectral radius of :func:`loop_matrix` over the postures qs (K, n) or (n,)."""
     return SampledLoop(arm, qs, dt, substeps).radius(gains)

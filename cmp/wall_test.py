@@ -20,13 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.execution import Execution
 from cmp.experiments import ReachingScenario
 from cmp.high_gain import DAMPINGS, GAIN_MARGIN, SOFTER, _search, stiffer, stiffest_with_margin, tune_high_gain
 from cmp.learning import CompliantMovementPrimitive, batch_steps, drain
+from cmp.robot import Robot
 from cmp.simulation import SimParams
 
 
@@ -97,7 +97,7 @@ def run_walls(
     """:func:`run_wall` for one CMP against baselines at several control steps
     (:func:`collision_tests`; by default ``wall`` and ``wall_1khz`` of ``cmp-lab reproduce``)."""
     sc = scenario or ReachingScenario()
-    arm = PlanarArm(sc.arm)
+    arm = sc.make_robot()
     q0 = sc.initial_configuration(arm)
     goal = sc.targets()[target]
     cmp_ = sc.primitive(goal, arm.n)
@@ -111,7 +111,7 @@ def run_walls(
 
 def collision_test(
     cmp_: CompliantMovementPrimitive,
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     goal: ArrayLike,
     fraction: float = 0.6,
@@ -134,7 +134,7 @@ def collision_test(
 
 def collision_tests(
     cmp_: CompliantMovementPrimitive,
-    arm: PlanarArm,
+    arm: Robot,
     q0: np.ndarray,
     goal: ArrayLike,
     fraction: float = 0.6,

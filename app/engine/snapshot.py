@@ -55,8 +55,8 @@ class RobotState:
 @dataclass(frozen=True)
 class WallState:
     enabled: bool
-    point: tuple[float, float]  # [m]
-    normal: tuple[float, float]  # [-], unit, towards the free side
+    point: tuple[float, ...]  # [m], 2 or 3 numbers (the task dimension)
+    normal: tuple[float, ...]  # [-], unit, towards the free side
     stiffness: float  # [N/m]
     damping: float  # [N s/m]
 
