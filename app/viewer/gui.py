@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Literal
 
+import numpy as np
 import viser
 
 from app.engine import commands as c
@@ -125,7 +126,7 @@ class Panels:
         with gui.add_folder("Wall", expand_by_default=False):
             self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
             self.wall.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(enabled=bool(v)))))
-            self.wall_point = gui.add_vector2("Wall point [m]", s.wall.point, step=0.05)
+            self.wall_point = gui.add_vector2("Wall point [m]", np.asarray(s.wall.point), step=0.05)
             self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(point=tuple(v)))))
             lo, hi = slider_range(Wall, "stiffness")  # [N/m], shown in kN/m
             self.stiffness = add_slider(gui, "Stiffness [kN/m]", lo / 1e3, hi / 1e3, 1.0, s.wall.stiffness / 1e3)
