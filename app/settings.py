@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cmp.params import bounded, check_bounds
+from cmp.robots import RobotParams
 
 TOKEN_ENV = "CMP_LAB_TOKEN"  # the write token when --token is not given
 
@@ -47,11 +48,18 @@ class Settings:
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
     max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)
     allowed_hosts: tuple[str, ...] = ()  # more names of this lab ("name" or "name:port"; app.origins checks them)
+    robot: str = "planar3"  # the robot the lab starts on: a name of cmp.robots.ROBOTS or a .urdf path
+    ee_frame: str | None = None  # its end-effector frame (a URDF's is needed)
+    package_dir: str | None = None  # where a URDF's package:// paths resolve
 
     def __post_init__(self) -> None:
         if self.pace not in ("live", "fast"):
             raise ValueError(f"pace must be 'live' or 'fast', got {self.pace!r}")
         check_bounds(self)
+
+    def robot_params(self) -> RobotParams:
+        """The robot the lab starts on (ParameterError: unknown name, a URDF without its frame)."""
+        return RobotParams(self.robot, self.ee_frame, self.package_dir)
 
 
 def is_loopback(host: str) -> bool:

@@ -11,9 +11,9 @@ import time
 from collections.abc import Generator
 from dataclasses import dataclass
 
-from cmp.arm import PlanarArm
 from cmp.execution import Execution
 from cmp.learning import CompliantMovementPrimitive
+from cmp.robot import Robot
 
 
 @dataclass(eq=False)
@@ -22,7 +22,7 @@ class BatchInFlight:
 
     targets: tuple[int, ...]
     primitives: tuple[CompliantMovementPrimitive, ...]  # the CMPs it executes, to learn into
-    arm: PlanarArm  # the arm it executes on (the lab's may change meanwhile)
+    arm: Robot  # the arm it executes on (the lab's may change meanwhile)
     generation: int  # the lab's generation when it began
     steps: Generator[int, None, list[Execution]]
     executions: list[Execution] | None = None  # set once every step ran

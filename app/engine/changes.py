@@ -21,7 +21,9 @@ from cmp.errors import ParameterError
 from cmp.experiments import LAWS
 from cmp.kernels import VonMisesBasis
 from cmp.params import Bounds, bounds_of
+from cmp.robots import RobotParams
 from cmp.torque_primitive import TPParams
+from cmp.urdf_robot import UrdfRobot
 
 LAW_START: dict[str, tuple[float, float]] = {
     law.tp.learning_error: (law.tp.lead, law.tp.initial_gain) for law in (LAWS["eq10"], LAWS["cmp-lab"])
@@ -111,19 +113,48 @@ class TPChange(Change):
         return new
 
 
+Arm = PlanarArm | UrdfRobot  # as app.engine.robots.Arm (which imports this module's neighbours)
+ROBOT_FIELDS = ("model", "ee_frame", "package_dir")  # RobotChange's fields that name the robot itself
+
+
 @dataclass(frozen=True)
 class RobotChange(Change):
-    """Scales of the arm's dynamics and gravity, :class:`cmp.arm.ArmParams`."""
+    """Which robot (:class:`cmp.robots.RobotParams`: ``model``, ``ee_frame``, ``package_dir``) and
+    its dynamics conditions (:class:`cmp.arm.ArmParams`: scales, payload, gravity and its
+    compensation). A new model is a new robot: its preset loads (:meth:`app.engine.lab.Lab.configure`)."""
 
+    model: str | None = None  # a name of cmp.robots.ROBOTS or a path to a .urdf file
+    ee_frame: str | None = None  # the end-effector frame (a URDF's is needed)
+    package_dir: str | None = None  # where a URDF's package:// paths resolve
     inertia_scale: float | None = None
     mass_scale: float | None = None
+    payload_kg: float | None = None  # [kg] at the hand
     gravity: bool | None = None
+    gravity_compensation: bool | None = None
 
     def __post_init__(self) -> None:
-        self._floats("inertia_scale", "mass_scale")
+        self._floats("inertia_scale", "mass_scale", "payload_kg")
 
-    def apply(self, arm: PlanarArm) -> PlanarArm:
-        return arm.with_params(**self.given()) if self else arm
+    def robot_params(self, current: RobotParams) -> RobotParams | None:
+        """The robot this change switches to, or None if it names none other than ``current``
+        (ParameterError for an unknown name or a URDF without its frame)."""
+        if self.model is None:
+            return None
+        new = RobotParams(self.model, self.ee_frame, self.package_dir)
+        same = (new.model, new.ee_frame or None, new.package_dir) == (
+            current.model,
+            current.ee_frame or None,
+            current.package_dir,
+        )
+        return None if same else new
+
+    def conditions(self) -> RobotChange:
+        """This change without the fields that name the robot: its dynamics conditions alone."""
+        return replace(self, model=None, ee_frame=None, package_dir=None)
+
+    def apply(self, arm: Arm) -> Arm:
+        given = {k: v for k, v in self.given().items() if k not in ROBOT_FIELDS}
+        return arm.with_params(**given) if given else arm
 
 
 @dataclass(frozen=True)
@@ -131,8 +162,8 @@ class WallChange(Change):
     """The wall, :class:`cmp.contact.Wall`, and whether executions meet it."""
 
     enabled: bool | None = None
-    point: tuple[float, float] | None = None  # [m]
-    normal: tuple[float, float] | None = None  # [-], towards the free side
+    point: tuple[float, ...] | None = None  # [m], 2 or 3 numbers: the robot's task dimension
+    normal: tuple[float, ...] | None = None  # [-], towards the free side
     stiffness: float | None = None  # [N/m]
     damping: float | None = None  # [N s/m]
 
@@ -141,7 +172,7 @@ class WallChange(Change):
         for name in ("point", "normal"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, (float(v[0]), float(v[1])))
+                object.__setattr__(self, name, tuple(float(x) for x in v))
 
     def apply(self, wall: Wall) -> Wall:
         return replace(wall, **{k: v for k, v in self.given().items() if k != "enabled"})

@@ -68,7 +68,7 @@ class BumpInertia(Command):
 class SetTargets(Command):
     """Replace the targets (None keeps them) and choose the active one (None keeps it)."""
 
-    targets: tuple[tuple[float, float], ...] | None = None
+    targets: tuple[tuple[float, ...], ...] | None = None  # [m], each of the robot's task dimension
     active_target: int | None = None
 
 
@@ -77,7 +77,7 @@ class MoveTarget(Command):
     """Move one target (a dragged gizmo); its DMP is relearned, its TP kept."""
 
     index: int
-    position: tuple[float, float]
+    position: tuple[float, ...]  # [m], 2 or 3 numbers
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,7 @@ class LearnDemonstration(Command):
     :class:`app.engine.demonstration.Taught` (fit error, what was changed)."""
 
     dt: float
-    positions: tuple[tuple[float, float], ...]
+    positions: tuple[tuple[float, ...], ...]
 
 
 @dataclass(frozen=True)

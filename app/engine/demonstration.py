@@ -31,7 +31,7 @@ class Undo:
 
     target: int
     dmp: PeriodicDMP
-    position: tuple[float, float]
+    position: tuple[float, ...]
     demonstration: np.ndarray | None
 
 
@@ -78,15 +78,18 @@ def demonstration_trajectory(
     bases: Sequence[VonMisesBasis],
     bandwidth: float | None,
     limits_of: Callable[[Trajectory], Limits | None],
+    d: int = 2,
 ) -> tuple[Trajectory, Feasibility]:
     """Validate, close, resample, smooth and slow a demonstrated path into one period at control_dt.
 
     bases: the DMP's and the TP's kernels. bandwidth: the TP's Q-filter band
     [Hz] or None. limits_of: the arm's :class:`Limits` along a smoothed period (None: none).
+    d: the task dimension, the numbers of each position.
     """
     y = np.asarray(positions, float)
-    if y.ndim != 2 or y.shape[1] != 2 or len(y) < 4:
-        raise ParameterError(f"positions must be at least 4 points [x, y], got shape {y.shape}")
+    if y.ndim != 2 or y.shape[1] != d or len(y) < 4:
+        axes = ", ".join("xyz"[:d])
+        raise ParameterError(f"positions must be at least 4 points [{axes}], got shape {y.shape}")
     if not (np.isfinite(dt) and dt > 0):
         raise ParameterError(f"dt must be positive, got {dt!r}")
     if not np.all(np.isfinite(y)):

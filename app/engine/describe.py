@@ -24,8 +24,20 @@ def tp_state(s: Setup) -> TPState:
 
 
 def robot_state(s: Setup) -> RobotState:
-    p = s.arm.params
-    return RobotState(p.inertia_scale, p.mass_scale, p.gravity)
+    p, a = s.arm.params, s.arm
+    return RobotState(
+        p.inertia_scale,
+        p.mass_scale,
+        p.gravity,
+        model=s.robot.model,
+        ee_frame=a.ee_frame,
+        package_dir=s.robot.package_dir,
+        payload_kg=p.payload_kg,
+        gravity_compensation=p.gravity_compensation,
+        joints=a.n,
+        task_dim=a.d,
+        joint_names=tuple(a.joint_names),
+    )
 
 
 def wall_state(s: Setup) -> WallState:
@@ -48,7 +60,7 @@ def snapshot_parts(lab: Lab) -> dict:
         last_rms_error_m=history.last.mean_rms_error_m if history.last else None,
         preset=s.preset,
         y0=tuple(map(float, s.scenario.y0)),
-        reach=s.arm.params.reach,
+        reach=s.reach,
         history=history,
         desired=tuple(c.reference.y for c in s.cmps),
         previous_paths=tuple(lab.previous[j]),
@@ -59,4 +71,6 @@ def snapshot_parts(lab: Lab) -> dict:
         restored_iteration=lab.restored_iteration,
         resets=lab.generation - 1,
         events=tuple(lab.events),
+        drawing=s.arm.drawing,
+        rest_q=frozen(s.q0(j)),
     )

@@ -60,7 +60,7 @@ class Engine:
         self.settings = settings or Settings()
         self._queue: queue.Queue[c.Command] = queue.Queue()
         st = self.settings
-        self._lab = Lab(preset, st.n_targets, st.max_stored_iterations, st.history_details)
+        self._lab = Lab(preset, st.n_targets, st.max_stored_iterations, st.history_details, st.robot_params())
         self._running = False
         self._stepping: list[Future] = []
         self._batch: BatchInFlight | None = None  # fast pace: the executions under way
@@ -217,8 +217,11 @@ class Engine:
                     raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
                 if cmd.speed is not None and not SPEED.contains(cmd.speed):
                     raise ValueError(f"speed must be in {SPEED.describe()}, got {cmd.speed!r}")
+                setup = lab.setup
                 notice = lab.configure(cmd.gains, cmd.tp, cmd.robot, cmd.wall)
                 self._notice = notice or self._notice
+                if lab.setup is not setup:  # another robot: a new start, like a preset
+                    self._running, self._error, self._batch = False, None, None
                 self._pace = cmd.pace or self._pace
                 self._speed = cmd.speed or self._speed
             case _:

@@ -35,11 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmp.arm import PlanarArm
 from cmp.controller import Gains
 from cmp.experiments import ReachingScenario
 from cmp.joint_path import PostureParams, resolve
 from cmp.kernels import VonMisesBasis
+from cmp.robot import Robot
+from cmp.robots import make_robot
 from cmp.trajectory import Trajectory, reach_and_return
 
 
@@ -116,7 +117,7 @@ def lowpass_periodic(y: np.ndarray, dt: float, m_c: float, n_out: int | None = N
     return Trajectory(dt, pos, vel, acc)
 
 
-def effective_mass(arm: PlanarArm, qs: np.ndarray) -> float:
+def effective_mass(arm: Robot, qs: np.ndarray) -> float:
     """The largest eigenvalue of the task-space inertia (J M^-1 J^T)^-1 over the postures qs [kg]."""
     worst = 0.0
     for q in qs:
@@ -142,7 +143,7 @@ def reference_motion(sc: ReachingScenario) -> tuple[float, float, float]:
     """(v_ref [m/s], a_ref [m/s^2], omega_ref [rad/s]): the peak speed and acceleration of the
     preset's reaches and sqrt(Kp / m_eff) of its loop at the preset's gains and arm, the
     movement these gains are known to learn (module docstring)."""
-    arm = PlanarArm(sc.arm)
+    arm = make_robot(sc.robot, sc.arm)
     q0 = sc.initial_configuration(arm)
     v = a = m = 0.0
     for t in sc.targets():
@@ -154,7 +155,7 @@ def reference_motion(sc: ReachingScenario) -> tuple[float, float, float]:
 
 
 def limits_along(
-    sc: ReachingScenario, arm: PlanarArm, gains: Gains, reference: tuple[float, float, float], traj: Trajectory
+    sc: ReachingScenario, arm: Robot, gains: Gains, reference: tuple[float, float, float], traj: Trajectory
 ) -> Limits | None:
     """:class:`Limits` of ``arm`` (its current dynamics) under ``gains`` along traj, from the
     joint path the controller will track (None with Kp = 0: no feedback bandwidth)."""

@@ -25,10 +25,11 @@ from app.engine.progress import Progress, check_progress, restore_learning
 from app.engine.setup import Setup
 from app.engine.snapshot import EventKind, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
-from cmp.arm import PlanarArm
 from cmp.execution import Execution
 from cmp.ideal_torques import ideal_path_torques, ideal_torques
 from cmp.learning import batch_steps
+from cmp.robot import Robot
+from cmp.robots import RobotParams
 
 N_PREVIOUS = 4  # earlier actual paths of the active target kept for the viewer
 MAX_EVENTS = 1000  # [-], the latest events kept for the error plot (a script toggling the wall all day)
@@ -38,16 +39,27 @@ MAX_RETRIES = 3  # [-], divergences recovered automatically before learning paus
 class Lab:
     """Learning state of one lab; see the module docstring for who may call it."""
 
-    def __init__(self, preset: str = "paper", n_targets: int | None = None, max_stored: int = 200, details: int = 1000):
+    def __init__(
+        self,
+        preset: str = "paper",
+        n_targets: int | None = None,
+        max_stored: int = 200,
+        details: int = 1000,
+        robot: RobotParams | None = None,
+    ):
         self.n_targets_override = n_targets
         self.max_stored = max_stored
         self.details = details  # [-], iterations whose per-target results the history keeps
         self.generation = 0  # [-], counts resets of the learning state
-        self.load_preset(preset)
+        self.load_preset(preset, robot)
 
     # --- loading and resetting -----------------------------------------------------------------
-    def load_preset(self, name: str) -> None:
-        self.setup = Setup(name, self.n_targets_override)
+    def load_preset(self, name: str, robot: RobotParams | None = None) -> None:
+        """The preset ``name`` on ``robot`` (None: the robot the lab is on; at first the planar
+        arm), learning reset. All or nothing: a robot that does not load changes nothing."""
+        if robot is None:
+            robot = self.setup.robot if hasattr(self, "setup") else RobotParams()
+        self.setup: Setup = Setup(name, self.n_targets_override, robot)
         self.reset_learning()
 
     def reset_learning(self, zero_tp: bool = True) -> None:
@@ -113,7 +125,11 @@ class Lab:
         """Apply typed partial changes all or nothing (see :meth:`Setup.configure`; None: no
         change of that group); a notice for the user or None."""
         self.retries = 0  # the user changed something: the automatic recoveries may begin again
-        changes = (gains or GainsChange(), tp or TPChange(), robot or RobotChange(), wall or WallChange())
+        robot = robot or RobotChange()
+        new_robot = robot.robot_params(self.setup.robot)
+        if new_robot is not None:  # another robot: its preset loads, then the rest of the change applies
+            return self._switch_robot(new_robot, gains, tp, robot.conditions(), wall)
+        changes = (gains or GainsChange(), tp or TPChange(), robot, wall or WallChange())
         wall_was = self.setup.wall_enabled
         rebased = self.setup.configure(*changes)
         if rebased:
@@ -123,6 +139,28 @@ class Lab:
         if not rebased:
             return None
         return f"TP now has {self.setup.tp_params.basis.n} kernels: torque primitives and history reset"
+
+    def _switch_robot(
+        self,
+        robot: RobotParams,
+        gains: GainsChange | None,
+        tp: TPChange | None,
+        conditions: RobotChange,
+        wall: WallChange | None,
+    ) -> str:
+        """Load the lab's preset on another robot with its own targets, posture, gravity and
+        gains, then apply the other changes to it; all or nothing (a robot that does not load,
+        or a change that does not fit it, leaves the lab as it was)."""
+        setup = Setup(self.setup.preset, self.n_targets_override, robot)
+        setup.configure(gains or GainsChange(), tp or TPChange(), conditions, wall or WallChange())
+        self.setup = setup
+        self.reset_learning()
+        a = setup.arm
+        return (
+            f"robot {robot.model}: {a.n} joints, task dimension {a.d}; its preset loaded "
+            f"(gravity {'on' if a.params.gravity else 'off'}"
+            f"{', compensated' if a.compensates_gravity else ''}), torque primitives and history reset"
+        )
 
     def bump_inertia(self, factor: float) -> None:
         self.setup.bump_inertia(factor)
@@ -191,7 +229,7 @@ class Lab:
                 return ex, True
         return batch.executions[-1], True
 
-    def _record(self, j: int, ex: Execution, arm: PlanarArm, show: bool = True) -> bool:
+    def _record(self, j: int, ex: Execution, arm: Robot, show: bool = True) -> bool:
         """Learn from target j's execution (run on ``arm``) and keep what the viewer and history
         need; True when the iteration is complete (or stopped by a divergence).
 

@@ -1,7 +1,10 @@
 """Named starting points of the lab: the paper's scenario and a few variations.
 
 A preset is a :class:`cmp.experiments.ReachingScenario` plus the lab's own defaults (the wall's
-place when it is dropped). ``paper`` is what the lab opens with.
+place when it is dropped). ``paper`` is what the lab opens with. The presets are written for the
+paper's planar arm; on another robot (:mod:`cmp.robots`) each is the paper's task on that robot
+(:meth:`ReachingScenario.on`: its start, circle, plane, posture and gravity) with the preset's
+count of targets, period and angle, and its circle scaled as the preset scales the paper's.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from dataclasses import dataclass, replace
 from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.experiments import ReachingScenario
+from cmp.robots import RobotParams
 from cmp.wall_test import wall_across_path
 
 
@@ -46,14 +50,25 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def scenario(name: str, n_targets: int | None = None) -> ReachingScenario:
-    """The scenario of a preset; ``n_targets`` overrides the paper preset's target count."""
+def scenario(name: str, n_targets: int | None = None, robot: RobotParams | None = None) -> ReachingScenario:
+    """The scenario of a preset on ``robot`` (default the planar arm); ``n_targets`` overrides the
+    paper preset's target count."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
     sc = PRESETS[name].scenario
     if name == "paper" and n_targets is not None and n_targets != sc.n_targets:
         sc = replace(sc, n_targets=n_targets)
-    return sc
+    if robot is None or robot.is_planar:
+        return sc
+    on = ReachingScenario.on(robot)
+    paper = ReachingScenario()
+    return replace(
+        on,
+        n_targets=sc.n_targets,
+        period=sc.period,
+        angle_offset_deg=sc.angle_offset_deg,
+        radius=on.radius * sc.radius / paper.radius,
+    )
 
 
 def default_wall(sc: ReachingScenario) -> Wall:

@@ -24,7 +24,7 @@ def state(s: Snapshot) -> dict[str, Any]:
         "targets": [list(t) for t in s.targets],
         "active_target": s.active_target,
         "gains": g,
-        "robot": asdict(s.robot),
+        "robot": {**asdict(s.robot), "joint_names": list(s.robot.joint_names)},
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
         "last_rms_error_m": s.last_rms_error_m,
         "error": s.error,

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.engine import presets
+from app.engine import presets, robots
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.demonstration import MAX_UNDO, Taught, Undo, demonstration_trajectory
 from app.engine.errors import Conflict, check_target
@@ -23,11 +23,11 @@ from app.engine.snapshot import frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness, min_target_distance
 from app.settings import Settings
-from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState
 from cmp.params import bounds_of
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robots import RobotParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 from cmp.trajectory import Trajectory, reach_and_return
 
@@ -35,18 +35,21 @@ MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one la
 
 
 class Setup:
-    """The lab's configuration, loaded from a preset (``n_targets`` overrides its count)."""
+    """The lab's configuration, loaded from a preset (``n_targets`` overrides its count) on a
+    robot (default the paper's planar arm; ParameterError if it cannot be loaded)."""
 
-    def __init__(self, preset: str, n_targets: int | None = None):
-        sc = presets.scenario(preset, n_targets)
+    def __init__(self, preset: str, n_targets: int | None = None, robot: RobotParams | None = None):
+        self.robot = robot or RobotParams()
+        sc, self.arm = robots.load(preset, n_targets, self.robot)
         self.preset, self.scenario = preset, sc
         self.gains, self.tp_params = sc.cmp.gains, sc.cmp.tp
-        self.arm = PlanarArm(sc.arm)
         self._q0: dict[tuple, np.ndarray] = {}
         self.wall, self.wall_enabled = presets.default_wall(sc), False
-        self.targets: list[tuple[float, float]] = [(float(t[0]), float(t[1])) for t in sc.targets()]
+        self.targets: list[tuple[float, ...]] = [tuple(map(float, t)) for t in sc.targets()]
         self.active = 0
         self.cmps = [self._new_cmp(self._reach_dmp(t)) for t in self.targets]
+        self.reach = robots.reach_of(self.arm, self.q0(0))  # [m], from the origin
+        self.base = tuple(map(float, self.arm.points(self.q0(0))[0]))  # [m], the first joint's origin
         self.demonstration: np.ndarray | None = None  # the active target's taught path, for the viewer
         self.undo: list[Undo] = []  # what each demonstration replaced, the latest last
         self._reference: tuple[float, float, float] | None = None  # see reference_motion
@@ -103,8 +106,29 @@ class Setup:
         """Initial posture of target j: IK of its DMP's start (y0 unless a demonstration moved it)."""
         key = tuple(self.cmps[j].dmp.y0)
         if key not in self._q0:  # kinematics never change in the lab: cache by start point
-            self._q0[key] = self.arm.inverse_kinematics(self.cmps[j].dmp.y0, self.scenario.q0_seed)
+            q0 = self.arm.inverse_kinematics(self.cmps[j].dmp.y0, self.scenario.q0_seed)
+            why = self.arm.limit_violation(q0)
+            if why is not None:
+                raise ParameterError(f"the start {np.round(self.cmps[j].dmp.y0, 3).tolist()}: {why}")
+            self._q0[key] = q0
         return self._q0[key]
+
+    @property
+    def d(self) -> int:
+        """The task dimension: 2 (the planar arm) or 3."""
+        return self.arm.d
+
+    def _check_path(self, cmp: CompliantMovementPrimitive) -> CompliantMovementPrimitive:
+        """cmp, once its joint path is known to stay inside the joint limits (a robot with limits:
+        the library's ParameterError names the joint); the path is kept for its executions."""
+        if robots.has_joint_limits(self.arm):
+            y0 = cmp.dmp.y0
+            q0 = self.arm.inverse_kinematics(y0, self.scenario.q0_seed)
+            why = self.arm.limit_violation(q0)
+            if why is not None:
+                raise ParameterError(f"the start {np.round(y0, 3).tolist()}: {why}")
+            cmp.joint_path(self.arm, q0)
+        return cmp
 
     def _retune(self, new_tp) -> None:
         """Give every TP the parameters new_tp (same basis), keeping weights and covariances."""
@@ -116,10 +140,12 @@ class Setup:
                 tp.set_state(c.tp.w, c.tp.P)
                 c.tp = tp
 
-    def _check_target(self, p) -> tuple[float, float]:
-        p = np.asarray(p, float)
-        if p.shape != (2,) or not np.all(np.isfinite(p)):
-            raise ParameterError("a target must be a finite [x, y]")
+    def _check_target(self, p) -> tuple[float, ...]:
+        p = robots.check_point(p, self.d, "a target", self.robot.model)
+        if self.d == 3:
+            if np.linalg.norm(p - np.asarray(self.scenario.y0)) < 0.05:
+                raise ParameterError("a target must be at least 5 cm from the start y0")
+            return tuple(map(float, p))  # its joint path is checked with its CMP (_check_path)
         if np.linalg.norm(p) >= 0.98 * self.arm.params.reach:
             raise ParameterError(f"target {p.round(3).tolist()} is out of the arm's reach ({self.arm.params.reach} m)")
         r_min = min_target_distance(self.arm.params)
@@ -144,11 +170,12 @@ class Setup:
             if not 1 <= len(checked) <= MAX_TARGETS:
                 raise ParameterError(f"between 1 and {MAX_TARGETS} targets")
             old = self.cmps
-            self.targets = checked
             # Keep the learned TPs of the targets that remain (by index); new ones start from the nearest.
-            self.cmps = [
-                self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp) for i, t in enumerate(checked)
+            cmps = [
+                self._check_path(self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp))
+                for i, t in enumerate(checked)
             ]
+            self.targets, self.cmps = checked, cmps
             recount = len(checked) != len(old)
             self.active = min(self.active, len(checked) - 1)
             self.demonstration = None
@@ -163,8 +190,9 @@ class Setup:
 
     def move_target(self, index: int, position) -> None:
         check_target(index, len(self.targets))
-        self.targets[index] = self._check_target(position)
-        self.cmps[index] = self._new_cmp(self._reach_dmp(self.targets[index]), tp=self.cmps[index].tp)
+        target = self._check_target(position)
+        self.cmps[index] = self._check_path(self._new_cmp(self._reach_dmp(target), tp=self.cmps[index].tp))
+        self.targets[index] = target
         self.undo = [u for u in self.undo if u.target != index]
         if index == self.active:
             self.demonstration = None
@@ -174,14 +202,18 @@ class Setup:
 
         Every new value is validated by the library's dataclasses before anything changes.
         """
+        for what in ("point", "normal"):  # the robot's task dimension, said before the wall's own checks
+            if (v := getattr(wall, what)) is not None:
+                robots.check_point(v, self.d, f"the wall {what}", self.robot.model)
         new_gains, new_tp, new_arm, new_wall = (
             gains.apply(self.gains),
             tp.apply(self.tp_params),
             robot.apply(self.arm),
             wall.apply(self.wall),
         )
-        check_wall_clear_of_base(new_wall)
-        check_wall_stiffness(new_wall.stiffness, new_arm.params, self.scenario.cmp.sim)
+        check_wall_clear_of_base(new_wall, self.base)
+        if self.d == 2:  # the contact mass of the planar arm's last link (a 3-D arm's: see the report)
+            check_wall_stiffness(new_wall.stiffness, new_arm.params, self.scenario.cmp.sim)
         # --- commit
         self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
         if wall.enabled is not None:
@@ -222,18 +254,19 @@ class Setup:
         sc = self.scenario
         bases, bandwidth = (sc.dmp.basis, self.tp_params.basis), self.tp_params.learning_bandwidth
         demo, report = demonstration_trajectory(
-            dt, positions, sc.cmp.sim.dt, self.arm.params.reach, bases, bandwidth, self.limits_along
+            dt, positions, sc.cmp.sim.dt, self.reach, bases, bandwidth, self.limits_along, self.d
         )
         # The global least-squares fit of Eq. (4)'s targets: the paper's recursive fit (locally
         # weighted) misses a many-stroke path by 2-9 cm with 50 kernels, this one by < 1 mm.
         dmp = PeriodicDMP.fit(demo, replace(sc.dmp, method="least_squares"))
         self.arm.inverse_kinematics(dmp.y0, sc.q0_seed)  # raises if the start is unreachable
         j = self.active
+        new = self._check_path(self._new_cmp(dmp, tp=self.cmps[j].tp))  # a joint beyond its limit: refused
         self.undo.append(Undo(j, self.cmps[j].dmp, self.targets[j], self.demonstration))
         del self.undo[:-MAX_UNDO]
-        self.cmps[j] = self._new_cmp(dmp, tp=self.cmps[j].tp)
+        self.cmps[j] = new
         far = demo.y[np.argmax(np.linalg.norm(demo.y - demo.y[0], axis=1))]
-        self.targets[j] = (float(far[0]), float(far[1]))
+        self.targets[j] = tuple(map(float, far))
         self.demonstration = frozen(demo.y)
         return Taught(j, dmp.fit_error(demo), report)
 
@@ -255,8 +288,11 @@ class Setup:
     def load_cmp(self, target: int | None, loaded) -> None:
         """Install a CMP loaded from JSON in one target; the TP basis must match the lab's."""
         j = self._target_index(target)
-        if loaded.dmp.g.shape != (2,):
-            raise ParameterError(f"the DMP must have 2 DOFs (x, y), got {loaded.dmp.g.shape[0]}")
+        if loaded.dmp.g.shape != (self.d,):
+            axes = ", ".join(robots.AXES[: self.d])
+            raise ParameterError(
+                f"the DMP must have {self.d} DOFs ({axes}) on {self.robot.model}, got {loaded.dmp.g.shape[0]}"
+            )
         lb, mb = loaded.tp_params.basis, self.tp_params.basis
         if (lb.n, lb.width) != (mb.n, mb.width):
             raise ParameterError(
@@ -266,6 +302,7 @@ class Setup:
         tp = TorquePrimitive(self.arm.n, loaded.tp_params)
         tp.set_state(loaded.tp_w, loaded.tp_P)
         self.arm.inverse_kinematics(loaded.dmp.y0, self.scenario.q0_seed)
+        self._check_path(self._new_cmp(loaded.dmp))  # a joint beyond its limit: refused before any change
         # a CMP of another period carries lambda^(K_ref / K) (tp_params_for): the lab's is lambda
         k, k_ref = self._samples(loaded.dmp)
         lp = loaded.tp_params
@@ -278,7 +315,7 @@ class Setup:
             c.params = replace(self.params(), tp=c.tp.params)
         y = self.cmps[j].reference.y
         far = y[np.argmax(np.linalg.norm(y - y[0], axis=1))]
-        self.targets[j] = (float(far[0]), float(far[1]))
+        self.targets[j] = tuple(map(float, far))
         self.demonstration = None
 
     def wall_setup(self, target: int | None) -> WallSetup:
@@ -298,4 +335,5 @@ class Setup:
             self.gains,
             self.scenario.cmp.sim,
             self.q0(j).copy(),
+            robot=self.robot,
         )

@@ -18,6 +18,7 @@ from app.engine.history import HistoryEntry as HistoryEntry
 from app.engine.history import HistoryView
 from app.engine.history import TargetResult as TargetResult
 from cmp.execution import Execution
+from cmp.robot import Drawing
 
 
 def frozen(a) -> np.ndarray:
@@ -47,9 +48,19 @@ class TPState:
 
 @dataclass(frozen=True)
 class RobotState:
+    """Which robot (``model``: a name of ``GET /api/robots`` or a URDF path) and its dynamics conditions."""
+
     inertia_scale: float  # [-]
     mass_scale: float  # [-]
     gravity: bool
+    model: str = "planar3"
+    ee_frame: str = "ee"  # the end-effector frame
+    package_dir: str | None = None  # a URDF's package:// root, as given (None: the shipped robots')
+    payload_kg: float = 0.0  # [kg] at the hand
+    gravity_compensation: bool = False  # the controller adds g(q) of the nominal model
+    joints: int = 3  # [-], n: joints kept for reaching (the Panda's fingers are locked)
+    task_dim: int = 2  # [-], d: targets, paths, the wall's point and normal have d numbers
+    joint_names: tuple[str, ...] = ()  # in configuration order (the columns of q, tau)
 
 
 @dataclass(frozen=True)
@@ -65,7 +76,7 @@ class WallState:
 class Playback:
     """The latest execution to draw: joint points at each step and when it started to play.
 
-    points: [m] (K, n + 1, 2). started_at: time.monotonic() at which step 0 was shown, or None
+    points: [m] (K, len(tips) + 1, d). started_at: time.monotonic() at which step 0 was shown, or None
     (fast pace: the viewer loops it). speed: real-time factor.
     """
 
@@ -117,7 +128,7 @@ class Snapshot:
     iteration: int  # completed iterations
     pace: str  # "live" | "fast"
     speed: float
-    targets: tuple[tuple[float, float], ...]
+    targets: tuple[tuple[float, ...], ...]  # [m], each robot.task_dim numbers
     active_target: int
     gains: GainsState
     tp: TPState
@@ -127,19 +138,21 @@ class Snapshot:
     error: str | None
     notice: str | None
     preset: str
-    y0: tuple[float, float]
-    reach: float  # [m]
+    y0: tuple[float, ...]  # [m], robot.task_dim numbers
+    reach: float  # [m], from the origin (a 3-D robot's: an upper bound, its links stretched)
     history: HistoryView  # every iteration's summary, the recent ones' details (app.engine.history)
-    desired: tuple[np.ndarray, ...]  # per target, the DMP's path [m] (K, 2)
+    desired: tuple[np.ndarray, ...]  # per target, the DMP's path [m] (K, d)
     previous_paths: tuple[np.ndarray, ...]  # active target's earlier actual paths, oldest first
-    rest_points: np.ndarray  # arm points at the active target's q0 [m] (n + 1, 2)
+    rest_points: np.ndarray  # arm points at the active target's q0 [m] (len(tips) + 1, d)
     playback: Playback | None
     torques: TorqueCurves | None
-    demonstration: np.ndarray | None  # the taught path [m] (K, 2) of the active target
+    demonstration: np.ndarray | None  # the taught path [m] (K, d) of the active target
     archive: MappingProxyType  # iteration -> tuple[Execution, ...] (one per target)
     restored_iteration: int = 0  # iterations 1..this came from a state file: history only, no time series
     resets: int = 0  # [-], resets of the learning state so far (a preset load is one)
     events: tuple[LabEvent, ...] = ()  # since the last reset (which is the first, unless the lab just began)
+    drawing: Drawing = Drawing()  # how the viewer draws the robot (its URDF and joints; none: the planar arm)
+    rest_q: np.ndarray | None = None  # [rad] (n,), the active target's initial posture q0 (for a URDF drawing)
 
     def executions(self, iteration: int) -> tuple[Execution, ...] | None:
         return self.archive.get(iteration)

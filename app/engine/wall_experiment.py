@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cmp.arm import ArmParams, PlanarArm
+from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
@@ -29,6 +29,7 @@ from cmp.execution import Execution
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.params import bounded, check_bounds
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robots import RobotParams, make_robot
 from cmp.simulation import SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 from cmp.wall_test import collision_test, wall_across_path
@@ -58,7 +59,7 @@ class WallSetup:
     """Copies of everything one target's collision test needs."""
 
     target: int
-    goal: tuple[float, float]  # [m]
+    goal: tuple[float, ...]  # [m], 2 or 3 numbers
     arm: ArmParams
     dmp: PeriodicDMP
     tp_params: TPParams
@@ -67,6 +68,7 @@ class WallSetup:
     gains: Gains
     sim: SimParams
     q0: np.ndarray
+    robot: RobotParams = RobotParams()  # which robot; ``arm`` its dynamics conditions
     iteration: int = 0  # completed iterations: the TP is the one learned after this one
     learned_with_wall: int = 0  # how many of those iterations ran with the lab's wall on
     on_path: int = 0  # how many of them learned on this DMP (a demonstration or a move starts again)
@@ -91,7 +93,14 @@ def conditions(setup: WallSetup) -> dict[str, Any]:
         "iteration": setup.iteration,
         "target": setup.target,
         "goal": list(setup.goal),
-        "robot": {"inertia_scale": a.inertia_scale, "mass_scale": a.mass_scale, "gravity": a.gravity},
+        "robot": {
+            "model": setup.robot.model,
+            "inertia_scale": a.inertia_scale,
+            "mass_scale": a.mass_scale,
+            "payload_kg": a.payload_kg,
+            "gravity": a.gravity,
+            "gravity_compensation": a.gravity_compensation,
+        },
         "gains": {"kp": g.kp, "kd": g.kd, "ki": g.ki, "kn": g.kn},
         "learned_with_wall_iterations": setup.learned_with_wall,
         "learned_on_this_path_iterations": setup.on_path,
@@ -123,7 +132,7 @@ def _wall(setup: WallSetup, test: WallTest) -> Wall:
 
 def run_wall_experiment(setup: WallSetup, test: WallTest) -> dict[str, Any]:
     """CMP against high gain on a wall across the reach; the result as JSON-able data."""
-    arm = PlanarArm(setup.arm)
+    arm = make_robot(setup.robot, setup.arm)
     tp = TorquePrimitive(arm.n, setup.tp_params)
     tp.set_state(setup.tp_w, setup.tp_P)
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)

@@ -23,24 +23,30 @@ BASE_CLEARANCE = 0.05  # [m], least distance from the wall to the base, on the f
 MAX_COORDINATE = 10.0  # [m], |x| and |y| of anything placed in the plane (REST and viewer)
 
 
-def base_distance(wall: Wall) -> float:
+def base_distance(wall: Wall, base: tuple[float, ...] = BASE) -> float:
     """Signed distance [m] of the base from the wall: positive on the free side."""
-    return float(np.dot(np.asarray(BASE) - np.asarray(wall.point), np.asarray(wall.normal)))
+    return float(np.dot(np.asarray(base) - np.asarray(wall.point), np.asarray(wall.normal)))
 
 
-def check_wall_clear_of_base(wall: Wall) -> None:
-    """ParameterError unless the wall's point is within ±MAX_COORDINATE and the base is on the
-    wall's free side by at least BASE_CLEARANCE (viewer input reaches here without pydantic)."""
+def check_wall_clear_of_base(wall: Wall, base: tuple[float, ...] = BASE) -> None:
+    """ParameterError unless the wall's point is within ±MAX_COORDINATE and the base (the first
+    joint's origin; the planar arm's is (0, 0)) is on the wall's free side by at least
+    BASE_CLEARANCE (viewer input reaches here without pydantic)."""
     if np.abs(np.asarray(wall.point)).max() > MAX_COORDINATE:
         raise ParameterError(f"the wall point {list(wall.point)} must be within ±{MAX_COORDINATE} m")
-    d = base_distance(wall)
+    d = base_distance(wall, base)
     if d < BASE_CLEARANCE:
         where = f"{-d:.3f} m inside its solid side" if d < 0 else f"only {d:.3f} m from it"
         raise ParameterError(
             f"the wall (point {np.round(wall.point, 3).tolist()}, normal {np.round(wall.normal, 3).tolist()}) "
-            f"passes through the arm's base: the base (0, 0) is {where}; the base must be on the wall's "
+            f"passes through the arm's base: the base {_point(base)} is {where}; the base must be on the wall's "
             f"free side (where the normal points), at least {BASE_CLEARANCE} m away"
         )
+
+
+def _point(p: tuple[float, ...]) -> str:
+    """(0, 0) as the messages always wrote the planar arm's base; (0, 0, 0.333) a 3-D one."""
+    return "(" + ", ".join(f"{x:g}" for x in p) + ")"
 
 
 # --- the singular region near the base ------------------------------------------------------------
