@@ -21,7 +21,19 @@ def test_state_has_the_documented_fields(client):
     assert s["status"] == "idle" and s["iteration"] == 0 and s["pace"] == "fast"
     assert len(s["targets"]) == 2 and s["active_target"] == 0
     assert set(s["gains"]) >= {"kp", "kd", "ki", "kn", "alpha_t", "beta_t"}
-    assert set(s["robot"]) == {"inertia_scale", "mass_scale", "gravity"}
+    assert set(s["robot"]) == {
+        "inertia_scale",
+        "mass_scale",
+        "gravity",
+        "model",
+        "ee_frame",
+        "package_dir",
+        "payload_kg",
+        "gravity_compensation",
+        "joints",
+        "task_dim",
+        "joint_names",
+    }
     assert set(s["wall"]) >= {"enabled", "point", "normal", "stiffness"}
     assert s["last_rms_error_m"] is None and s["error"] is None
 
@@ -80,7 +92,8 @@ def test_patch_config_changes_every_group(client):
     assert r.status_code == 200
     s = r.json()
     assert s["gains"]["kp"] == 120.0 and s["gains"]["alpha_t"] == 15.0
-    assert s["robot"] == {"inertia_scale": 2.0, "mass_scale": 1.0, "gravity": True}
+    robot = {k: s["robot"][k] for k in ("inertia_scale", "mass_scale", "gravity", "model")}
+    assert robot == {"inertia_scale": 2.0, "mass_scale": 1.0, "gravity": True, "model": "planar3"}
     assert s["wall"]["enabled"] and s["wall"]["normal"] == [-1.0, 0.0] and s["wall"]["stiffness"] == 5e4
     assert s["pace"] == "live" and s["speed"] == 2.0
 

@@ -9,6 +9,8 @@ their own (a collision test, parsing a whole CMP) are plain ``def`` routes on th
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 
 from app.api.schema_types import ERROR_RESPONSES, MAX_TARGETS
@@ -21,6 +23,7 @@ from app.api.schemas import (
     FeasibilityOut,
     PresetBody,
     ResetBody,
+    RobotOut,
     TargetsPut,
     WallExperimentIn,
 )
@@ -29,6 +32,7 @@ from app.engine import serialize
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import build_cmp
 from app.engine.engine import Engine
+from app.engine.robots import robot_list
 from app.engine.wall_experiment import WallTest, run_wall_experiment
 from cmp.arm import ArmParams
 from cmp.params import bounds_of, default_of
@@ -72,7 +76,9 @@ async def get_state(request: Request) -> Response:
 
 @router.patch("/config")
 async def patch_config(body: ConfigPatch, request: Request) -> Response:
-    """Change any subset of gains, robot, wall, pace and speed; returns the new state."""
+    """Change any subset of gains, robot, wall, pace and speed; returns the new state. A new
+    ``robot.model`` switches the robot (learning stops, its preset loads, then the rest applies);
+    a robot that does not load is a 422 with the library's message, the lab unchanged."""
     dump = body.model_dump(exclude_none=True)
     gains = dump.get("gains")  # the REST body's gains: Eq. (8)'s and the TP's learning rates
     await engine(request).call_async(
@@ -86,6 +92,13 @@ async def patch_config(body: ConfigPatch, request: Request) -> Response:
         )
     )
     return state_response(request)
+
+
+@router.get("/robots")
+async def get_robots() -> list[RobotOut]:
+    """The robots the lab can run on, with their joints and task dimension; ``available`` says
+    whether each loads here. Switch with ``PATCH /api/config {"robot": {"model": NAME}}``."""
+    return [RobotOut(**asdict(r)) for r in robot_list()]
 
 
 @router.post("/robot/bump-inertia")
@@ -111,7 +124,7 @@ async def put_targets(body: TargetsPut, request: Request) -> Response:
         raise HTTPException(
             404, f"there is no active_target {body.active_target}: the body has {len(body.targets)} targets"
         )
-    await engine(request).call_async(c.SetTargets(tuple(body.targets), body.active_target))
+    await engine(request).call_async(c.SetTargets(tuple(tuple(t) for t in body.targets), body.active_target))
     return state_response(request)
 
 
@@ -197,12 +210,12 @@ def get_iteration(n: int, request: Request) -> Response:
 async def demonstration(body: DemonstrationIn, request: Request) -> DemonstrationOut:
     """Learn the active target's DMP from a demonstrated path, closed into one period, smoothed
     and slowed where the arm could not follow it; the reply says what was changed."""
-    taught = await engine(request).call_async(c.LearnDemonstration(body.dt, tuple(body.positions)))
+    taught = await engine(request).call_async(c.LearnDemonstration(body.dt, tuple(tuple(p) for p in body.positions)))
     s = engine(request).snapshot()
     f, lim = taught.feasibility, taught.feasibility.limits
     return DemonstrationOut(
         fit_error_m=taught.fit_error_m,
-        target=s.targets[taught.target],
+        target=list(s.targets[taught.target]),
         target_index=taught.target,
         message=f.message(),
         feasibility=FeasibilityOut(

@@ -23,7 +23,9 @@ MAX_TARGETS = int(bounds_of(Settings, "n_targets").hi)  # [-], targets of one la
 
 Finite = Annotated[float, StrictType(), Field(allow_inf_nan=False)]
 Coordinate = Annotated[float, StrictType(), Field(allow_inf_nan=False, ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
-Point = tuple[Coordinate, Coordinate]
+Point = Annotated[list[Coordinate], Field(min_length=2, max_length=3)]
+"""A point of the robot's task space [m]: 2 numbers on the planar arm, 3 on a 3-D robot (the
+engine says which it needs: ``GET /api/state`` robot.task_dim)."""
 
 
 def _json_integer(v: Any) -> Any:

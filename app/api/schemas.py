@@ -63,9 +63,38 @@ class GainsPatch(Strict):
 
 
 class RobotPatch(Strict):
+    """Which robot and its dynamics conditions. A new ``model`` switches the robot: learning
+    stops and its preset loads (targets, posture, gravity; then the other fields apply)."""
+
+    model: str | None = Field(
+        None,
+        min_length=1,
+        max_length=1000,
+        description="a robot of GET /api/robots (planar3, panda, ur5) or a path to a .urdf file; switches the robot",
+    )
+    ee_frame: str | None = Field(
+        None, min_length=1, max_length=200, description="with model: the end-effector frame (a URDF's is needed)"
+    )
+    package_dir: str | None = Field(
+        None, min_length=1, max_length=1000, description="with a URDF model: where its package:// paths resolve"
+    )
     inertia_scale: Finite | None = param(ArmParams, "inertia_scale")
     mass_scale: Finite | None = param(ArmParams, "mass_scale")
-    gravity: StrictBool | None = Field(None, description="gravity in the plane of motion (vertical arm)")
+    payload_kg: Finite | None = param(ArmParams, "payload_kg")
+    gravity: StrictBool | None = Field(None, description="gravity (the planar arm: in its plane, a vertical arm)")
+    gravity_compensation: StrictBool | None = Field(
+        None, description="the controller adds g(q) of the nominal model (RNEA), as torque-controlled arms do"
+    )
+
+
+class RobotOut(BaseModel):
+    """A robot the lab can run on."""
+
+    name: str = Field(..., description="the robot's name, for PATCH /api/config robot.model")
+    title: str
+    joints: int = Field(..., description="joints kept for reaching (the Panda's fingers are locked)")
+    task_dim: int = Field(..., description="numbers of a target, a path point, the wall's point and normal")
+    available: bool = Field(..., description="whether it loads here (the 3-D robots need example-robot-data)")
 
 
 class WallPatch(Strict):
@@ -86,7 +115,10 @@ class ConfigPatch(Strict):
 
 class TargetsPut(Strict):
     targets: list[Point] = Field(
-        ..., min_length=1, max_length=MAX_TARGETS, description=f"1 to {MAX_TARGETS} target positions [m], in reach"
+        ...,
+        min_length=1,
+        max_length=MAX_TARGETS,
+        description=f"1 to {MAX_TARGETS} target positions [m] of robot.task_dim numbers (2 or 3), in reach",
     )
     active_target: Count = Field(
         0, ge=0, le=MAX_TARGETS - 1, description="the target shown in detail (TP plots, demonstrations)"
@@ -113,7 +145,8 @@ class DemonstrationIn(Strict):
         ...,
         min_length=4,
         max_length=MAX_DEMO,
-        description=f"end-effector path [m]: 4 to {MAX_DEMO} points (the cap), each within ±10 m",
+        description=f"end-effector path [m]: 4 to {MAX_DEMO} points (the cap) of robot.task_dim numbers, each "
+        "within ±10 m",
     )
 
 
@@ -136,7 +169,7 @@ class FeasibilityOut(BaseModel):
 
 class DemonstrationOut(BaseModel):
     fit_error_m: float = Field(..., description="RMS distance of the learned DMP from the feasible path [m]")
-    target: list[float] = Field(..., min_length=2, max_length=2, description="the active target now [m]")
+    target: list[float] = Field(..., min_length=2, max_length=3, description="the active target now [m]")
     target_index: int = Field(..., description="the target (0-based, as active_target) that learned the path")
     message: str = Field(..., description="what was changed, in one sentence")
     feasibility: FeasibilityOut
