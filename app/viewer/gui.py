@@ -25,6 +25,7 @@ from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.params import bounds_of
+from cmp.robots import ROBOTS, available
 from cmp.torque_primitive import LEARNING_ERRORS, TPParams
 
 GAIN_SLIDERS: dict[str, tuple[str, type, float]] = {  # name: (label, its parameter dataclass, step)
@@ -48,6 +49,13 @@ START_LOOK: dict[
     "diverged": ("Diverged: Start again", "red", False),
     "error": ("Error: Start again", "red", False),
 }
+
+
+def robot_choices(current: str) -> tuple[str, ...]:
+    """The robot dropdown's options: the shipped robots that can load here, and the present one
+    (a user's URDF, or a shipped one without its package)."""
+    names = tuple(name for name in ROBOTS if available(name))
+    return names if current in names else (*names, current)
 
 
 def add_slider(gui: viser.GuiApi, label: str, lo: float, hi: float, step: float, value: float) -> viser.GuiSliderHandle:
@@ -87,6 +95,10 @@ class Panels:
         self.actions = a = actions
         s = actions.engine.snapshot()
         self.status = gui.add_markdown(self._status_text(s))
+        self.robot = gui.add_dropdown(
+            "Robot model", robot_choices(s.robot.model), initial_value=s.robot.model, hint="switching stops learning"
+        )
+        self.robot.on_update(a.on_change(lambda v: c.Configure(robot=RobotChange(model=str(v)))))
         with gui.add_folder("Learning"):
             self.start = gui.add_button("Start", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.start.on_click(a.sends(c.Start))
@@ -126,8 +138,16 @@ class Panels:
         with gui.add_folder("Wall", expand_by_default=False):
             self.wall = gui.add_checkbox("Wall", s.wall.enabled, hint="drop an unforeseen wall on the path")
             self.wall.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(enabled=bool(v)))))
-            self.wall_point = gui.add_vector2("Wall point [m]", np.asarray(s.wall.point), step=0.05)
-            self.wall_point.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(point=tuple(v)))))
+            # A point of the task space: 2 numbers on the planar arm, 3 on a 3-D one (the other hidden).
+            planar = len(s.wall.point) == 2
+            point = np.asarray(s.wall.point, float)
+            point2 = point[:2] if planar else np.ones(2)
+            point3 = np.zeros(3) if planar else point
+            self.wall_point2 = gui.add_vector2("Wall point [m]", point2, step=0.05, visible=planar)
+            self.wall_point3 = gui.add_vector3("Wall point [m]", point3, step=0.02, visible=not planar)
+            set_point = a.on_change(lambda v: c.Configure(wall=WallChange(point=tuple(v))))
+            self.wall_point2.on_update(set_point)
+            self.wall_point3.on_update(set_point)
             lo, hi = slider_range(Wall, "stiffness")  # [N/m], shown in kN/m
             self.stiffness = add_slider(gui, "Stiffness [kN/m]", lo / 1e3, hi / 1e3, 1.0, s.wall.stiffness / 1e3)
             self.stiffness.on_update(a.on_change(lambda v: c.Configure(wall=WallChange(stiffness=float(v) * 1e3))))
@@ -147,6 +167,11 @@ class Panels:
             self.preset_info = gui.add_markdown(PRESETS[s.preset].description)
             self.preset.on_update(a.on_local(self.preset, self._describe_preset))
             gui.add_button("Load preset").on_click(a.sends(lambda: c.ApplyPreset(self.preset.value)))
+
+    @property
+    def wall_point(self) -> viser.GuiInputHandle[Any]:
+        """The wall point's input of the present task dimension."""
+        return self.wall_point2 if self.wall_point2.visible else self.wall_point3
 
     def _undo(self) -> None:
         reply = self.actions.send(c.UndoDemonstration())
@@ -180,6 +205,11 @@ class Panels:
         label, color, disabled = START_LOOK.get(s.status, START_LOOK["idle"])
         if (self.start.label, self.start.color, self.start.disabled) != (label, color, disabled):
             self.start.label, self.start.color, self.start.disabled = label, color, disabled
+        if s.robot.model not in self.robot.options:  # a user's URDF
+            self.robot.options = robot_choices(s.robot.model)
+        planar = len(s.wall.point) == 2
+        if self.wall_point2.visible != planar:
+            self.wall_point2.visible, self.wall_point3.visible = planar, not planar
         pairs: list[tuple[viser.GuiInputHandle[Any], Any]] = [
             (self.pace, s.pace),
             (self.speed, float(s.speed)),
@@ -189,6 +219,7 @@ class Panels:
             (self.mass, float(s.robot.mass_scale)),
             (self.gravity, s.robot.gravity),
             (self.wall, s.wall.enabled),
+            (self.robot, s.robot.model),
             (self.wall_point, tuple(round(x, 3) for x in s.wall.point)),
             (self.stiffness, s.wall.stiffness / 1e3),
         ]

@@ -1,8 +1,10 @@
-"""The 3D scene of the viewer: handles created once, then updated from snapshots.
+"""The 3D scene of the viewer: handles created once per robot, then updated from snapshots.
 
-The arm moves in the z = 0 plane, seen from above at a slant. Scene names are stable
-(``/arm/link1``, ``/targets/t0``, ``/wall``, ``/force``...) so that tests can find them in the
-page's three.js tree.
+The planar arm moves in the z = 0 plane, seen from above at a slant; a 3-D arm stands on the
+floor, seen from the front. Scene names are stable (``/arm/link1`` or ``/arm/urdf/...``,
+``/targets/t0``, ``/wall``, ``/force``...) so that tests can find them in the page's three.js tree.
+A robot switch (:meth:`Scene.set_robot`) removes the old robot's nodes, the targets and the teach
+handle (their axes depend on the task dimension) and makes them again.
 """
 
 from __future__ import annotations
@@ -11,9 +13,8 @@ import numpy as np
 import viser
 
 from app.engine.snapshot import Playback, Snapshot
+from app.viewer.arm_drawing import ArmDrawing, PlanarDrawing, RobotView, as3, make_drawing
 
-LINK_COLOR = (52, 101, 164)
-JOINT_COLOR = (46, 52, 64)
 EE_COLOR = (230, 126, 34)
 DESIRED_COLOR = (150, 150, 150)
 ACTIVE_DESIRED_COLOR = (40, 40, 40)
@@ -41,19 +42,29 @@ def thin(path: np.ndarray, n: int) -> np.ndarray:
     return p[np.round(np.linspace(0, len(p) - 1, n)).astype(int)]
 
 
-def quat_z(angle: float) -> tuple[float, float, float, float]:
-    """wxyz quaternion of a rotation by angle [rad] about z."""
-    return (float(np.cos(angle / 2)), 0.0, 0.0, float(np.sin(angle / 2)))
+def quat_x_to(normal) -> tuple[float, float, float, float]:
+    """wxyz quaternion of the rotation taking the x axis to ``normal`` (2 or 3 numbers)."""
+    n = np.array(as3(normal))
+    n /= np.linalg.norm(n)
+    x = np.array([1.0, 0.0, 0.0])
+    c = float(x @ n)
+    if c < -1 + 1e-12:  # opposite: half a turn about z
+        return (0.0, 0.0, 0.0, 1.0)
+    axis = np.cross(x, n)
+    w = 1.0 + c
+    q = np.array([w, *axis]) / np.sqrt(w * w + axis @ axis)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def polyline(path: np.ndarray, z: float = 0.0, closed: bool = False) -> np.ndarray:
-    """Segments (N - 1, 2, 3) joining consecutive 2D points (a closed path also joins last to first)."""
+    """Segments (N - 1, 2, 3) joining consecutive points (N, 2) or (N, 3) (a closed path also
+    joins last to first); 2-D points are lifted to height z (layers of the planar drawing)."""
     p = np.asarray(path, float)
     if closed:
         p = np.vstack([p, p[:1]])
     if len(p) < 2:
-        p = np.zeros((2, 2))
-    p3 = np.column_stack([p, np.full(len(p), z)])
+        p = np.zeros((2, p.shape[1] if p.ndim == 2 else 2))
+    p3 = p if p.shape[1] == 3 else np.column_stack([p, np.full(len(p), z)])
     return np.stack([p3[:-1], p3[1:]], axis=1).astype(np.float32)
 
 
@@ -73,33 +84,27 @@ def _same(a, b) -> bool:
     )
 
 
-class Scene:
-    """All scene handles of the lab."""
+def camera_of(view: RobotView) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(position, look_at) [m] of the camera: above the planar arm's plane at a slant, in front
+    of a 3-D arm and to its right, looking at its workspace."""
+    if view.d == 2:
+        return (1.0, -0.9, 3.3), (1.0, 1.25, 0.0)
+    return (1.25, -0.95, 0.8), (0.3, 0.0, 0.4)
 
-    def __init__(self, server: viser.ViserServer, n_links: int, n_previous: int = 4):
+
+class Scene:
+    """All scene handles of the lab, for one robot at a time (:meth:`set_robot`)."""
+
+    def __init__(self, server: viser.ViserServer, view: RobotView, on_drag, on_teach=None, n_previous: int = 4):
         s = server.scene
         self.server = server
+        self.on_drag = on_drag  # j -> the callback of target j's gizmo
+        self.on_teach = on_teach  # the teach handle's callback
         s.set_up_direction("+z")
         # No HDRI environment map (its prefiltering stalls software-WebGL pages for seconds) and no
         # shadows: a flat, diagram-like look that renders fast everywhere.
         s.configure_environment_map(None)
         s.configure_default_lights(enabled=True, cast_shadow=False)
-        s.add_grid(
-            "/grid",
-            width=5.0,
-            height=4.0,
-            position=(1.0, 1.25, -0.06),
-            cell_size=0.25,
-            section_size=1.0,
-            cell_color=(225, 228, 232),
-            section_color=(190, 194, 200),
-        )
-        s.add_box("/arm/base", color=JOINT_COLOR, dimensions=(0.3, 0.3, 0.1), position=(0.0, 0.0, -0.05))
-        self.links = [
-            s.add_box(f"/arm/link{i + 1}", color=LINK_COLOR, dimensions=(1.0, 0.07, 0.05)) for i in range(n_links)
-        ]
-        self.joints = [s.add_icosphere(f"/arm/joint{i + 1}", radius=0.065, color=JOINT_COLOR) for i in range(n_links)]
-        self.ee = s.add_icosphere("/arm/ee", radius=0.05, color=EE_COLOR)
         empty = polyline(np.zeros((2, 2)))
         self.desired_all = s.add_line_segments("/paths/desired", empty, DESIRED_COLOR, thickness=0.008)
         self.desired = s.add_line_segments("/paths/desired_active", empty, ACTIVE_DESIRED_COLOR, thickness=0.014)
@@ -115,37 +120,86 @@ class Scene:
         ]
         self.actual = s.add_line_segments("/paths/actual", empty, ACTUAL_COLOR, thickness=0.02)
         self.demo = s.add_line_segments("/paths/demonstration", empty, DEMO_COLOR, thickness=0.02, visible=False)
-        self.wall = s.add_box("/wall", color=WALL_COLOR, dimensions=(0.05, 3.0, 0.35), opacity=0.8, visible=False)
         self.force = s.add_line_segments("/force", empty, FORCE_COLOR, thickness=0.04, visible=False)
         self.force_label = s.add_label("/force/label", "", visible=False, font_screen_scale=0.8)
         self._seen: dict = {}
         self.targets: list[viser.TransformControlsHandle] = []
         self.target_balls: list = []
+        self._thickness = [
+            (h, float(h.thickness))
+            for h in (self.desired_all, self.desired, *self.previous, self.actual, self.demo, self.force)
+        ]
+        self.view = view
+        self._build(view)
+
+    # --- one robot's nodes: made at the start and again at each switch ---------------------------
+    def _build(self, view: RobotView) -> None:
+        s, z = self.server.scene, view.size  # z: the markers' scale, 1 on the planar arm's 1 m links
+        three = view.d == 3
+        if three:  # the floor under a 3-D arm; its paths in space
+            self.grid = s.add_grid(
+                "/grid", width=2.0, height=2.0, cell_size=0.1, section_size=0.5,
+                cell_color=(225, 228, 232), section_color=(190, 194, 200),
+            )  # fmt: skip
+        else:
+            self.grid = s.add_grid(
+                "/grid", width=5.0, height=4.0, position=(1.0, 1.25, -0.06), cell_size=0.25, section_size=1.0,
+                cell_color=(225, 228, 232), section_color=(190, 194, 200),
+            )  # fmt: skip
+        self.arm: ArmDrawing = make_drawing(self.server, view)
+        self.ee = s.add_icosphere("/arm/ee", radius=0.05 * z, color=EE_COLOR)
+        wall = (0.004, 0.5, 0.5) if three else (0.05, 3.0, 0.35)  # [m], the plane as a thin box
+        self.wall = s.add_box("/wall", color=WALL_COLOR, dimensions=wall, opacity=0.6 if three else 0.8, visible=False)
+        for h, thickness in self._thickness:  # lines as thick as the markers are large
+            h.thickness = thickness * z
+        self.view = view
+        axes = (True, True, three)  # all three axes on a 3-D robot, in the plane on the planar one
+        self._axes = axes
         self.teach = s.add_transform_controls(
-            "/teach",
-            scale=0.45,
-            active_axes=(True, True, False),
-            disable_rotations=True,
-            depth_test=False,
-            visible=False,
+            "/teach", scale=0.45 * z, active_axes=axes, disable_rotations=True, depth_test=False, visible=False
         )
-        s.add_icosphere("/teach/ball", radius=0.07, color=DEMO_COLOR)
+        self.teach_ball = s.add_icosphere("/teach/ball", radius=0.07 * z, color=DEMO_COLOR)
+        if self.on_teach is not None:
+            self.teach.on_update(self.on_teach)
+
+    def set_robot(self, view: RobotView) -> None:
+        """Draw another robot: the old robot's nodes, the targets and the teach handle removed,
+        the new ones made; everything is sent again at the next update. On the loop."""
+        for h in (
+            self.arm,
+            self.ee,
+            self.wall,
+            self.grid,
+            self.teach_ball,
+            self.teach,
+            *self.target_balls,
+            *self.targets,
+        ):
+            h.remove()
+        self.targets, self.target_balls = [], []
+        self._build(view)
+        self.forget()
+
+    @property
+    def links(self) -> list:
+        """The planar arm's link boxes (none for a URDF arm)."""
+        return self.arm.links if isinstance(self.arm, PlanarDrawing) else []
 
     # --- targets: a pool that grows when the lab has more targets, extras hidden -----------------
-    def ensure_targets(self, n: int, on_drag) -> None:
-        s = self.server.scene
+    def ensure_targets(self, n: int, on_drag=None) -> None:
+        s, z = self.server.scene, self.view.size
         while len(self.targets) < n:
             j = len(self.targets)
             tc = s.add_transform_controls(
                 f"/targets/t{j}",
-                scale=0.4,  # about 55 px on a 1000 px wide page (0.22 was ~30 px): easy to grab
-                active_axes=(True, True, False),
+                scale=0.4 * z,  # about 55 px on a 1000 px wide page (0.22 was ~30 px): easy to grab
+                active_axes=self._axes,
                 disable_rotations=True,
                 disable_sliders=False,
                 depth_test=False,
             )
-            ball = s.add_icosphere(f"/targets/t{j}/ball", radius=0.08, color=TARGET_COLOR)
-            tc.on_update(on_drag(j))
+            ball = s.add_icosphere(f"/targets/t{j}/ball", radius=0.08 * z, color=TARGET_COLOR)
+            tc.on_update((on_drag or self.on_drag)(j))
             self.targets.append(tc)
             self.target_balls.append(ball)
         for j, tc in enumerate(self.targets):
@@ -173,9 +227,9 @@ class Scene:
         targets = (snap.targets, snap.active_target, frozenset(dragging))
         if seen.get("targets") != targets:
             seen["targets"] = targets
-            for j, (x, y) in enumerate(snap.targets):
+            for j, target in enumerate(snap.targets):
                 if j not in dragging:
-                    self.targets[j].position = (x, y, 0.0)
+                    self.targets[j].position = as3(target)
                 self.target_balls[j].color = ACTIVE_TARGET_COLOR if j == snap.active_target else TARGET_COLOR
         if seen.get("demo") is not snap.demonstration:
             seen["demo"] = snap.demonstration
@@ -186,46 +240,44 @@ class Scene:
         if seen.get("wall") != w:
             seen["wall"] = w
             self.wall.visible = w.enabled
-            self.wall.position = (w.point[0], w.point[1], 0.1)
-            self.wall.wxyz = quat_z(float(np.arctan2(w.normal[1], w.normal[0])))
+            x, y, z = as3(w.point)
+            self.wall.position = (x, y, z if len(w.point) == 3 else 0.1)
+            self.wall.wxyz = quat_x_to(w.normal)
 
     def forget(self) -> None:
         """Send everything again at the next update (after a refused drag, for example)."""
         self._seen = {}
 
-    def update_arm(self, points: np.ndarray) -> None:
-        """Links as boxes between consecutive joint points (n + 1, 2)."""
-        for i, link in enumerate(self.links):
-            a, b = points[i], points[i + 1]
-            d = b - a
-            link.position = (float((a[0] + b[0]) / 2), float((a[1] + b[1]) / 2), 0.0)
-            link.wxyz = quat_z(float(np.arctan2(d[1], d[0])))
-            link.scale = (float(np.hypot(*d)), 1.0, 1.0)
-            self.joints[i].position = (float(a[0]), float(a[1]), 0.0)
-        self.ee.position = (float(points[-1][0]), float(points[-1][1]), 0.0)
+    def update_arm(self, q: np.ndarray | None, points: np.ndarray) -> None:
+        """The robot at posture q [rad] (n,), whose points are ``points`` [m] (n + 1, d)."""
+        self.arm.show(q, points)
+        self.ee.position = as3(points[-1])
 
-    def update_motion(self, pb: Playback | None, k: int, rest: np.ndarray) -> None:
+    def update_motion(self, pb: Playback | None, k: int, rest: np.ndarray, rest_q: np.ndarray | None = None) -> None:
         """The arm at step k of the playback, the actual path so far and the contact force; nothing
         is sent while that does not change (a finished live playback, the rest posture), so a
-        still arm costs the browsers no frames (each update makes viser's page render for 250 ms)."""
+        still arm costs the browsers no frames (each update makes viser's page render for 250 ms).
+        ``rest``: the arm's points at rest, ``rest_q`` its posture (what a URDF drawing needs)."""
         last = self._seen.get("motion")
         if last is not None and last[0] is pb and (last[1] == k if pb is not None else np.array_equal(last[1], rest)):
             return
         self._seen["motion"] = (pb, k if pb is not None else rest)
         if pb is None:
-            self.update_arm(rest)
+            self.update_arm(rest_q, rest)
             self.actual.visible = False
             self.force.visible = self.force_label.visible = False
             return
         ex = pb.execution
-        self.update_arm(pb.points[k])
+        self.update_arm(ex.q[k], pb.points[k])
         self.actual.points = polyline(np.vstack([ex.y[:k:ACTUAL_STRIDE], ex.y[k : k + 1]]), 0.005)
         self.actual.visible = True
         f = ex.force[k]
-        mag = float(np.hypot(*f))
+        mag = float(np.linalg.norm(f))
         if mag > 1e-6:
             tip = ex.y[k]
-            self.force.points = polyline(np.array([tip, tip + f * FORCE_SCALE]), 0.05)
-            self.force_label.position = (float(tip[0] + f[0] * FORCE_SCALE), float(tip[1] + f[1] * FORCE_SCALE), 0.1)
+            end = tip + f * FORCE_SCALE * self.view.size
+            self.force.points = polyline(np.array([tip, end]), 0.05)
+            x, y, z = as3(end)
+            self.force_label.position = (x, y, z if len(end) == 3 else 0.1)
             self.force_label.text = f"{mag:.0f} N"
         self.force.visible = self.force_label.visible = mag > 1e-6

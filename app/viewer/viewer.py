@@ -30,18 +30,19 @@ import viser
 
 from app.engine import commands as c
 from app.engine.engine import Engine
-from app.engine.snapshot import Playback
+from app.engine.snapshot import Playback, Snapshot
 from app.origins import Sites
 from app.settings import Settings, resolve_token
 from app.store.library import Library
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
+from app.viewer.arm_drawing import RobotView, as3, robot_key, view_of
 from app.viewer.gui import Panels
 from app.viewer.handshake import HandshakeGuard, guarded_viser_server
 from app.viewer.library import LibraryPanel
 from app.viewer.loop import ViewerLoop
 from app.viewer.plots import Plots
-from app.viewer.scene import Scene
+from app.viewer.scene import Scene, camera_of
 
 log = logging.getLogger(__name__)
 TEACH_DT = 0.01  # [s], resampling step of a dragged demonstration
@@ -79,7 +80,7 @@ class Viewer:
         self._stop = threading.Event()
         self._render: Future | None = None
         self._dragging: set[int] = set()
-        self._teach_path: list[tuple[float, float, float]] = []
+        self._teach_path: list[tuple[float, ...]] = []
         self._version = -1
         self._idle = True
         self._resync = False
@@ -93,9 +94,10 @@ class Viewer:
             control_width="medium", show_logo=False, show_share_button=False, brand_color=(52, 101, 164)
         )
         self.server.gui.main_panel.dock_right()  # viser 1.1's replacement of control_layout="collapsible"
-        cam = self.server.initial_camera
-        cam.position, cam.look_at, cam.up = (1.0, -0.9, 3.3), (1.0, 1.25, 0.0), (0.0, 0.0, 1.0)
-        self.scene = Scene(self.server, len(snap.rest_points) - 1)
+        view = view_of(snap)  # the first robot's meshes: once, before the lab serves
+        self._aim_camera(view)
+        self.scene = Scene(self.server, view, self._on_drag, self._on_teach)
+        self._switching: asyncio.Future | None = None  # loading another robot's drawing
         n = len(snap.rest_points) - 1
         self.plots: Plots  # created by Panels between its Learning and Gains folders
 
@@ -105,7 +107,6 @@ class Viewer:
         self.panels = Panels(self.server, self.actions, after_learning=make_plots)
         self.panels.record.on_update(self.actions.on_local(self.panels.record, self._on_record))
         self.library = LibraryPanel(self.server, self.actions, Library(settings.library))
-        self.scene.teach.on_update(self._on_teach)
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -164,19 +165,54 @@ class Viewer:
         snap = self.engine.snapshot()
         now = time.monotonic()
         pb = snap.playback
+        drawn = robot_key(snap) == self.scene.view.key  # else the new robot's drawing is loading
+        if not drawn and self._switching is None:
+            self._switching = asyncio.ensure_future(self._switch_robot(snap))
         with self.server.atomic():
             if snap.version != self._version and now - self._last_static > 0.1:
                 self._version, self._last_static = snap.version, now
-                self.scene.ensure_targets(len(snap.targets), self._on_drag)
-                self.scene.update_static(snap, self._dragging)
+                if drawn:
+                    self.scene.ensure_targets(len(snap.targets))
+                    self.scene.update_static(snap, self._dragging)
                 self.panels.follow(snap)
                 self._end_recording_on_reset(snap.resets)
             if now - self._last_plot > 0.25:
                 self._last_plot = now
                 self.plots.update(snap, pb)
-            k = playback_step(pb, now) if pb is not None else 0
-            self.scene.update_motion(pb, k, snap.rest_points)
+            if drawn:
+                k = playback_step(pb, now) if pb is not None else 0
+                self.scene.update_motion(pb, k, snap.rest_points, snap.rest_q)
         self.frames += 1
+
+    # --- switching robots ------------------------------------------------------------------------
+    async def _switch_robot(self, snap: Snapshot) -> None:
+        """Draw the snapshot's robot: its meshes read on a worker (the Panda's take about half a
+        second), then the old robot's nodes replaced, at one frame. On the loop."""
+        view: RobotView | None = None
+        try:
+            view = await self.loop.blocking(view_of, snap)
+        except Exception as exc:  # noqa: BLE001 - kept for inspection; the old drawing stays
+            log.exception("robot %s not drawn", snap.robot.model)
+            self.last_error = f"robot {snap.robot.model} not drawn: {exc}"
+        try:
+            if view is not None:
+                with self.server.atomic():
+                    self.scene.set_robot(view)
+                    self._aim_camera(view)
+                if view.error:
+                    self.notify("Robot drawn without meshes", view.error)
+                self._version, self._dragging = -1, set()
+                self.panels.record.value = False  # type: ignore[misc]
+        finally:
+            self._switching = None
+
+    def _aim_camera(self, view: RobotView) -> None:
+        """The camera for this robot: in every open tab, and in tabs that open later."""
+        position, look_at = camera_of(view)
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = position, look_at, (0.0, 0.0, 1.0)
+        for client in self.server.get_clients().values():
+            client.camera.position, client.camera.look_at = position, look_at
 
     def _end_recording_on_reset(self, resets: int) -> None:
         """A reset or a preset load ends a recording: Record unticked, its handle hidden. (Counted
@@ -200,8 +236,8 @@ class Viewer:
                 self._dragging.add(j)
                 self._send(c.SetTargets(None, j))
             elif event.phase == "end":
-                x, y, _ = event.target.position
-                self._send(c.MoveTarget(j, (float(x), float(y))))
+                d = self.scene.view.d
+                self._send(c.MoveTarget(j, tuple(float(x) for x in event.target.position[:d])))
                 self._dragging.discard(j)
                 self.scene.forget()  # redraw the targets even if the move was refused
 
@@ -215,7 +251,7 @@ class Viewer:
         """Show the teach handle (at the active path's start) while Record is ticked."""
         snap = self.engine.snapshot()
         start = snap.desired[snap.active_target][0]
-        self.scene.teach.position = (float(start[0]), float(start[1]), 0.0)
+        self.scene.teach.position = as3(start)
         self.scene.teach.visible = bool(self.panels.record.value)
 
     async def _on_teach(self, event: viser.TransformControlsEvent) -> None:
@@ -224,10 +260,10 @@ class Viewer:
             if event.phase == "end":
                 self._on_record()
             return
-        x, y, _ = event.target.position
+        position = event.target.position[: self.scene.view.d]
         if event.phase == "start":
             self._teach_path = []
-        self._teach_path.append((time.monotonic(), float(x), float(y)))
+        self._teach_path.append((time.monotonic(), *map(float, position)))
         if event.phase != "end":
             return
         path = np.array(self._teach_path)
@@ -238,12 +274,12 @@ class Viewer:
         self.loop.post(setattr, self.panels.teach_info, "content", text)
 
     def learn_path(self, path: np.ndarray) -> None:
-        """Resample a timed path (rows t, x, y) at TEACH_DT and learn it as the active DMP (any thread)."""
+        """Resample a timed path (rows t, x, y[, z]) at TEACH_DT and learn it as the active DMP (any thread)."""
         if len(path) < 3 or path[-1, 0] - path[0, 0] < 0.3:
             self._teach_text("Too short: drag for at least half a second.")
             return
         t = np.arange(path[0, 0], path[-1, 0], TEACH_DT)
-        positions = np.stack([np.interp(t, path[:, 0], path[:, 1]), np.interp(t, path[:, 0], path[:, 2])], axis=1)
+        positions = np.stack([np.interp(t, path[:, 0], path[:, i]) for i in range(1, path.shape[1])], axis=1)
         reply = self._send(c.LearnDemonstration(TEACH_DT, tuple(map(tuple, positions))))
         if reply is None:
             return
