@@ -42,11 +42,13 @@ def page(browser, lab):
 
 
 def node_names(page, prefix: str) -> list[str]:
-    """The page's three.js nodes whose viser names start with ``prefix``."""
+    """The page's three.js nodes whose viser names start with ``prefix`` (a removed node's React
+    ref may leave its name behind, set to null)."""
     return page.evaluate(
         """(prefix) => {
             const m = window.__viserMutable;
-            return m && m.nodeRefFromName ? Object.keys(m.nodeRefFromName).filter(n => n.startsWith(prefix)) : [];
+            if (!m || !m.nodeRefFromName) return [];
+            return Object.entries(m.nodeRefFromName).filter(([n, obj]) => obj && n.startsWith(prefix)).map(([n]) => n);
         }""",
         prefix,
     )
@@ -54,7 +56,8 @@ def node_names(page, prefix: str) -> list[str]:
 
 def choose_robot(page, name: str) -> None:
     """Pick ``name`` in the Robot model dropdown, as a user does: open it, click the option."""
-    page.get_by_role("textbox", name="Robot model").click(timeout=TIMEOUT_MS)
+    label_for = page.get_by_text("Robot model", exact=True).first.get_attribute("for", timeout=TIMEOUT_MS)
+    page.locator(f'[id="{label_for}"]').click(timeout=TIMEOUT_MS)  # a combobox input
     page.get_by_role("option", name=name, exact=True).click(timeout=TIMEOUT_MS)
 
 
