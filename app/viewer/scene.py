@@ -89,7 +89,7 @@ def camera_of(view: RobotView) -> tuple[tuple[float, float, float], tuple[float,
     of a 3-D arm and to its right, looking at its workspace."""
     if view.d == 2:
         return (1.0, -0.9, 3.3), (1.0, 1.25, 0.0)
-    return (1.25, -0.95, 0.8), (0.3, 0.0, 0.4)
+    return (1.05, -0.8, 0.75), (0.3, 0.0, 0.4)
 
 
 class Scene:
@@ -150,8 +150,8 @@ class Scene:
         self.ee = s.add_icosphere("/arm/ee", radius=0.05 * z, color=EE_COLOR)
         wall = (0.004, 0.5, 0.5) if three else (0.05, 3.0, 0.35)  # [m], the plane as a thin box
         self.wall = s.add_box("/wall", color=WALL_COLOR, dimensions=wall, opacity=0.6 if three else 0.8, visible=False)
-        for h, thickness in self._thickness:  # lines as thick as the markers are large
-            h.thickness = thickness * z
+        for h, thickness in self._thickness:  # lines thinner on a smaller robot, still seen from afar
+            h.thickness = thickness * max(z, 0.4)
         self.view = view
         axes = (True, True, three)  # all three axes on a 3-D robot, in the plane on the planar one
         self._axes = axes
