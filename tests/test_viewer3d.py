@@ -106,7 +106,8 @@ def test_a_still_panda_sends_the_browsers_nothing(monkeypatch):
 
 def test_switching_robots_rebuilds_the_scene():
     """planar3 -> panda -> planar3 by the engine's command: each switch removes the old robot's
-    nodes and draws the new one, with targets of its task dimension; the viewer stays healthy."""
+    nodes and draws the new one, with targets of its task dimension and a TP chart per joint;
+    the viewer stays healthy."""
     engine, viewer = start(fast(viewer=True))
     try:
         assert isinstance(viewer.scene.arm, PlanarDrawing)
@@ -116,11 +117,13 @@ def test_switching_robots_rebuilds_the_scene():
         snap = engine.snapshot()
         poll(lambda: viewer.scene.targets and np.allclose(viewer.scene.targets[0].position, snap.targets[0]))
         assert viewer.panels.robot.value == "panda"
+        poll(lambda: [h.visible for h in viewer.plots.tp] == [True] * 7)  # a TP chart per joint
         engine.call(c.Configure(robot=RobotChange(model="planar3")))
         poll(lambda: isinstance(viewer.scene.arm, PlanarDrawing), timeout=20)
         assert not nodes(viewer, "/arm/urdf") and nodes(viewer, "/arm/link1")
         poll(lambda: viewer.scene.targets and viewer.scene.targets[0].active_axes == (True, True, False))
         poll(lambda: viewer.panels.robot.value == "planar3")
+        poll(lambda: [h.visible for h in viewer.plots.tp] == [True] * 3 + [False] * 4)
         poll(lambda: viewer.frames > 5)
         assert viewer.last_error is None
     finally:

@@ -164,9 +164,12 @@ class Plots:
         if (len(s.history), s.events) != self._errors_seen:
             self._errors_seen = (len(s.history), s.events)  # O(iterations) numpy, a few times a second at most
             _show(self.error, error_plot_data(s.history, s.events), LOG_ERROR, EMPTY_ERROR)
+        for i, h in enumerate(self.tp):  # the robot's joints' charts (a switch changes how many)
+            if h.visible != (i < s.robot.joints):
+                h.visible = i < s.robot.joints
         if s.torques is not self._torques:
             self._torques = tq = s.torques
-            for i, h in enumerate(self.tp):
+            for i, h in enumerate(self.tp[: s.robot.joints]):
                 if tq is None:
                     _show(h, (np.zeros(1), _nan(), _nan(), _nan()), LINEAR, EMPTY_LINEAR)
                     continue

@@ -43,6 +43,7 @@ from app.viewer.library import LibraryPanel
 from app.viewer.loop import ViewerLoop
 from app.viewer.plots import Plots
 from app.viewer.scene import Scene, camera_of
+from cmp.robots import ROBOTS
 
 log = logging.getLogger(__name__)
 TEACH_DT = 0.01  # [s], resampling step of a dragged demonstration
@@ -98,7 +99,8 @@ class Viewer:
         self._aim_camera(view)
         self.scene = Scene(self.server, view, self._on_drag, self._on_teach)
         self._switching: asyncio.Future | None = None  # loading another robot's drawing
-        n = len(snap.rest_points) - 1
+        # A TP chart per joint, for the robot with the most joints (the others' extra charts hidden).
+        n = max(snap.robot.joints, *(len(p.ready) for p in ROBOTS.values()))
         self.plots: Plots  # created by Panels between its Learning and Gains folders
 
         def make_plots() -> None:
