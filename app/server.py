@@ -8,6 +8,7 @@ both ports released.
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from app.origins import split_host
 from app.settings import TOKEN_ENV, Settings
 from cmp.errors import ParameterError
 from cmp.params import bounds_of
+from cmp.robots import ROBOTS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,6 +75,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"Linux: lower the learning thread's CPU priority by this much, so that requests and the viewer "
         f"come first on a busy machine (default {Settings.engine_nice}; 0: same priority)",
     )
+    parser.add_argument(
+        "--robot",
+        default=s.robot,
+        metavar="NAME|PATH.urdf",
+        help=f"the robot the lab starts on: {', '.join(ROBOTS)} (the 3-D ones need cmp-lab[robots]) or a URDF "
+        f"file with --ee-frame (default {s.robot})",
+    )
+    parser.add_argument("--ee-frame", default=None, metavar="NAME", help="the end-effector frame of a --robot URDF")
+    parser.add_argument(
+        "--package-dir", default=None, metavar="DIR", help="where a --robot URDF's package:// paths resolve"
+    )
 
 
 def host_name(value: str) -> str:
@@ -93,14 +106,15 @@ def port_free(host: str, port: int) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not port_free(args.host, args.port):
-        print(f"cmp-lab: port {args.port} on {args.host} is in use; pass --port")
-        return 1
     try:
         settings = settings_of(args)
+        check_robot(settings)
     except ParameterError as exc:
         print(f"cmp-lab: {exc}", file=sys.stderr)
         return 2
+    if not port_free(args.host, args.port):
+        print(f"cmp-lab: port {args.port} on {args.host} is in use; pass --port")
+        return 1
     # timeout_keep_alive: an idle or slow client's connection is dropped after 5 s; h11 caps header
     # sizes and the app's BodyLimit caps bodies, so no request can hold more than its own thread.
     import uvicorn  # here, not at the top: `cmp-lab reproduce` builds this parser without the web stack
@@ -126,5 +140,25 @@ def settings_of(args: argparse.Namespace) -> Settings:
         token=args.token,
         engine_nice=args.engine_nice,
         allowed_hosts=tuple(args.allowed_host),
+        robot=args.robot,
+        ee_frame=args.ee_frame,
+        package_dir=args.package_dir,
         announce=True,
     )
+
+
+def check_robot(settings: Settings) -> None:
+    """Load the lab's robot and its preset once, before anything starts: ParameterError (one
+    line: unknown name, a URDF missing, unparsable or without the frame) otherwise. The URDF
+    parser's own report on stderr is held back: the one line says it."""
+    from app.engine.robots import load
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            load("paper", settings.n_targets, settings.robot_params())
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)

@@ -135,16 +135,17 @@ class RobotChange(Change):
     def __post_init__(self) -> None:
         self._floats("inertia_scale", "mass_scale", "payload_kg")
 
-    def robot_params(self, current: RobotParams) -> RobotParams | None:
-        """The robot this change switches to, or None if it names none other than ``current``
-        (ParameterError for an unknown name or a URDF without its frame)."""
+    def robot_params(self, current: RobotParams, current_ee: str) -> RobotParams | None:
+        """The robot this change switches to, or None if it names none other than ``current``,
+        whose end-effector frame is ``current_ee`` (a field left None is the current one's);
+        ParameterError for an unknown name or a URDF without its frame."""
         if self.model is None:
             return None
         new = RobotParams(self.model, self.ee_frame, self.package_dir)
-        same = (new.model, new.ee_frame or None, new.package_dir) == (
-            current.model,
-            current.ee_frame or None,
-            current.package_dir,
+        same = (
+            new.model == current.model
+            and new.ee_frame in (None, current_ee)
+            and new.package_dir in (None, current.package_dir)
         )
         return None if same else new
 

@@ -106,12 +106,18 @@ def build_cmp(data: dict[str, Any]) -> LoadedCMP:
             "(export it again with GET /api/cmp from a matching lab)"
         )
     dm, tp = data["dmp"], data["tp"]
+    d = (
+        3 if np.shape(dm["y0"]) == (3,) else 2
+    )  # the task dimension, by the start: 2 (planar) or 3 (the lab checks its robot)
+    axes = "x, y" if d == 2 else "x, y, z"
     for key in ("g", "y0", "z0"):
-        if np.shape(dm[key]) != (2,):
-            raise ParameterError(f"dmp.{key} must have 2 values (x, y) [m], got shape {np.shape(dm[key])}")
+        if np.shape(dm[key]) != (d,):
+            raise ParameterError(f"dmp.{key} must have {d} values ({axes}) [m], got shape {np.shape(dm[key])}")
     n_dmp = dm["params"]["n_kernels"]
-    if np.shape(dm["w"]) != (n_dmp, 2):
-        raise ParameterError(f"dmp.w must have shape ({n_dmp}, 2) (n_kernels, x/y), got {np.shape(dm['w'])}")
+    if np.shape(dm["w"]) != (n_dmp, d):
+        raise ParameterError(
+            f"dmp.w must have shape ({n_dmp}, {d}) (n_kernels, {axes.replace(', ', '/')}), got {np.shape(dm['w'])}"
+        )
     dp = dm["params"]
     dmp_params = DMPParams(
         alpha_z=dp["alpha_z"],

@@ -126,7 +126,7 @@ class Lab:
         change of that group); a notice for the user or None."""
         self.retries = 0  # the user changed something: the automatic recoveries may begin again
         robot = robot or RobotChange()
-        new_robot = robot.robot_params(self.setup.robot)
+        new_robot = robot.robot_params(self.setup.robot, self.setup.arm.ee_frame)
         if new_robot is not None:  # another robot: its preset loads, then the rest of the change applies
             return self._switch_robot(new_robot, gains, tp, robot.conditions(), wall)
         changes = (gains or GainsChange(), tp or TPChange(), robot, wall or WallChange())

@@ -34,6 +34,7 @@ from app.engine.cmp_io import LoadedCMP, build_cmp
 from app.engine.engine import Engine
 from app.engine.snapshot import Snapshot
 from cmp.errors import CMPError
+from cmp.robots import PLANAR, RobotParams
 
 FORMAT = "cmp-lab/state"  # of the JSON files
 READABLE_VERSIONS = (1, 2)  # of the JSON files: 2 with iteration, history and learning states; 1 config and CMPs
@@ -55,6 +56,16 @@ def config_of(s: Snapshot) -> dict[str, Any]:
         "robot": asdict(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
     }
+
+
+def robot_switch(saved: dict[str, Any]) -> RobotChange:
+    """The change to the robot a saved config names; a config without one (saved before the
+    lab ran on other robots) names the planar arm, which it was saved on."""
+    if not isinstance(saved, dict):
+        raise TypeError(f"robot must be an object, got {type(saved).__name__}")
+    model, ee_frame, package_dir = saved.get("model", PLANAR), saved.get("ee_frame"), saved.get("package_dir")
+    RobotParams(model, ee_frame, package_dir)  # an unknown name: refused before the lab is touched
+    return RobotChange(model=model, ee_frame=ee_frame, package_dir=package_dir)
 
 
 def capture(engine: Engine) -> tuple[dict[str, Any], progress.Progress]:
@@ -85,7 +96,8 @@ class Plan:
     """A state file read into validated values, before anything is sent to the lab."""
 
     preset: str
-    targets: tuple[tuple[float, float], ...]
+    robot: c.Configure  # the switch to the saved robot (a state from before the robots: the planar arm)
+    targets: tuple[tuple[float, ...], ...]
     active_target: int
     configure: c.Configure
     cmps: tuple[LoadedCMP, ...]
@@ -96,7 +108,8 @@ def plan(state: dict[str, Any], prog: progress.Progress | None = None) -> Plan:
     """Check the whole state (CMPs by the library's constructors, the progress ``prog`` or, in a
     version-2 JSON file, by :func:`app.engine.progress.from_json`); StateFileError says what is wrong."""
     try:
-        targets = tuple((float(x), float(y)) for x, y in state["targets"])
+        targets = tuple(tuple(float(x) for x in t) for t in state["targets"])
+        robot = c.Configure(robot=robot_switch(state["robot"]))
         configure = c.Configure(
             gains=GainsChange.of(state["gains"]),
             tp=TPChange.of(state["gains"]),
@@ -112,7 +125,7 @@ def plan(state: dict[str, Any], prog: progress.Progress | None = None) -> Plan:
             progress.check_progress(prog, len(targets))
         elif state.get("format_version", 1) >= 2:
             prog = progress.from_json(state, len(targets))
-        return Plan(str(state["preset"]), targets, int(state["active_target"]), configure, cmps, prog)
+        return Plan(str(state["preset"]), robot, targets, int(state["active_target"]), configure, cmps, prog)
     except (KeyError, TypeError, ValueError) as exc:
         raise StateFileError(f"the state file does not describe a lab: {type(exc).__name__}: {exc}") from exc
 
@@ -127,6 +140,7 @@ def restore(engine: Engine, state: dict[str, Any], prog: progress.Progress | Non
     p = plan(state, prog)
     before = engine.snapshot()
     try:
+        engine.call(p.robot)  # first: the preset, targets and CMPs that follow are the robot's
         engine.call(c.ApplyPreset(p.preset))
         engine.call(c.SetTargets(p.targets, p.active_target))
         engine.call(p.configure)
@@ -136,6 +150,8 @@ def restore(engine: Engine, state: dict[str, Any], prog: progress.Progress | Non
         if p.progress is not None:
             engine.call(c.RestoreProgress(p.progress))  # last: the commands above reset the history
     except (TypeError, ValueError, CMPError) as exc:
+        r = before.robot
+        engine.call(c.Configure(robot=RobotChange(model=r.model, ee_frame=r.ee_frame, package_dir=r.package_dir)))
         engine.call(c.ApplyPreset(before.preset))
         engine.call(c.Configure(pace=before.pace, speed=before.speed))
         raise StateFileError(f"the state file does not fit this lab: {type(exc).__name__}: {exc}") from exc
