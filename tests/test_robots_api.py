@@ -163,3 +163,29 @@ def test_the_panda_learns_through_the_engine(client):
     it = client.get("/api/iterations/4").json()
     ex = it["targets"][0]
     assert np.shape(ex["y"])[1] == 3 and np.shape(ex["q"])[1] == 7
+
+
+@needs_robots
+def test_a_demonstration_in_3d_teaches_the_panda(client):
+    """A closed 3-D path on the Panda is learned as the active target's DMP; [x, y] points are a 422."""
+    s = _switch(client, model="panda")
+    y0 = np.array(s["y0"])
+    t = np.linspace(0.0, 2 * np.pi, 200)
+    path = y0 + 0.1 * np.stack([0 * t, np.sin(t), 1 - np.cos(t)], axis=1)
+    r = client.post("/api/demonstrations", json={"dt": 0.02, "positions": path.tolist()})
+    assert r.status_code == 200, r.text
+    assert len(r.json()["target"]) == 3 and r.json()["fit_error_m"] < 0.005
+    assert r.json()["target"][2] == pytest.approx(y0[2] + 0.2, abs=0.01)  # the farthest point: the top
+    r = client.post("/api/demonstrations", json={"dt": 0.02, "positions": path[:, :2].tolist()})
+    assert r.status_code == 422 and "[x, y, z]" in r.json()["message"]
+
+
+@needs_robots
+def test_reset_and_presets_keep_the_robot(client):
+    """A full reset and a preset load stay on the Panda: the preset's targets on its circle."""
+    _switch(client, model="panda", payload_kg=1.0)
+    assert client.post("/api/learning/reset", json={"scope": "all"}).status_code == 200
+    s = client.get("/api/state").json()
+    assert s["robot"]["model"] == "panda" and s["robot"]["payload_kg"] == 0.0  # the robot's own conditions again
+    s = client.post("/api/presets", json={"name": "four-targets"}).json()
+    assert s["robot"]["model"] == "panda" and len(s["targets"]) == 4 and all(len(t) == 3 for t in s["targets"])

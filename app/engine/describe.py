@@ -24,20 +24,7 @@ def tp_state(s: Setup) -> TPState:
 
 
 def robot_state(s: Setup) -> RobotState:
-    p, a = s.arm.params, s.arm
-    return RobotState(
-        p.inertia_scale,
-        p.mass_scale,
-        p.gravity,
-        model=s.robot.model,
-        ee_frame=a.ee_frame,
-        package_dir=s.robot.package_dir,
-        payload_kg=p.payload_kg,
-        gravity_compensation=p.gravity_compensation,
-        joints=a.n,
-        task_dim=a.d,
-        joint_names=tuple(a.joint_names),
-    )
+    return s.robot_state()
 
 
 def wall_state(s: Setup) -> WallState:

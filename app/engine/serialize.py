@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from app.engine.history import HistoryView, buckets
-from app.engine.snapshot import HistoryEntry, Snapshot
+from app.engine.snapshot import HistoryEntry, RobotState, Snapshot
 from cmp.execution import Execution
 
 
@@ -24,7 +24,7 @@ def state(s: Snapshot) -> dict[str, Any]:
         "targets": [list(t) for t in s.targets],
         "active_target": s.active_target,
         "gains": g,
-        "robot": {**asdict(s.robot), "joint_names": list(s.robot.joint_names)},
+        "robot": robot(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
         "last_rms_error_m": s.last_rms_error_m,
         "error": s.error,
@@ -33,6 +33,11 @@ def state(s: Snapshot) -> dict[str, Any]:
         "y0": list(s.y0),
         "version": s.version,
     }
+
+
+def robot(r: RobotState) -> dict[str, Any]:
+    """The state's ``robot``: which robot, its joints and task dimension, its dynamics conditions."""
+    return {**asdict(r), "joint_names": list(r.joint_names)}
 
 
 def history_entry(h: HistoryEntry) -> dict[str, Any]:

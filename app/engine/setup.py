@@ -14,12 +14,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from app.engine import presets, robots
+from app.engine import presets, robots, serialize
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.demonstration import MAX_UNDO, Taught, Undo, demonstration_trajectory
 from app.engine.errors import Conflict, check_target
 from app.engine.feasibility import Limits, limits_along, reference_motion
-from app.engine.snapshot import frozen
+from app.engine.snapshot import RobotState, frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness, min_target_distance
 from app.settings import Settings
@@ -112,6 +112,23 @@ class Setup:
                 raise ParameterError(f"the start {np.round(self.cmps[j].dmp.y0, 3).tolist()}: {why}")
             self._q0[key] = q0
         return self._q0[key]
+
+    def robot_state(self) -> RobotState:
+        """Which robot, its joints and task dimension, and its dynamics conditions, as published."""
+        p, a = self.arm.params, self.arm
+        return RobotState(
+            p.inertia_scale,
+            p.mass_scale,
+            p.gravity,
+            model=self.robot.model,
+            ee_frame=a.ee_frame,
+            package_dir=self.robot.package_dir,
+            payload_kg=p.payload_kg,
+            gravity_compensation=p.gravity_compensation,
+            joints=a.n,
+            task_dim=a.d,
+            joint_names=tuple(a.joint_names),
+        )
 
     @property
     def d(self) -> int:
@@ -336,4 +353,5 @@ class Setup:
             self.scenario.cmp.sim,
             self.q0(j).copy(),
             robot=self.robot,
+            robot_state=serialize.robot(self.robot_state()),
         )

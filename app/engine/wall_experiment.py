@@ -69,6 +69,7 @@ class WallSetup:
     sim: SimParams
     q0: np.ndarray
     robot: RobotParams = RobotParams()  # which robot; ``arm`` its dynamics conditions
+    robot_state: dict[str, Any] = field(default_factory=dict)  # the robot as GET /api/state says it
     iteration: int = 0  # completed iterations: the TP is the one learned after this one
     learned_with_wall: int = 0  # how many of those iterations ran with the lab's wall on
     on_path: int = 0  # how many of them learned on this DMP (a demonstration or a move starts again)
@@ -93,14 +94,8 @@ def conditions(setup: WallSetup) -> dict[str, Any]:
         "iteration": setup.iteration,
         "target": setup.target,
         "goal": list(setup.goal),
-        "robot": {
-            "model": setup.robot.model,
-            "inertia_scale": a.inertia_scale,
-            "mass_scale": a.mass_scale,
-            "payload_kg": a.payload_kg,
-            "gravity": a.gravity,
-            "gravity_compensation": a.gravity_compensation,
-        },
+        "robot": setup.robot_state
+        or {"inertia_scale": a.inertia_scale, "mass_scale": a.mass_scale, "gravity": a.gravity},
         "gains": {"kp": g.kp, "kd": g.kd, "ki": g.ki, "kn": g.kn},
         "learned_with_wall_iterations": setup.learned_with_wall,
         "learned_on_this_path_iterations": setup.on_path,

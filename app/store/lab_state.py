@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from app.engine import commands as c
-from app.engine import progress
+from app.engine import progress, serialize
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.cmp_io import LoadedCMP, build_cmp
 from app.engine.engine import Engine
@@ -53,7 +53,7 @@ def config_of(s: Snapshot) -> dict[str, Any]:
         "targets": [list(t) for t in s.targets],
         "active_target": s.active_target,
         "gains": {**asdict(s.gains), **asdict(s.tp)},  # as GET /api/state says them
-        "robot": asdict(s.robot),
+        "robot": serialize.robot(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
     }
 
