@@ -3,6 +3,9 @@
 "Per physics step" is the whole simulation's time (kinematics, Eq. 8, Eq. 10, recording and
 the 1 ms ABA substeps) divided by the number of 1 ms physics steps simulated: one learning
 iteration of the paper's 8 targets is 8 x 200 control steps x 10 substeps = 16,000 of them.
+For each 3-D robot (when example-robot-data is installed) the same figure, with its gravity
+compensation, against the floor of ``pinocchio.abaInParallel`` on that robot's model; the goal
+is at most 3x that floor.
 
     python benchmarks/bench_physics.py
 """
@@ -16,7 +19,36 @@ from benchmarks.common import machine, median_time, table, us
 from benchmarks.naive import naive_execution
 from cmp.arm import PlanarArm
 from cmp.experiments import ReachingScenario
+from cmp.robots import ROBOTS, available
 from cmp.simulation import execute_batch
+
+
+def _floor(arm, q0: np.ndarray, B: int) -> float:
+    """pinocchio.abaInParallel per configuration on this model, batch B [s]."""
+    q, v, tau = np.tile(q0[:, None], (1, B)), np.zeros((arm.n, B)), np.ones((arm.n, B))
+    q, v, tau, a = (np.asfortranarray(x) for x in (q, v, tau, np.zeros((arm.n, B))))
+    pool = arm.model_pool(B)
+    return median_time(lambda: [pin.abaInParallel(1, pool, q, v, tau, a) for _ in range(1000)], repeats=7) / 1000 / B
+
+
+def robot_rows(name: str) -> list[tuple[str, str, str, str]]:
+    """The simulation's amortised physics step on a 3-D robot against its abaInParallel floor."""
+    sc = ReachingScenario.on(name)
+    arm = sc.make_robot()
+    q0 = sc.initial_configuration(arm)
+    prims = [sc.primitive(t, arm.n) for t in sc.targets()]
+    B, K, S = len(prims), prims[0].reference.n_samples, sc.cmp.sim.substeps
+    refs, tau_f = [p.reference for p in prims], np.zeros((B, K, arm.n))
+    t_batch = median_time(lambda: execute_batch(arm, q0, refs, tau_f, [sc.cmp.gains] * B, sc.cmp.sim), repeats=5)
+    per_batch, floor = t_batch / (B * K * S), _floor(arm, q0, B)
+    return [
+        (
+            f"{name} ({arm.n} joints, gravity compensated): per physics step (goal <= 3x floor)",
+            us(per_batch),
+            us(floor) + " (abaInParallel floor)",
+            f"{per_batch / floor:.1f}x the floor",
+        )
+    ]
 
 
 def run() -> list[tuple[str, str, str, str]]:
@@ -67,7 +99,13 @@ def run() -> list[tuple[str, str, str, str]]:
             f"{t_naive * B * 1e3:.0f} ms (naive x 8)",
             f"{t_naive * B / t_batch:.1f}x",
         ),
-    ]
+        (
+            "planar3: per physics step / abaInParallel floor",
+            us(per_batch),
+            us(t_par / B),
+            f"{per_batch / (t_par / B):.1f}x the floor",
+        ),
+    ] + [row for name in ROBOTS if name != "planar3" and available(name) for row in robot_rows(name)]
 
 
 if __name__ == "__main__":

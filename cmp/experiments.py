@@ -161,7 +161,9 @@ class ReachingResult:
     tp_vs_rnea: the TP against RNEA of the executed motion, which equals the applied torque, so
     it is only the feedback share (kept for comparison). feedback: ||tau - tau_f|| / ||tau||
     per target. posture: ||q(T) - q(0)||_inf per target [rad]. tp_weights_pre_bump: TP weights
-    per target before the change.
+    per target before the change. clipped: per iteration and target, the control steps at which
+    an applied torque was clipped to the URDF's effort limit. limit_margin: the closest any
+    executed joint came to its position limits over the whole run [rad] (negative: beyond).
     """
 
     targets: np.ndarray
@@ -180,6 +182,8 @@ class ReachingResult:
     posture: np.ndarray
     tp_weights_pre_bump: list[np.ndarray]
     detail_target: int
+    clipped: np.ndarray | None = None  # control steps with a torque clipped to its limit, (iterations, n_targets)
+    limit_margin: float = float("inf")  # [rad] the smallest distance of any executed q to its joint limits
 
     @property
     def mean_rms(self) -> np.ndarray:
@@ -253,6 +257,8 @@ def run_reaching(
     ideal: list[np.ndarray] = []
     weights: list[np.ndarray] = []
     tp_vs_id, tp_vs, feedback, posture = np.zeros(T), np.zeros(T), np.zeros(T), np.zeros(T)
+    clipped = np.zeros((iterations, T), int)
+    margin = float("inf")
     for i in range(iterations):
         robot = bumped if bump_at and i + 1 >= bump_at else arm
         tp_hist[i] = primitives[detail_target].feedforward()
@@ -262,6 +268,9 @@ def run_reaching(
             executions = [c.iterate(robot, q0) for c in primitives]
         for j, ex in enumerate(executions):
             rms[i, j], mx[i, j], diverged[i][j] = ex.rms_error, ex.max_error, ex.diverged
+            clipped[i, j] = ex.clipped
+            if len(ex.q):
+                margin = min(margin, float(np.min([ex.q - robot.position_lower, robot.position_upper - ex.q])))
         if i == 0:
             first = executions
         if i + 1 == pre_iter:
@@ -300,6 +309,8 @@ def run_reaching(
         posture,
         weights,
         detail_target,
+        clipped,
+        margin,
     )
 
 

@@ -14,12 +14,15 @@ from cmp.controller import BatchGains, Gains
 
 
 def pseudo_inverse(J: np.ndarray) -> np.ndarray:
-    """Right pseudo-inverse J^T (J J^T)^-1 of full-rank 2 x n Jacobians, by the 2x2 closed form.
+    """Right pseudo-inverse J^T (J J^T)^-1 of full-rank d x n Jacobians: for d = 2 by the 2x2
+    closed form, for d = 3 by an explicit inverse of J J^T.
 
-    Near a singularity the determinant is bounded below by 1e-12 (as in the fused form), so J#
-    stays finite. Args: J (..., 2, n). Returns (..., n, 2).
+    Near a singularity the 2x2 determinant is bounded below by 1e-12 (as in the fused form), so
+    J# stays finite. Args: J (..., d, n). Returns (..., n, d).
     """
     Jt = np.swapaxes(J, -1, -2)
+    if J.shape[-2] != 2:
+        return Jt @ np.linalg.inv(J @ Jt)
     A = J @ Jt  # J J^T, (..., 2, 2), symmetric
     a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
     det = np.maximum(a * d - b * b, 1e-12)

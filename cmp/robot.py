@@ -85,8 +85,10 @@ class Robot:
         self._pools: dict[int, pin.ModelPool] = {}
         self._lower = np.tril_indices(self.n, -1)  # strictly below the diagonal
         self.joint_names = tuple(model.names[1:])
-        self.position_lower = np.array(model.lowerPositionLimit, float)
-        self.position_upper = np.array(model.upperPositionLimit, float)
+        # [rad] (or m); +-inf where the model sets none (Pinocchio's default is +-max double)
+        lower, upper = np.array(model.lowerPositionLimit, float), np.array(model.upperPositionLimit, float)
+        self.position_lower = np.where(lower > -1e30, lower, -np.inf)
+        self.position_upper = np.where(upper < 1e30, upper, np.inf)
         effort = np.array(model.effortLimit, float)
         self.effort_limit = np.where((effort > 0) & (effort < 1e30), effort, np.inf)  # [N m]; inf: none
 

@@ -10,28 +10,29 @@ from cmp.reference_forms import control_law, learning_error, null_space_projecto
 
 RNG = np.random.default_rng(7)
 JACOBIANS = [RNG.normal(size=(2, n)) for n in (2, 3, 3, 4, 7)] + [PlanarArm().jacobian(np.array([2.4, -1.7, -0.5]))]
+JACOBIANS += [RNG.normal(size=(3, n)) for n in (3, 6, 7)]  # a 3-D task
 
 
 @pytest.mark.parametrize("J", JACOBIANS)
 def test_pseudo_inverse_equals_numpy_pinv(J):
-    """J# = J^T (J J^T)^-1 equals np.linalg.pinv for a full-rank 2 x n Jacobian."""
+    """J# = J^T (J J^T)^-1 equals np.linalg.pinv for a full-rank d x n Jacobian."""
     np.testing.assert_allclose(pseudo_inverse(J), np.linalg.pinv(J), rtol=1e-10, atol=1e-12)
 
 
 @pytest.mark.parametrize("J", JACOBIANS)
 def test_pseudo_inverse_is_a_right_inverse(J):
-    """J J# = I (2 x 2)."""
-    np.testing.assert_allclose(J @ pseudo_inverse(J), np.eye(2), atol=1e-12)
+    """J J# = I (d x d)."""
+    np.testing.assert_allclose(J @ pseudo_inverse(J), np.eye(len(J)), atol=1e-12)
 
 
 @pytest.mark.parametrize("J", JACOBIANS)
 def test_null_space_projector_is_an_orthogonal_projector_onto_the_kernel(J):
-    """N = I - J# J satisfies J N = 0, N N = N, N = N^T, and has rank n - 2."""
+    """N = I - J# J satisfies J N = 0, N N = N, N = N^T, and has rank n - d."""
     N = null_space_projector(J, pseudo_inverse(J))
     np.testing.assert_allclose(J @ N, 0.0, atol=1e-12)
     np.testing.assert_allclose(N @ N, N, atol=1e-12)
     np.testing.assert_allclose(N, N.T, atol=1e-12)
-    assert np.trace(N) == pytest.approx(J.shape[1] - 2)
+    assert np.trace(N) == pytest.approx(J.shape[1] - J.shape[0])
 
 
 def test_pseudo_inverse_of_a_singular_jacobian_stays_finite():
@@ -62,12 +63,12 @@ def test_control_law_maps_the_task_force_through_the_pseudo_inverse():
     """J (tau - tau_f) = Kp e + Kd e' + Ki e'' : the null-space term produces no task force."""
     gains = Gains(kp=120.0, kd=15.0, ki=0.5, kn=4.0, kq=30.0)
     for J in JACOBIANS:
-        n = J.shape[1]
+        d, n = J.shape
         Jp, N = _frame(J)
         e, e_d, e_dd, v, tau_f = (
-            RNG.normal(size=2),
-            RNG.normal(size=2),
-            RNG.normal(size=2),
+            RNG.normal(size=d),
+            RNG.normal(size=d),
+            RNG.normal(size=d),
             RNG.normal(size=n),
             RNG.normal(size=n),
         )
@@ -90,9 +91,8 @@ def test_acceleration_gain_off_ignores_the_acceleration_error():
 def test_null_space_term_dissipates_power_without_a_joint_path():
     """Without a joint path (dq = 0, dv = -q') the null-space part -N Kn q' never adds energy."""
     gains = Gains(kp=0.0, kd=0.0, kn=3.0, kq=50.0)
-    z = np.zeros(2)
     for J in JACOBIANS:
-        n = J.shape[1]
+        z, n = np.zeros(len(J)), J.shape[1]
         Jp, N = _frame(J)
         for _ in range(50):
             v = RNG.normal(size=n)
@@ -116,9 +116,8 @@ def test_scaled_gains_keep_the_damping_ratio():
 def test_posture_term_pulls_the_null_space_towards_the_joint_path():
     """With q behind q_d in the null space only, the torque's null-space part points along N (q_d - q)."""
     gains = Gains(kp=0.0, kd=0.0, kn=0.0, kq=40.0)
-    z = np.zeros(2)
     for J in JACOBIANS:
-        n = J.shape[1]
+        z, n = np.zeros(len(J)), J.shape[1]
         Jp, N = _frame(J)
         dq = N @ RNG.normal(size=n)
         tau = control_law(Jp, N, z, z, z, dq, np.zeros(n), np.zeros(n), gains)
@@ -142,15 +141,17 @@ def test_boundary_gains_are_accepted():
     Gains(kp=100, kd=20, ki=0, kn=2)  # integers too
 
 
+@pytest.mark.parametrize("d, n", [(2, 3), (3, 7), (3, 6)])
 @pytest.mark.parametrize("null_learning", [None, (2.0, 1.0)])
-def test_fused_batch_form_equals_eq8_and_eq10_computed_separately(null_learning):
-    """control_and_learning_errors equals the literal control_law and learning_error (with J# and N)."""
+def test_fused_batch_form_equals_eq8_and_eq10_computed_separately(null_learning, d, n):
+    """control_and_learning_errors equals the literal control_law and learning_error (with J# and N),
+    for the planar task (d = 2, the closed form) and a 3-D one (a Panda's 7 joints, a UR5's 6)."""
     from cmp.controller import BatchGains, control_and_learning_errors
 
     rng = np.random.default_rng(21)
-    B, n = 5, 3
-    J = rng.normal(size=(B, 2, n))
-    e, e_d, e_dd = rng.normal(size=(3, B, 2))
+    B = 5
+    J = rng.normal(size=(B, d, n))
+    e, e_d, e_dd = rng.normal(size=(3, B, d))
     dq, dv, tau_f = rng.normal(size=(3, B, n))
     gains = BatchGains.stack([Gains(kp=100 + i, kd=20 - i, ki=0.5 * i, kn=0.3 * i, kq=3.0 * i) for i in range(B)])
     tau, e_learn = control_and_learning_errors(J, e, e_d, e_dd, dq, dv, tau_f, gains, 20.0, 10.0, null_learning)

@@ -115,3 +115,31 @@ def test_quick_reproduction_writes_nonblank_figures(quick):
         img = mpimg.imread(out / name)
         assert img.shape[0] > 300 and img.shape[1] > 500
         assert img[..., :3].std() > 0.05
+
+
+def test_a_reproduction_on_the_panda_writes_the_same_keys_and_its_robot(tmp_path):
+    """`cmp-lab reproduce --robot panda`: metrics.json has every key of the planar run plus the
+    robot; the quick run learns, stays in its joint limits, clips no torque, and the wall favours
+    the CMP. A payload at the bump and a robot that does not exist are handled."""
+    from cmp.robots import available
+
+    if not available("panda"):
+        pytest.skip("example-robot-data is not installed")
+    out = tmp_path / "panda"
+    assert main(["reproduce", "--robot", "panda", "--quick", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert KEYS <= m.keys() and WALL_KEYS <= m["wall"].keys()
+    assert m["robot"]["name"] == "panda" and m["robot"]["joints"] == 7 and m["robot"]["task_dim"] == 3
+    assert m["scenario"]["gravity"] and m["scenario"]["gravity_compensation"]
+    assert len(m["scenario"]["y0_m"]) == 3 and len(m["wall"]["wall_normal"]) == 3
+    assert m["converged_mean_rms_error_m"] < 1e-3 and m["torque_clipped_steps"] == 0
+    assert m["joint_limit_margin_rad"] > 0.1 and m["wall"]["ratio"] > 1
+    assert (out / "fig1.png").stat().st_size > 10_000
+    heavy = tmp_path / "payload"
+    args = ["--robot", "panda", "--quick", "--no-figures", "--inertia-scale", "1", "--payload-kg", "2"]
+    assert main(["reproduce", *args, "--out", str(heavy)]) == 0
+    rows = json.loads((heavy / "metrics.json").read_text())["iterations"]
+    assert rows[8]["mean_rms_error_m"] > 3 * rows[7]["mean_rms_error_m"]  # the payload at iteration 9 is felt
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", "--robot", "kuka", "--quick", "--out", str(tmp_path / "x")])
+    assert exit_info.value.code == 2

@@ -13,22 +13,41 @@ import numpy as np
 
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
-from cmp.arm import ArmParams
 from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
+from cmp.robots import ROBOTS, RobotParams
 from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("reproduction"), help="output folder (default ./reproduction)")
+    p.add_argument(
+        "--robot",
+        default="planar3",
+        help=f"the robot: {', '.join(ROBOTS)} (default planar3, the paper's), or a path to a .urdf file",
+    )
+    p.add_argument("--ee-frame", default=None, help="the end-effector frame (a URDF robot's; the presets have theirs)")
+    p.add_argument("--package-dir", default=None, help="where a URDF's package:// paths resolve")
+    p.add_argument(
+        "--gravity-compensation",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the controller adds the nominal model's g(q) (default: on for the 3-D robots)",
+    )
+    p.add_argument("--payload-kg", type=float, default=0.0, help="a payload at the hand from the bump on [kg] (0)")
     p.add_argument("--iterations", type=int, default=40, help="learning iterations in all (default 40)")
     p.add_argument("--bump-at", type=int, default=26, help="iteration at which the dynamics change (default 26)")
     p.add_argument("--inertia-scale", type=float, default=5.0, help="rotational inertia factor at the bump (5)")
     p.add_argument("--mass-scale", type=float, default=1.0, help="mass factor at the bump (1; try 5)")
-    p.add_argument("--radius", type=float, default=1.0, help="target circle radius [m] (1)")
+    p.add_argument("--radius", type=float, default=None, help="target circle radius [m] (the robot's: 1 planar)")
     p.add_argument("--n-targets", type=int, default=8, help="number of targets (8)")
     p.add_argument("--angle-offset-deg", type=float, default=0.0, help="angle of the first target [deg] (0)")
     p.add_argument("--link-mass", type=float, default=1.0, help="mass of each link [kg] (1)")
-    p.add_argument("--gravity", action=argparse.BooleanOptionalAction, default=False, help="gravity in the plane")
+    p.add_argument(
+        "--gravity",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="gravity (in the plane for the planar arm; default: off planar, on for the 3-D robots)",
+    )
     p.add_argument(
         "--seed",
         type=int,
@@ -50,15 +69,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
-    radius, offset, mass = args.radius, args.angle_offset_deg, args.link_mass
+    robot = RobotParams(args.robot, ee_frame=args.ee_frame, package_dir=args.package_dir)
+    base = ReachingScenario.on(robot)
+    radius = base.radius if args.radius is None else args.radius
+    offset, scale = args.angle_offset_deg, 1.0
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         offset += rng.uniform(0, 360.0 / args.n_targets)
         radius *= rng.uniform(0.9, 1.1)
-        mass *= float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
-    arm = ArmParams(link_mass=mass, gravity=args.gravity)
-    cmp_params = LAWS[law or args.law]
-    return ReachingScenario(radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=cmp_params)
+        scale = float(np.exp(rng.uniform(np.log(0.5), np.log(2.0))))
+    arm = base.arm
+    if robot.is_planar:
+        arm = replace(arm, link_mass=args.link_mass * scale)
+    elif scale != 1.0:  # a URDF's links keep their own masses: the seed scales them all
+        arm = replace(arm, mass_scale=scale)
+    if args.gravity is not None:
+        arm = replace(arm, gravity=args.gravity)
+    compensation = arm.gravity_compensation if args.gravity_compensation is None else args.gravity_compensation
+    arm = replace(arm, gravity_compensation=arm.gravity and compensation)
+    return replace(
+        base, radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=LAWS[law or args.law]
+    )
 
 
 def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingScenario, ReachingResult, WallResult]:
@@ -70,7 +101,9 @@ def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingSce
         bar.update(start + done - bar.n)
 
     bump = None if args.no_bump else (args.bump_at or None)
-    reaching = run_reaching(scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, progress=progress)
+    reaching = run_reaching(
+        scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg, progress=progress
+    )
     bar.set_description("wall test")
     weights = reaching.tp_weights_pre_bump[0]
     wall, wall_1khz = run_walls(replace(scenario), target=0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
@@ -100,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                     save_all(args.out, scenario, reaching, wall)
             else:
                 (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
-    print(table(columns, args.inertia_scale, args.mass_scale))
+    print(table(columns, args.inertia_scale, args.mass_scale, args.payload_kg))
     seconds = columns[args.law]["seconds"]
     print(
         f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"

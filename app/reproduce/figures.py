@@ -10,45 +10,66 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cmp.arm import PlanarArm  # noqa: E402
 from cmp.experiments import ReachingResult, ReachingScenario  # noqa: E402
 from cmp.wall_test import WallResult  # noqa: E402
 
 BLUE, RED, GREEN = "#1f5fbf", "#d62728", "#2ca02c"
 
 
+_AXES = "xyz"
+
+
+def _in_plane(scenario: ReachingScenario) -> tuple:
+    """Coordinates in the targets' plane (a function of points (..., d)) and the two axis labels:
+    the plane's own axes for a 3-D robot, x and y for the planar arm."""
+    u, v = scenario.axes
+    if scenario.plane is None and len(scenario.y0) == 2:
+        return (lambda p: np.asarray(p)[..., :2]), ("x [m]", "y [m]")
+
+    def label(a: np.ndarray) -> str:
+        k = int(np.argmax(np.abs(a)))
+        sign = "" if a[k] > 0 else "-"
+        return f"{sign}{_AXES[k]} [m]" if abs(abs(a[k]) - 1) < 1e-9 else "in-plane [m]"
+
+    return (lambda p: np.stack([np.asarray(p) @ u, np.asarray(p) @ v], axis=-1)), (label(u), label(v))
+
+
 def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
-    """Initial (blue) and learned (red) paths for every target; one target in detail."""
+    """Initial (blue) and learned (red) paths for every target; one target in detail. A 3-D
+    robot's paths and posture are drawn in the targets' plane (projected onto it)."""
     fig = plt.figure(figsize=(11, 5.2), layout="constrained")
     gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1])
     ax = fig.add_subplot(gs[:, 0])
-    arm = PlanarArm(scenario.arm)
-    pts = arm.points(scenario.initial_configuration(arm))
+    arm = scenario.make_robot()
+    flat, (xlabel, ylabel) = _in_plane(scenario)
+    pts = flat(arm.points(scenario.initial_configuration(arm)))
     ax.plot(pts[:, 0], pts[:, 1], "-o", color=GREEN, lw=3, ms=5, label="initial posture")
     for j, (first, last) in enumerate(zip(r.first, r.pre_bump)):
-        ax.plot(first.y_d[:, 0], first.y_d[:, 1], ":", color="k", lw=1.2, label="desired" if j == 0 else None)
-        ax.plot(first.y[:, 0], first.y[:, 1], color=BLUE, lw=1, label="iteration 1" if j == 0 else None)
+        yd, y1, yl = flat(first.y_d), flat(first.y), flat(last.y)
+        ax.plot(yd[:, 0], yd[:, 1], ":", color="k", lw=1.2, label="desired" if j == 0 else None)
+        ax.plot(y1[:, 0], y1[:, 1], color=BLUE, lw=1, label="iteration 1" if j == 0 else None)
         ax.plot(
-            last.y[:, 0],
-            last.y[:, 1],
+            yl[:, 0],
+            yl[:, 1],
             color=RED,
             lw=1.4,
             label=f"iteration {r.rms_error.shape[0] if r.bump_at is None else r.bump_at - 1}" if j == 0 else None,
         )
-    ax.plot(*r.targets.T, "kx", ms=7)
+    ax.plot(*flat(r.targets).T, "kx", ms=7)
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Eight reaches: before and after learning")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    robot = "" if scenario.robot.is_planar else f" ({scenario.robot.model}, in the targets' plane)"
+    ax.set_title(f"{len(r.targets)} reaches: before and after learning{robot}")
     ax.legend(loc="lower left", fontsize=8)
     ax.grid(alpha=0.3)
     j = r.detail_target
     for row, (ex, title) in enumerate(((r.first[j], "iteration 1 (TP = 0)"), (r.pre_bump[j], "after learning"))):
         a = fig.add_subplot(gs[row, 1])
         half = len(ex.t) // 2
-        for d, name in ((0, "x"), (1, "y")):
+        for d, name in enumerate(_AXES[: ex.y.shape[1]]):
             a.plot(ex.t[:half], ex.y_d[:half, d], ":", color="k", lw=1.5)
-            a.plot(ex.t[:half], ex.y[:half, d], color=BLUE if d == 0 else RED, lw=1.3, label=f"{name} actual")
+            a.plot(ex.t[:half], ex.y[:half, d], color=(BLUE, RED, GREEN)[d], lw=1.3, label=f"{name} actual")
         a.set_title(f"target {j + 1}, first half of the movement, {title}: RMS {ex.rms_error * 1e3:.2f} mm", fontsize=9)
         a.set_ylabel("position [m]")
         a.grid(alpha=0.3)

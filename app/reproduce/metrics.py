@@ -39,6 +39,19 @@ def _wall_metrics(wall: WallResult) -> dict:
     }
 
 
+def _robot(scenario: ReachingScenario) -> dict:
+    """Which robot the run was on: name, joints, task dimension, end effector."""
+    robot = scenario.make_robot()
+    return {
+        "name": scenario.robot.model,
+        "joints": robot.n,
+        "joint_names": list(robot.joint_names),
+        "task_dim": robot.d,
+        "ee_frame": robot.ee_frame,
+        "armature_kg_m2": float(robot.model.armature[0]) if robot.n else 0.0,
+    }
+
+
 def metrics(
     reaching: ReachingResult,
     wall: WallResult,
@@ -88,14 +101,19 @@ def metrics(
         "tp_vs_rnea_relative_rms": _median(reaching.tp_vs_rnea),
         "tp_vs_rnea_relative_rms_per_target": [_finite(x) for x in reaching.tp_vs_rnea],
         "wall": _wall_metrics(wall),
+        "torque_clipped_steps": int(reaching.clipped.sum()) if reaching.clipped is not None else 0,
+        "joint_limit_margin_rad": _finite(reaching.limit_margin),
+        "robot": _robot(scenario),
         "scenario": {
             "y0_m": list(scenario.y0),
             "radius_m": scenario.radius,
+            "plane": [list(map(float, a)) for a in scenario.axes],
             "n_targets": scenario.n_targets,
             "angle_offset_deg": scenario.angle_offset_deg,
             "period_s": scenario.period,
             "link_mass_kg": scenario.arm.link_mass,
             "gravity": scenario.arm.gravity,
+            "gravity_compensation": scenario.arm.gravity_compensation,
             "gains": vars(scenario.cmp.gains)
             | {
                 "alpha_t": scenario.cmp.tp.alpha_t,

@@ -44,10 +44,12 @@ def _cells(m: dict) -> list[str]:
     return cells
 
 
-def table(columns: dict[str, dict], inertia: float, mass: float) -> str:
+def table(columns: dict[str, dict], inertia: float, mass: float, payload_kg: float = 0.0) -> str:
     """The paper's claims beside ours (one column per law), as aligned plain text."""
     first = next(iter(columns.values()))
-    change = f"inertia x{inertia:g}" + (f", mass x{mass:g}" if mass != 1 else "")
+    changes = [f"inertia x{inertia:g}"] * (inertia != 1) + [f"mass x{mass:g}"] * (mass != 1)
+    changes += [f"payload {payload_kg:g} kg"] * (payload_kg > 0)
+    change = ", ".join(changes) or "no change"
     w = first["wall"]
     labels = [
         "tracking after learning (mean / worst RMS)",

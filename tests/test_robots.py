@@ -1,0 +1,195 @@
+"""Any robot arm: the generic Pinocchio robot, the shipped Panda and UR5, a user's URDF, and the
+paper's task on them (gravity compensation, torque and joint limits, 3-D walls)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cmp.arm import ArmParams, PlanarArm, build_model
+from cmp.contact import Wall
+from cmp.errors import ParameterError
+from cmp.experiments import ReachingScenario, run_reaching
+from cmp.joint_path import PostureParams, resolve
+from cmp.robot import Robot
+from cmp.robots import ROBOTS, RobotParams, available, make_robot
+from cmp.simulation import execute
+from cmp.stability import SampledLoop
+from cmp.trajectory import reach_and_return
+
+needs_robots = pytest.mark.skipif(not available("panda"), reason="example-robot-data is not installed")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return make_robot(RobotParams("panda"))
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    return make_robot(RobotParams("ur5"))
+
+
+def test_the_generic_robot_on_the_planar_model_equals_the_planar_arms_closed_forms():
+    """Robot's Pinocchio-only kinematics and PlanarArm's closed forms give the same numbers."""
+    params = ArmParams()
+    closed, generic = PlanarArm(params), Robot(build_model(params), "ee", 2, "planar")
+    rng = np.random.default_rng(3)
+    qs = rng.uniform(-np.pi, np.pi, size=(5, 3))
+    np.testing.assert_allclose(generic.link_tips(qs), closed.link_tips(qs), atol=1e-12)
+    np.testing.assert_allclose(generic.points_along(qs), closed.points_along(qs), atol=1e-12)
+    for q, tips in zip(qs, closed.link_tips(qs)):
+        np.testing.assert_allclose(generic.tip_jacobians_at(tips, q), closed.tip_jacobians_at(tips), atol=1e-12)
+
+
+@needs_robots
+def test_the_panda_has_seven_joints_with_its_fingers_locked(panda):
+    assert (panda.n, panda.d, panda.ee_frame) == (7, 3, "panda_hand_tcp")
+    assert panda.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+    assert panda.drawing.urdf is not None and panda.drawing.urdf.endswith("panda.urdf")
+    assert dict(panda.drawing.locked) == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
+    np.testing.assert_allclose(panda.effort_limit, [87, 87, 87, 87, 12, 12, 12])
+    assert panda.position_upper[3] == pytest.approx(-0.0698, abs=1e-3)  # joint 4 never reaches 0
+    assert panda.compensates_gravity  # the 3-D robots start in gravity, compensated
+    np.testing.assert_allclose(panda.model.armature, 0.1)  # the reflected rotor inertia of the preset
+
+
+@needs_robots
+def test_the_ur5_has_six_joints(ur5):
+    assert (ur5.n, ur5.d, ur5.ee_frame) == (6, 3, "tool0")
+    np.testing.assert_allclose(ur5.effort_limit, [150, 150, 150, 28, 28, 28])
+
+
+@pytest.mark.parametrize(
+    "robot, message",
+    [
+        (lambda: RobotParams("kuka"), "unknown robot 'kuka'"),
+        (lambda: make_robot(RobotParams("/nowhere/arm.urdf", ee_frame="tool")), "does not exist"),
+        (lambda: RobotParams("/x/arm.urdf"), "needs its end-effector frame"),
+    ],
+)
+def test_a_bad_robot_is_one_clear_error(robot, message):
+    with pytest.raises(ParameterError, match=message):
+        robot()
+
+
+def test_a_urdf_that_does_not_parse_is_a_clear_error(tmp_path):
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot")
+    with pytest.raises(ParameterError, match="does not parse"):
+        make_robot(RobotParams(str(bad), ee_frame="a"))
+
+
+@needs_robots
+def test_a_users_urdf_loads_and_an_unknown_frame_is_refused(panda):
+    path = panda.drawing.urdf
+    assert path is not None
+    mine = make_robot(RobotParams(path, ee_frame="panda_link8"))
+    assert mine.n == 9 and mine.d == 3  # a user's URDF keeps every joint (nothing locked)
+    with pytest.raises(ParameterError, match="'no_such_frame' is not in the model"):
+        make_robot(RobotParams(path, ee_frame="no_such_frame"))
+
+
+@needs_robots
+def test_compensation_uses_the_nominal_model_so_a_payload_is_left_to_learn(panda):
+    q = np.array(ROBOTS["panda"].ready)
+    heavy = panda.with_params(payload_kg=2.0)
+    np.testing.assert_array_equal(heavy.gravity_torques(q), panda.gravity_torques(q))  # the controller's model
+    plant = pin.computeGeneralizedGravity(heavy.model, heavy.model.createData(), q)
+    nominal = pin.computeGeneralizedGravity(panda.model, panda.model.createData(), q)
+    assert np.abs(plant - nominal).max() > 2.0  # 2 kg at the hand: newtons-metres more at the shoulder
+
+
+@needs_robots
+def test_a_compensated_arm_holds_still_and_an_uncompensated_one_sags(panda):
+    """At rest at q0 with zero TP: with g(q) added the hand stays put; without it, it falls."""
+    sc = ReachingScenario.on("panda")
+    q0 = sc.initial_configuration(panda)
+    still = reach_and_return(sc.y0, sc.y0, 1.0, 0.01)
+    held = execute(panda, q0, still, np.zeros((still.n_samples, 7)), sc.cmp.gains)
+    falling = make_robot(sc.robot, replace(sc.arm, gravity_compensation=False))
+    sagged = execute(falling, q0, still, np.zeros((still.n_samples, 7)), sc.cmp.gains)
+    assert held.max_error < 1e-6
+    assert sagged.max_error > 0.02 and sagged.y[-1, 2] < sc.y0[2]  # down, by centimetres
+    assert held.tau_g is not None and sagged.tau_g is None
+
+
+@needs_robots
+def test_torques_beyond_the_effort_limits_are_clipped_and_counted(panda):
+    sc = ReachingScenario.on("panda")
+    q0 = sc.initial_configuration(panda)
+    c = sc.primitive(sc.targets()[0], 7)
+    free = c.execute(panda, q0, use_tp=False)
+    assert free.clipped == 0
+    weak = make_robot(sc.robot, sc.arm)
+    weak.effort_limit = np.full(7, 0.5)  # motors far too weak for the reach
+    ex = c.execute(weak, q0, use_tp=False)
+    assert ex.clipped > 0
+    assert ex.rms_error > free.rms_error
+
+
+@needs_robots
+def test_a_path_beyond_a_joint_limit_is_refused_naming_the_joint(panda):
+    sc = ReachingScenario.on("panda")
+    q0 = sc.initial_configuration(panda)
+    narrow = make_robot(sc.robot, sc.arm)
+    narrow.position_lower, narrow.position_upper = narrow.position_lower.copy(), narrow.position_upper.copy()
+    narrow.position_lower[1], narrow.position_upper[1] = q0[1] - 1e-3, q0[1] + 1e-3  # joint 2 may hardly move
+    reach = reach_and_return(sc.y0, np.add(sc.y0, (0.0, 0.0, 0.2)), 2.0, 0.01)
+    resolve(panda, q0, reach, PostureParams())  # the real limits admit it
+    with pytest.raises(ParameterError, match="joint panda_joint2 would leave its range"):
+        resolve(narrow, q0, reach, PostureParams())
+
+
+@needs_robots
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_the_sampled_loop_is_stable_on_the_3d_robots_at_the_papers_control_step(name):
+    """The preset gains at 10 ms control: every eigenvalue of the linearised loop inside the unit
+    circle along a reach (the armature is what makes the Panda's light wrist so)."""
+    sc = ReachingScenario.on(name)
+    arm = sc.make_robot()
+    q0 = sc.initial_configuration(arm)
+    ex = sc.primitive(sc.targets()[0], arm.n).execute(arm, q0, use_tp=False)
+    assert SampledLoop(arm, ex.q[::25], sc.cmp.sim.dt, sc.cmp.sim.substeps).radius(sc.cmp.gains) < 1.0
+
+
+@needs_robots
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_the_papers_task_is_learned_on_a_3d_robot(name):
+    """8 targets on a vertical circle, 6 iterations from zero TP: the error falls below 1 mm,
+    the posture comes back, no joint nears its limits, no torque is clipped."""
+    r = run_reaching(ReachingScenario.on(name), iterations=6, bump_at=None)
+    assert r.targets.shape == (8, 3)
+    assert r.mean_rms[0] > 5e-3 and r.mean_rms[-1] < 1e-3
+    assert np.nanmax(r.posture) < 0.01
+    assert r.limit_margin > 0.1 and r.clipped is not None and r.clipped.sum() == 0
+
+
+@needs_robots
+def test_a_3d_wall_stops_the_hand_and_pushes_along_its_normal(panda):
+    sc = ReachingScenario.on("panda")
+    q0 = sc.initial_configuration(panda)
+    target = sc.targets()[2]  # straight up
+    wall = Wall(point=tuple(np.add(sc.y0, (0.0, 0.0, 0.1))), normal=(0.0, 0.0, -1.0))
+    ex = sc.primitive(target, 7).execute(panda, q0, wall=wall, use_tp=False)
+    assert ex.impulse > 0.0
+    assert ex.y[:, 2].max() < sc.y0[2] + 0.1 + 0.01  # stopped within a centimetre of the plane
+    pushing = np.linalg.norm(ex.force, axis=1) > 0
+    np.testing.assert_allclose(ex.force[pushing][:, :2], 0.0, atol=1e-9)  # along -z only
+    assert np.all(ex.force[pushing][:, 2] < 0)
+
+
+def test_a_wall_is_a_line_in_2d_or_a_plane_in_3d():
+    assert Wall(point=(0.0, 0.0, 1.0), normal=(0.0, 0.0, 2.0)).normal == (0.0, 0.0, 1.0)
+    with pytest.raises(ParameterError, match="both alike"):
+        Wall(point=(0.0, 0.0), normal=(0.0, 0.0, 1.0))
+
+
+@needs_robots
+def test_the_scenario_on_a_robot_puts_the_targets_on_its_vertical_circle():
+    sc = ReachingScenario.on("ur5")
+    t = sc.targets()
+    np.testing.assert_allclose(np.linalg.norm(t - np.array(sc.y0), axis=1), sc.radius)
+    np.testing.assert_allclose(t[:, 0], sc.y0[0])  # the plane x = const, in front of the robot
+    assert ReachingScenario().targets().shape == (8, 2)  # the planar default unchanged
