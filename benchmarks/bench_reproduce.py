@@ -7,6 +7,8 @@ that the batched and the one-at-a-time runs print the same metrics, and times th
 per-step implementation (benchmarks/naive.py, fixed learning gain, 8 targets x 40 iterations,
 no wall test) on the same machine in the same invocation.
 
+On the Panda and the UR5 (with example-robot-data installed) the same reproduction, batched.
+
     python benchmarks/bench_reproduce.py [--naive-iterations 40]
 """
 
@@ -20,13 +22,15 @@ import numpy as np
 from benchmarks.common import machine, table
 from cmp.experiments import PAPER_LAW, ReachingScenario, run_reaching
 from cmp.learning import CMPParams
+from cmp.robots import available
 from cmp.wall_test import HIGH_GAIN_1KHZ, run_walls
 
 
-def reproduce(batched: bool) -> tuple[float, dict]:
+def reproduce(batched: bool, robot: str = "planar3") -> tuple[float, dict]:
+    sc = ReachingScenario.on(robot)
     t0 = time.perf_counter()
-    r = run_reaching(ReachingScenario(), 40, 26, batched=batched)
-    w, w1 = run_walls(ReachingScenario(), tp_weights=r.tp_weights_pre_bump[0], baseline_sims=(None, HIGH_GAIN_1KHZ))
+    r = run_reaching(sc, 40, 26, batched=batched)
+    w, w1 = run_walls(sc, tp_weights=r.tp_weights_pre_bump[0], baseline_sims=(None, HIGH_GAIN_1KHZ))
     seconds = time.perf_counter() - t0
     printed = {
         "mean_rms_mm": [f"{x * 1e3:.2f}" for x in r.mean_rms],
@@ -78,6 +82,10 @@ def main() -> None:
             "-",
         ),
     ]
+    for robot in ("panda", "ur5"):
+        if available(robot):
+            t_robot, _ = reproduce(batched=True, robot=robot)
+            rows.append((f"full reproduction on the {robot}, batched (goal <= 10 s)", f"{t_robot:.2f} s", "-", "-"))
     print(table(rows, f"Reproduction compute on {machine()}"))
 
 
