@@ -13,8 +13,8 @@ Each preset states the paper's experiment on that robot (Sec. 3 scaled to the ar
 y0 and the circle of targets around it, in the plane the axes ``plane`` span, and the posture
 the inverse kinematics starts from. The 3-D circles lie in a vertical plane in front of the
 robot (x forward, z up), with a radius of about a quarter of the arm's reach, well inside the
-workspace and away from singularities (the smallest sqrt(det(J J^T)) along the reaches is in
-:func:`cmp.experiments.workspace_margin`'s test).
+workspace and away from singularities (tests/test_robots.py holds the manipulability
+sqrt(det(J J^T)) along every reach above 0.05 m^3).
 """
 
 from __future__ import annotations

@@ -193,3 +193,17 @@ def test_the_scenario_on_a_robot_puts_the_targets_on_its_vertical_circle():
     np.testing.assert_allclose(np.linalg.norm(t - np.array(sc.y0), axis=1), sc.radius)
     np.testing.assert_allclose(t[:, 0], sc.y0[0])  # the plane x = const, in front of the robot
     assert ReachingScenario().targets().shape == (8, 2)  # the planar default unchanged
+
+
+@needs_robots
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_the_presets_circles_stay_away_from_singularities(name):
+    """The manipulability sqrt(det(J J^T)) along every reach's joint path stays above 0.05 m^3."""
+    sc = ReachingScenario.on(name)
+    arm = sc.make_robot()
+    q0 = sc.initial_configuration(arm)
+    for target in sc.targets():
+        path = sc.primitive(target, arm.n).joint_path(arm, q0)
+        assert path is not None
+        J = np.array([arm.jacobian(q) for q in path.q[::10]])
+        assert np.sqrt(np.linalg.det(J @ J.swapaxes(1, 2))).min() > 0.05
