@@ -1,6 +1,7 @@
 """The viser viewer: one server, one render loop reading engine snapshots at 20-30 Hz.
 
-Scene handles and GUI widgets are created once (:mod:`app.viewer.scene`, :mod:`app.viewer.gui`,
+Scene handles (once per robot: a switch loads the new robot's meshes on a worker, then replaces the
+old nodes) and GUI widgets are created once (:mod:`app.viewer.scene`, :mod:`app.viewer.gui`,
 :mod:`app.viewer.plots`); the render loop only updates them, inside ``server.atomic()`` so that
 each frame arrives whole. User actions (widgets, dragged targets, a taught path) become engine
 commands (:mod:`app.viewer.actions`), refused for a tab that has not unlocked the lab when a
