@@ -189,3 +189,32 @@ def test_reset_and_presets_keep_the_robot(client):
     assert s["robot"]["model"] == "panda" and s["robot"]["payload_kg"] == 0.0  # the robot's own conditions again
     s = client.post("/api/presets", json={"name": "four-targets"}).json()
     assert s["robot"]["model"] == "panda" and len(s["targets"]) == 4 and all(len(t) == 3 for t in s["targets"])
+
+
+def test_the_contact_mass_of_any_robot_matches_the_planar_closed_form():
+    """At the paper's start the planar arm's general contact mass (all joints free) is within 15 %
+    below the closed form of its last link alone, which it generalises to 3-D robots."""
+    from app.engine.setup import Setup
+    from app.engine.workspace import contact_mass, robot_contact_mass
+
+    s = Setup("paper", 2)
+    m = robot_contact_mass(s.arm, s.q0(0))
+    assert 0.85 * contact_mass(s.arm.params) < m <= contact_mass(s.arm.params)
+
+
+@needs_robots
+def test_a_users_urdf_with_its_frame_loads_and_learns(client):
+    """The UR5's URDF given as a path with ee_frame tool0: 6 joints, targets 10 cm around the hand
+    at the zero posture in the y-z plane, and two iterations lower the error."""
+    from cmp.robots import example_robot_data
+
+    share = example_robot_data()
+    urdf = share / "example-robot-data" / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf"
+    s = _switch(client, model=str(urdf), ee_frame="tool0", package_dir=str(share))
+    assert (s["robot"]["model"], s["robot"]["joints"], s["robot"]["task_dim"]) == (str(urdf), 6, 3)
+    offsets = np.subtract(s["targets"], s["y0"])
+    assert np.allclose(np.linalg.norm(offsets, axis=1), 0.1) and np.allclose(offsets[:, 0], 0.0)
+    for _ in range(2):
+        client.post("/api/learning/step")
+    errs = [e["mean_rms_error_m"] for e in client.get("/api/history").json()["iterations"]]
+    assert errs[1] < errs[0]

@@ -21,7 +21,12 @@ from app.engine.errors import Conflict, check_target
 from app.engine.feasibility import Limits, limits_along, reference_motion
 from app.engine.snapshot import RobotState, frozen
 from app.engine.wall_experiment import WallSetup
-from app.engine.workspace import check_wall_clear_of_base, check_wall_stiffness, min_target_distance
+from app.engine.workspace import (
+    check_wall_clear_of_base,
+    check_wall_stiffness,
+    min_target_distance,
+    robot_contact_mass,
+)
 from app.settings import Settings
 from cmp.errors import ParameterError
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState
@@ -229,8 +234,9 @@ class Setup:
             wall.apply(self.wall),
         )
         check_wall_clear_of_base(new_wall, self.base)
-        if self.d == 2:  # the contact mass of the planar arm's last link (a 3-D arm's: see the report)
-            check_wall_stiffness(new_wall.stiffness, new_arm.params, self.scenario.cmp.sim)
+        # the planar arm's contact mass in closed form; a 3-D robot's at the active target's start posture
+        mass = None if self.d == 2 else robot_contact_mass(new_arm, self.q0(self.active))
+        check_wall_stiffness(new_wall.stiffness, new_arm.params, self.scenario.cmp.sim, mass)
         # --- commit
         self.gains, self.arm, self.wall = new_gains, new_arm, new_wall
         if wall.enabled is not None:

@@ -16,6 +16,7 @@ from app.engine.errors import Conflict
 from cmp.arm import ArmParams
 from cmp.contact import Wall
 from cmp.errors import ParameterError
+from cmp.robot import Robot
 from cmp.simulation import SimParams
 
 BASE = (0.0, 0.0)  # [m], the arm's base (first point of cmp.arm.PlanarArm.points)
@@ -79,12 +80,26 @@ def max_wall_stiffness(arm: ArmParams, sim: SimParams) -> float:
     return STABILITY_MARGIN * 4.0 * contact_mass(arm) / sim.h**2
 
 
-def check_wall_stiffness(stiffness: float, arm: ArmParams, sim: SimParams) -> None:
-    """Conflict (a 409: the same wall fits the default arm, see the schema) if the wall is too stiff."""
-    k_max = max_wall_stiffness(arm, sim)
+def robot_contact_mass(robot: Robot, q: np.ndarray) -> float:
+    """The contact mass [kg] of any robot at posture q: the lightest effective mass at a contact
+    point (:meth:`cmp.robot.Robot.link_tips`), 1 / lambda_max(J_i M^-1 J_i^T) over the points i
+    and directions (all joints free: a little lighter than :func:`contact_mass`, which takes the
+    planar arm's last link alone; 0.30 against 0.33 kg at the paper's start)."""
+    Mi = np.linalg.inv(robot.mass_matrix(q))
+    tips = robot.link_tips(np.asarray(q, float)[None])[0]
+    worst = max(float(np.linalg.eigvalsh(J @ Mi @ J.T).max()) for J in robot.tip_jacobians_at(tips, q))
+    return 1.0 / worst
+
+
+def check_wall_stiffness(stiffness: float, arm: ArmParams, sim: SimParams, mass: float | None = None) -> None:
+    """Conflict (a 409: the same wall fits the default arm, see the schema) if the wall is too
+    stiff; ``mass``: the contact mass [kg] of a 3-D robot (:func:`robot_contact_mass`), else
+    the planar arm's of ``arm``."""
+    m = contact_mass(arm) if mass is None else mass
+    k_max = STABILITY_MARGIN * 4.0 * m / sim.h**2
     if stiffness > k_max:
         raise Conflict(
             f"a wall of stiffness {stiffness:.4g} N/m is too stiff for the physics step of {sim.h * 1e3:g} ms: "
-            f"at most {k_max:.4g} N/m for this arm: 2 m / h^2 with its contact mass m = {contact_mass(arm):.3g} kg, "
+            f"at most {k_max:.4g} N/m for this arm: 2 m / h^2 with its contact mass m = {m:.3g} kg, "
             f"half the stiffness 4 m / h^2 at which the integration goes unstable"
         )
