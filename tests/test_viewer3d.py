@@ -91,7 +91,8 @@ def test_a_still_panda_sends_the_browsers_nothing(monkeypatch):
         engine.call(c.Step())
         pb = engine.snapshot().playback
         poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
-        poll(lambda: viewer.frames > 5)
+        ended = viewer.frames
+        poll(lambda: viewer.frames > ended + 2)  # the last step drawn (frames counted before it may not have)
         handle = viewer.scene.ee
         cls = next(k for k in type(handle).__mro__ if "position" in vars(k))  # every node's position
         prop = vars(cls)["position"]
