@@ -79,7 +79,8 @@ def test_a_still_arm_sends_the_browsers_nothing(monkeypatch):
         engine.call(c.Step())
         pb = engine.snapshot().playback
         poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
-        poll(lambda: viewer.frames > 5)
+        ended = viewer.frames
+        poll(lambda: viewer.frames > ended + 2)  # the last step drawn (frames counted before it may not have)
         cls, prop = type(links), type(links).position
         monkeypatch.setattr(cls, "position", property(prop.fget, lambda h, v: (sent.append(h.name), prop.fset(h, v))))
         n = viewer.frames
