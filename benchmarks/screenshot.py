@@ -2,6 +2,7 @@
 
     ./dev python -m benchmarks.screenshot                 # writes docs/screenshot.png
     ./dev python -m benchmarks.screenshot --out /tmp/lab.png --targets 4 --iterations 20
+    ./dev python -m benchmarks.screenshot --robot panda --out docs/screenshot_panda.png
 
 It starts the whole lab (uvicorn, engine, viser) on free ports in fast pace, presses Start over
 REST, waits until the page shows ``--iterations`` iterations and takes the landing page (the
@@ -31,11 +32,11 @@ HIDE_NOTIFICATIONS = (
 )
 
 
-def take(out: Path, targets: int, iterations: int, chromium: str) -> Path:
+def take(out: Path, targets: int, iterations: int, chromium: str, robot: str = "planar3") -> Path:
     from playwright.sync_api import sync_playwright
 
     port = free_port()
-    app = create_app(Settings(port=port, viewer_port=0, pace="fast", n_targets=targets))
+    app = create_app(Settings(port=port, viewer_port=0, pace="fast", n_targets=targets, robot=robot))
     with BackgroundServer(app, port=port) as url, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
         try:
@@ -66,8 +67,9 @@ def main() -> None:
     parser.add_argument("--targets", type=int, default=8, help="targets of the lab (default 8, the paper's)")
     parser.add_argument("--iterations", type=int, default=12, help="iterations learned before the picture")
     parser.add_argument("--chromium", default=CHROMIUM, help="Chromium executable")
+    parser.add_argument("--robot", default="planar3", help="the robot of the lab (default planar3)")
     args = parser.parse_args()
-    print(take(args.out, args.targets, args.iterations, args.chromium))
+    print(take(args.out, args.targets, args.iterations, args.chromium, args.robot))
 
 
 if __name__ == "__main__":

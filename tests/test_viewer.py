@@ -175,3 +175,19 @@ def test_the_start_banner_prints_the_labs_url_last_and_no_viser_box(capsys):
     start = max(i for i, line in enumerate(out) if "CMP Lab" in line)
     assert f"http://localhost:{settings.port}/" in out[start] and out[start + 1].strip().startswith("+-")
     assert not any("viser" in line and "HTTP" in line for line in out) and not any("╭" in line for line in out)
+
+
+def test_the_error_charts_x_frame_covers_the_run_and_moves_only_at_round_numbers():
+    """The error chart's x range is fixed by the viewer, 1 to the next round number at or above
+    the last iteration: it always shows the whole run (viser's client kept an auto-ranged x at its
+    relative bounds, so a chart first drawn with one point stayed framed at iteration 1 as the Panda
+    lab learned on); past ten iterations it is rebuilt only when the run crosses 20, 50, 100, ..."""
+    from app.viewer.plots import error_scales
+
+    def top(n: float) -> float:
+        return error_scales(n)["x"]["range"][1]
+
+    assert [top(n) for n in (1, 3, 7, 10, 11, 43, 51, 10_000)] == [2, 3, 7, 10, 20, 50, 100, 10_000]
+    assert top(23_456) == 30_000 and all(error_scales(n)["x"]["auto"] is False for n in (1, 99))
+    assert all(top(n) >= n for n in range(1, 3000, 7))
+    assert error_scales(12) == error_scales(19)  # the same frame: no rebuild between round numbers

@@ -43,6 +43,25 @@ LOG_ERROR = {
     "events": LANES,
 }
 EMPTY_ERROR = {**LOG_ERROR, "x": up.Scale(time=False, auto=False, range=(0.0, 10.0))}
+
+
+def error_scales(last_iteration: float) -> dict:
+    """The error chart's frame for a run that has reached ``last_iteration``: x from 1 to it over
+    the first ten iterations, then to the next of ITERATION_INCRS's round numbers (20, 50, 100,
+    ...) at or above it.
+
+    A fixed x range, not uPlot's auto-range: viser's client keeps an auto-ranged x scale at the
+    *relative* bounds it had before each data push, so a chart first drawn with a single point
+    (the first iteration) could keep a frame ending at iteration 1 while the data grew past it (seen
+    on the Panda's heavier page). A fixed range also stops the axis from moving every iteration;
+    past ten iterations the chart is rebuilt only when the run crosses a round number.
+    """
+    top = last_iteration if last_iteration <= 10 else next((x for x in ITERATION_INCRS if x >= last_iteration), None)
+    if top is None:  # past the last round number: the next multiple of it
+        top = ITERATION_INCRS[-1] * np.ceil(last_iteration / ITERATION_INCRS[-1])
+    return {**LOG_ERROR, "x": up.Scale(time=False, auto=False, range=(1.0, float(max(top, 2.0))))}
+
+
 # One marker series per kind of event (wall on and off share one), in a lane of its own near the
 # top of the error chart, at the first iteration that met the change: points only, no line.
 MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label: (colour, lane [-], kinds)
@@ -163,7 +182,8 @@ class Plots:
         """Reassign the data of the charts whose inputs changed."""
         if (len(s.history), s.events) != self._errors_seen:
             self._errors_seen = (len(s.history), s.events)  # O(iterations) numpy, a few times a second at most
-            _show(self.error, error_plot_data(s.history, s.events), LOG_ERROR, EMPTY_ERROR)
+            data = error_plot_data(s.history, s.events)
+            _show(self.error, data, error_scales(float(data[0][-1])), EMPTY_ERROR)
         for i, h in enumerate(self.tp):  # the robot's joints' charts (a switch changes how many)
             if h.visible != (i < s.robot.joints):
                 h.visible = i < s.robot.joints
