@@ -56,6 +56,13 @@ LAWS = {"cmp-lab": CMPParams(), "eq10": EQ10_LAW, "paper": PAPER_LAW}
 error, and the paper's."""
 
 
+URDF_RADIUS = 0.1
+"""[m], the circle of targets of a user's URDF (which has no preset): around its hand at its most
+manipulable posture (:func:`manipulable_posture`)."""
+URDF_PLANE = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+"""Its plane: y (sideways) and z (up), as the shipped 3-D robots'."""
+
+
 @dataclass(frozen=True)
 class ReachingScenario:
     """The paper's reaching task (Sec. 3); every field can be varied. :meth:`on` gives it on
@@ -83,6 +90,11 @@ class ReachingScenario:
         base: dict = {"robot": robot, "arm": arm_defaults(robot)}
         if preset is not None and not robot.is_planar:
             base.update(y0=preset.y0, radius=preset.radius, plane=preset.plane, q0_seed=preset.ready)
+        elif preset is None:  # a user's URDF: its hand at its most manipulable posture
+            arm = make_robot(robot, base["arm"])
+            seed = manipulable_posture(arm)
+            y0 = tuple(float(x) for x in arm.forward_kinematics(seed))
+            base.update(y0=y0, radius=URDF_RADIUS, plane=URDF_PLANE, q0_seed=tuple(map(float, seed)))
         return cls(**{**base, **changes})
 
     def __post_init__(self) -> None:
@@ -142,6 +154,26 @@ class ReachingScenario:
         return CompliantMovementPrimitive(PeriodicDMP.fit(demo, self.dmp), n_joints, self.cmp)
 
 
+def manipulable_posture(arm: Robot, samples: int = 512) -> np.ndarray:
+    """The start of a robot that has no preset: of ``samples`` postures drawn (with a fixed seed)
+    in the middle half of every joint's range (+-pi/2 where it has none), and the posture nearest
+    zero, the one of greatest manipulability sqrt(det(J J^T)) (Yoshikawa's measure): far from the
+    singularities and the joint limits, where a circle of targets around the hand is reachable.
+    A URDF's zero is often the arm stretched out, near a singularity (the xArm 7's has a fifth of
+    the manipulability of the posture chosen)."""
+    lo = np.where(np.isfinite(arm.position_lower), arm.position_lower, -np.pi)
+    hi = np.where(np.isfinite(arm.position_upper), arm.position_upper, np.pi)
+    mid, half = (lo + hi) / 2, (hi - lo) / 4
+    rng = np.random.default_rng(0)
+    candidates = np.vstack([np.clip(0.0, lo, hi), mid + half * rng.uniform(-1.0, 1.0, size=(samples, arm.n))])
+
+    def manipulability(q: np.ndarray) -> float:
+        J = arm.jacobian(q)
+        return float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+
+    return candidates[int(np.argmax([manipulability(q) for q in candidates]))]
+
+
 def default_seed(n_links: int) -> tuple[float, ...]:
     """An elbow-up IK seed for any number of links."""
     return (2.4,) + (-(np.pi - 0.4) / (n_links - 1),) * (n_links - 1)
@@ -151,7 +183,8 @@ def default_seed(n_links: int) -> tuple[float, ...]:
 class ReachingResult:
     """Per-iteration tracking errors of every target and what the figures need.
 
-    rms_error, max_error: [m], shape (iterations, n_targets). diverged: reasons or None,
+    rms_error, max_error: [m], shape (iterations, n_targets); inf for an execution that
+    diverged (its error is unbounded). diverged: reasons or None,
     per iteration and target. first, pre_bump, last: one Execution per target at iteration
     1, at the iteration before the change of dynamics, and the last. tp_history: TP of the
     detail target along its period at every iteration [N m], (iterations, K, n).
@@ -205,6 +238,8 @@ class ReachingResult:
         if self.bump_at is None or self.bump_at > len(self.mean_rms):
             return None
         level = factor * self.mean_rms[self.bump_at - 2]
+        if not np.isfinite(level):  # a target diverged before the change: no level to be back at
+            return None
         after = np.flatnonzero(self.mean_rms[self.bump_at - 1 :] <= level * (1 + 1e-9))
         return int(after[0]) + 1 if after.size else None
 
@@ -267,7 +302,11 @@ def run_reaching(
         else:
             executions = [c.iterate(robot, q0) for c in primitives]
         for j, ex in enumerate(executions):
-            rms[i, j], mx[i, j], diverged[i][j] = ex.rms_error, ex.max_error, ex.diverged
+            # a diverged execution's error is unbounded: its RMS over the steps before it stopped
+            # would read as tracking (a few steps near the start are micrometres)
+            gone = ex.diverged is not None
+            rms[i, j], mx[i, j] = (np.inf, np.inf) if gone else (ex.rms_error, ex.max_error)
+            diverged[i][j] = ex.diverged
             clipped[i, j] = ex.clipped
             if len(ex.q):
                 margin = min(margin, float(np.min([ex.q - robot.position_lower, robot.position_upper - ex.q])))

@@ -38,6 +38,16 @@ class Drawing:
     locked: tuple[tuple[str, float], ...] = ()  # joints fixed for reaching, at these positions
 
 
+def frame_id(model: pin.Model, name: str) -> int:
+    """The id of the frame called ``name``; where a URDF gives a body and a joint the same name
+    (Unitree's Z1 does), the body's (then an operational frame's, a fixed joint's, any)."""
+    matches = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not matches:
+        raise ParameterError(f"no frame {name!r} in the model")
+    order = (pin.FrameType.BODY, pin.FrameType.OP_FRAME, pin.FrameType.FIXED_JOINT)
+    return min(matches, key=lambda i: order.index(model.frames[i].type) if model.frames[i].type in order else 3)
+
+
 class Robot:
     """Kinematics and dynamics of a fixed-base arm through Pinocchio.
 
@@ -75,7 +85,7 @@ class Robot:
         self.model, self.name, self.d = model, name, task_dim
         self.data = model.createData()
         self.n = model.nv
-        self.ee = model.getFrameId(ee_frame)
+        self.ee = frame_id(model, ee_frame)
         self.ee_frame = ee_frame
         self.tips = self._contact_frames()
         self.gravity_model = gravity_model

@@ -31,6 +31,12 @@ from cmp.robot import Drawing, Robot
 from cmp.urdf_robot import UrdfRobot, load_urdf
 
 PLANAR = "planar3"
+DEFAULT_ARMATURE = 0.1
+"""[kg m^2], the reflected rotor inertia every joint of a URDF robot gets unless told otherwise
+(``RobotParams.armature``): URDFs leave the motors out, and a geared arm's wrist is then far
+lighter than the real one. 0.1 is what MuJoCo Menagerie's Panda and UR5e models set. Without it
+the paper's 10 ms control loop is unstable on the Panda (spectral radius 2.4 of the sampled loop),
+the xArm 7 (155) and the Unitree Z1 (69); with it 0.95-0.97, and all three learn."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +46,7 @@ class RobotParams:
     model: str = PLANAR  # a name of ROBOTS, or a path ending in .urdf
     ee_frame: str | None = None  # the end-effector frame; None: the shipped robot's (needed for a URDF path)
     package_dir: str | None = None  # where a URDF's package:// paths resolve
-    armature: float | None = None  # [kg m^2] reflected rotor inertia at every joint; None: the preset's (a URDF: 0)
+    armature: float | None = None  # [kg m^2] reflected rotor inertia at every joint; None: DEFAULT_ARMATURE
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, str) or not self.model:
@@ -65,10 +71,8 @@ class RobotPreset:
     code). locked: joints fixed for reaching, at these positions [rad or m]. ready: the posture
     the IK of y0 starts from [rad]. y0: start and circle centre [m]; radius [m]; plane: two
     orthonormal task-space axes the circle spans (angle 0 along the first). armature: the
-    reflected rotor inertia of every joint [kg m^2], which a URDF leaves out and a geared arm
-    has; 0.1, as MuJoCo Menagerie's models of the Panda and the UR5e set it. Without it the
-    Panda's wrist (0.007 kg m^2 about joint 7) makes the paper's 10 ms control loop unstable
-    (spectral radius 2.4 of the sampled loop, :mod:`cmp.stability`; 0.97 with it).
+    reflected rotor inertia of every joint [kg m^2] (:data:`DEFAULT_ARMATURE`; the Panda's wrist,
+    0.007 kg m^2 about joint 7 without it, makes the 10 ms loop unstable).
     """
 
     title: str
@@ -81,7 +85,7 @@ class RobotPreset:
     locked: dict[str, float] = field(default_factory=dict)
     gravity: bool = True  # the 3-D robots hang in gravity, compensated by default
     gravity_compensation: bool = True
-    armature: float = 0.0
+    armature: float = DEFAULT_ARMATURE
 
     @property
     def task_dim(self) -> int:
@@ -109,7 +113,6 @@ ROBOTS: dict[str, RobotPreset] = {
         0.2,
         ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
         locked={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
-        armature=0.1,
     ),
     "ur5": RobotPreset(
         "Universal Robots UR5, 6 joints",
@@ -119,7 +122,6 @@ ROBOTS: dict[str, RobotPreset] = {
         (0.45, 0.1, 0.45),
         0.2,
         ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
-        armature=0.1,
     ),
 }
 """The shipped robots by name."""
@@ -183,7 +185,7 @@ def make_robot(robot: RobotParams | None = None, arm: ArmParams | None = None) -
         assert robot.ee_frame is not None
         ee, locked, name = robot.ee_frame, {}, path.name
     model = load_urdf(path, locked)
-    armature = robot.armature if robot.armature is not None else (preset.armature if preset else 0.0)
+    armature = robot.armature if robot.armature is not None else (preset.armature if preset else DEFAULT_ARMATURE)
     model.armature = np.full(model.nv, armature)
     drawing = Drawing(str(path), packages, tuple(model.names[1:]), tuple(locked.items()))
     return UrdfRobot(model, ee, name, arm, drawing)

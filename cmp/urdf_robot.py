@@ -16,7 +16,7 @@ import pinocchio as pin
 
 from cmp.arm import ArmParams
 from cmp.errors import ParameterError
-from cmp.robot import Drawing, Robot, scaled_model
+from cmp.robot import Drawing, Robot, frame_id, scaled_model
 
 
 def load_urdf(path: str | Path, locked: Mapping[str, float] | None = None) -> pin.Model:
@@ -68,7 +68,7 @@ class UrdfRobot(Robot):
             )
         self.nominal = nominal
         p = self.params
-        plant = scaled_model(nominal, p.inertia_scale, p.mass_scale, p.payload_kg, nominal.getFrameId(ee_frame))
+        plant = scaled_model(nominal, p.inertia_scale, p.mass_scale, p.payload_kg, frame_id(nominal, ee_frame))
         plant.gravity = pin.Motion(np.array([0.0, 0.0, -p.g if p.gravity else 0.0]), np.zeros(3))
         if gravity_model is None and p.gravity and p.gravity_compensation:
             gravity_model = plant.copy()

@@ -207,3 +207,48 @@ def test_the_presets_circles_stay_away_from_singularities(name):
         assert path is not None
         J = np.array([arm.jacobian(q) for q in path.q[::10]])
         assert np.sqrt(np.linalg.det(J @ J.swapaxes(1, 2))).min() > 0.05
+
+
+def _erd(path: str) -> str:
+    from cmp.robots import example_robot_data
+
+    return str(example_robot_data() / "example-robot-data" / "robots" / path)
+
+
+@needs_robots
+def test_an_untuned_urdf_starts_at_its_most_manipulable_posture_and_learns():
+    """The xArm 7, which nothing here was tuned for: its zero is the arm stretched up, near a
+    singularity; the start is its most manipulable sampled posture, and 6 iterations learn below 1 mm."""
+    robot = RobotParams(_erd("xarm_description/urdf/xarm7.urdf"), ee_frame="link_eef")
+    sc = ReachingScenario.on(robot)
+    arm = sc.make_robot()
+    q0 = sc.initial_configuration(arm)
+    J0, Jz = arm.jacobian(q0), arm.jacobian(np.zeros(7))
+    assert np.linalg.det(J0 @ J0.T) > 10 * np.linalg.det(Jz @ Jz.T)  # manipulability x5
+    np.testing.assert_allclose(arm.model.armature, 0.1)  # every URDF robot gets the motors' inertia
+    r = run_reaching(sc, iterations=6, bump_at=None)
+    assert r.mean_rms[0] > 1e-3 and r.mean_rms[-1] < 1e-3
+
+
+@needs_robots
+def test_a_frame_that_a_body_and_a_joint_share_is_the_body():
+    """Unitree's Z1 names a body and a joint gripperStator: the end effector is the body's frame."""
+    arm = make_robot(RobotParams(_erd("z1_description/urdf/z1.urdf"), ee_frame="gripperStator"))
+    assert arm.model.frames[arm.ee].type == pin.FrameType.BODY
+
+
+@needs_robots
+def test_a_run_that_diverges_reports_no_finite_error():
+    """Without rotor inertia the xArm 7's 10 ms loop is unstable: every execution diverges within
+    a few steps, and the result says so (inf, no iteration reaching 1 cm, no re-adaptation) instead
+    of the micrometres of the few steps before each stopped."""
+    robot = RobotParams(_erd("xarm_description/urdf/xarm7.urdf"), ee_frame="link_eef", armature=0.0)
+    r = run_reaching(ReachingScenario.on(robot), iterations=3, bump_at=2)
+    assert all(d is not None for row in r.diverged for d in row)
+    assert np.all(np.isinf(r.rms_error)) and r.iterations_to(0.01) is None and r.readapt_iterations() is None
+
+
+@needs_robots
+def test_continuous_joints_are_refused_with_one_line():
+    with pytest.raises(ParameterError, match="only revolute and prismatic joints"):
+        make_robot(RobotParams(_erd("kinova_description/robots/kinova.urdf"), ee_frame="j2s6s200_end_effector"))

@@ -7,13 +7,13 @@ the inverse kinematics from the preset's posture along a joint path inside the j
 (:func:`cmp.joint_path.resolve` raises a ParameterError that names the joint).
 
 A user's URDF has no preset of its own: its start y0 is the end effector at the posture
-closest to zero inside the joint limits, with a circle of :data:`URDF_RADIUS` around it in the
-vertical plane y-z (the shipped 3-D robots' plane).
+closest to zero inside the joint limits, with a circle of :data:`cmp.experiments.URDF_RADIUS`
+around it in the vertical plane y-z (:meth:`cmp.experiments.ReachingScenario.on`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -25,8 +25,6 @@ from cmp.robot import Robot
 from cmp.robots import ROBOTS, RobotParams, available, make_robot
 from cmp.urdf_robot import UrdfRobot
 
-URDF_RADIUS = 0.1  # [m], the circle of targets of a user's URDF
-URDF_PLANE = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))  # its plane: y (sideways) and z (up)
 AXES = ("x", "y", "z")
 
 Arm = PlanarArm | UrdfRobot
@@ -53,13 +51,9 @@ def load(preset: str, n_targets: int | None, robot: RobotParams) -> tuple[Reachi
     """The preset's scenario on ``robot`` and the robot under its dynamics conditions; a
     ParameterError (one line: unknown robot, URDF missing or unparsable, no such frame) if it
     cannot be loaded, and also if its start posture leaves the joint limits."""
-    sc = presets.scenario(preset, n_targets, robot)
+    sc = presets.scenario(preset, n_targets, robot)  # a user's URDF: the start and circle of ReachingScenario.on
     arm = make_robot(robot, sc.arm)
     assert isinstance(arm, PlanarArm | UrdfRobot)
-    if robot.model not in ROBOTS:  # a user's URDF: a start and a circle of its own
-        seed = np.clip(0.0, arm.position_lower, arm.position_upper)
-        y0 = tuple(float(x) for x in arm.forward_kinematics(seed))
-        sc = replace(sc, y0=y0, radius=URDF_RADIUS, plane=URDF_PLANE, q0_seed=tuple(map(float, seed)))
     if arm.d == 3:
         sc.initial_configuration(arm)  # raises if the start leaves the joint limits
     return sc, arm

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -15,6 +16,7 @@ from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
 from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
 from cmp.robots import ROBOTS, RobotParams
+from cmp.stability import SampledLoop
 from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 
@@ -27,6 +29,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--ee-frame", default=None, help="the end-effector frame (a URDF robot's; the presets have theirs)")
     p.add_argument("--package-dir", default=None, help="where a URDF's package:// paths resolve")
+    p.add_argument(
+        "--armature",
+        type=float,
+        default=None,
+        help="reflected rotor inertia of every joint of a URDF robot [kg m^2] (default 0.1, see README)",
+    )
     p.add_argument(
         "--gravity-compensation",
         action=argparse.BooleanOptionalAction,
@@ -69,7 +77,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
-    robot = RobotParams(args.robot, ee_frame=args.ee_frame, package_dir=args.package_dir)
+    robot = RobotParams(args.robot, ee_frame=args.ee_frame, package_dir=args.package_dir, armature=args.armature)
     base = ReachingScenario.on(robot)
     radius = base.radius if args.radius is None else args.radius
     offset, scale = args.angle_offset_deg, 1.0
@@ -92,8 +100,25 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Reac
     )
 
 
+def _warn_if_unstable(scenario: ReachingScenario) -> None:
+    """One line on stderr when the sampled loop of Eq. (8) is unstable at the start posture
+    (:mod:`cmp.stability`): the run will diverge, and says so in its numbers."""
+    arm = scenario.make_robot()
+    sim = scenario.cmp.sim
+    radius = SampledLoop(arm, scenario.initial_configuration(arm)[None], sim.dt, sim.substeps).radius(
+        scenario.cmp.gains
+    )
+    if radius >= 1.0:
+        print(
+            f"cmp-lab reproduce: warning: the control loop is unstable at the start (spectral radius {radius:.3g} "
+            f"at {sim.dt:g} s): expect divergences; a URDF's light joints may need --armature",
+            file=sys.stderr,
+        )
+
+
 def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingScenario, ReachingResult, WallResult]:
     scenario = scenario_from_args(args, law)
+    _warn_if_unstable(scenario)
     t0 = time.perf_counter()
     start = bar.n
 

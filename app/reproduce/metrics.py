@@ -12,6 +12,12 @@ def _finite(x):
     return None if x is None or not np.isfinite(x) else float(x)
 
 
+def _std(rms: np.ndarray) -> np.ndarray:
+    """The spread over targets of each iteration, NaN where a target diverged (its error is inf)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.all(np.isfinite(rms), axis=1), np.nan_to_num(rms, posinf=0.0).std(axis=1), np.nan)
+
+
 def _median(x) -> float | None:
     x = np.asarray(x, float)
     return float(np.nanmedian(x)) if np.any(np.isfinite(x)) else None
@@ -66,16 +72,16 @@ def metrics(
     rows = [
         {
             "iteration": i + 1,
-            "mean_rms_error_m": float(m),
-            "std_rms_error_m": float(s),
-            "worst_rms_error_m": float(w),
-            "max_error_m": float(x),
+            "mean_rms_error_m": _finite(m),  # None (null) where a target diverged: see "diverged"
+            "std_rms_error_m": _finite(s),
+            "worst_rms_error_m": _finite(w),
+            "max_error_m": _finite(x),
             "diverged": [d for d in reaching.diverged[i] if d],
         }
         for i, (m, s, w, x) in enumerate(
             zip(
                 reaching.mean_rms,
-                reaching.rms_error.std(axis=1),
+                _std(reaching.rms_error),
                 reaching.worst_rms,
                 reaching.max_error.max(axis=1),
             )
@@ -85,8 +91,8 @@ def metrics(
         "law": law,
         "iterations": rows,
         "inertia_bump_iteration": b,
-        "converged_mean_rms_error_m": float(reaching.mean_rms[pre - 1]),
-        "converged_worst_rms_error_m": float(reaching.rms_error[pre - 1].max()),
+        "converged_mean_rms_error_m": _finite(reaching.mean_rms[pre - 1]),
+        "converged_worst_rms_error_m": _finite(reaching.rms_error[pre - 1].max()),
         "iterations_to_1cm": reaching.iterations_to(0.01),
         "readapt_iterations": reaching.readapt_iterations(),
         "readapt_iterations_to_2x_pre_bump": reaching.readapt_iterations(2.0),

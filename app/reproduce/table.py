@@ -12,6 +12,13 @@ PAPER = {
 }
 
 
+def _pair_mm(mean: float | None, worst: float | None) -> str:
+    """Mean / worst errors in mm, or why there are none (a target diverged: no finite error)."""
+    if mean is None or worst is None:
+        return "a target diverged"
+    return f"{mean * 1e3:.2f} / {worst * 1e3:.2f} mm"
+
+
 def _cells(m: dict) -> list[str]:
     """One column of the table: our numbers for one law."""
     w, w1 = m["wall"], m.get("wall_1khz")
@@ -25,7 +32,7 @@ def _cells(m: dict) -> list[str]:
     if not w["accuracy_matched"]:
         wall += f"; high gain tracks at {w['high_gain_free_rms_error_m'] * mm:.1f} mm"
     cells = [
-        f"{m['converged_mean_rms_error_m'] * mm:.2f} / {m['converged_worst_rms_error_m'] * mm:.2f} mm",
+        _pair_mm(m["converged_mean_rms_error_m"], m["converged_worst_rms_error_m"]),
         str(m["iterations_to_1cm"]),
         ("no change" if m["inertia_bump_iteration"] is None else "not back within the run" if r is None else f"{r}")
         + ("" if r2 is None else f" (to 2x: {r2})"),
