@@ -127,14 +127,6 @@ class PlanarArm(Robot):
         return PlanarArm(params, gravity_model=keep)
 
     # --- kinematics: closed forms -----------------------------------------------------------
-    def points(self, q: np.ndarray) -> np.ndarray:
-        """Base, joints and end effector in the plane [m], shape (n + 1, 2)."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        out = np.zeros((self.n + 1, 2))
-        for i, f in enumerate(self.tips, 1):
-            out[i] = self.data.oMf[f].translation[:2]
-        return out
-
     def points_along(self, qs: np.ndarray) -> np.ndarray:
         """:meth:`points` at each of K postures at once [m], shape (K, n + 1, 2).
 

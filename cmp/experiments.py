@@ -142,11 +142,7 @@ class ReachingScenario:
     def initial_configuration(self, arm: Robot) -> np.ndarray:
         """Joint angles q0 at y0 (the same for every target and iteration), inside the joint limits."""
         seed = self.q0_seed if len(self.q0_seed) == arm.n else np.clip(0.0, arm.position_lower, arm.position_upper)
-        q0 = arm.inverse_kinematics(self.y0, seed)
-        why = arm.limit_violation(q0)
-        if why is not None:
-            raise ParameterError(f"the start y0 = {list(self.y0)}: {why}")
-        return q0
+        return arm.posture_at(self.y0, seed)
 
     def primitive(self, target: np.ndarray, n_joints: int) -> CompliantMovementPrimitive:
         """A fresh CMP (zero TP) whose DMP is learned from a reach-and-return demonstration."""

@@ -158,7 +158,7 @@ class Robot:
         :meth:`link_tips` ``tips``, which the planar arm's closed form uses instead of q)."""
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        return np.array([pin.getFrameJacobian(self.model, self.data, f, _LWA)[: self.d] for f in self.tips])
+        return np.array(self.tip_jacobians())
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """Task Jacobian dy/dq, shape (d, n)."""
@@ -214,6 +214,20 @@ class Robot:
             J = self.jacobian(q)
             q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(self.d), err)
         raise ParameterError(f"inverse kinematics did not converge for {y.tolist()}")
+
+    def posture_at(self, y: ArrayLike, q_seed: ArrayLike) -> np.ndarray:
+        """:meth:`inverse_kinematics` of a start y, refused (ParameterError naming the joint) if the
+        posture leaves the joint limits."""
+        q = self.inverse_kinematics(y, q_seed)
+        why = self.limit_violation(q)
+        if why is not None:
+            raise ParameterError(f"the start {np.round(np.asarray(y, float), 3).tolist()}: {why}")
+        return q
+
+    @property
+    def has_position_limits(self) -> bool:
+        """Whether any joint has a position limit (the planar arm's joints have none)."""
+        return bool(np.isfinite(self.position_lower).any() or np.isfinite(self.position_upper).any())
 
     def limit_violation(self, qs: np.ndarray, margin: float = 0.0) -> str | None:
         """Why joint positions qs (K, n) leave the model's position limits (narrowed by

@@ -76,8 +76,3 @@ def check_point(p, d: int, what: str, robot: str) -> np.ndarray:
         got = p.size if p.ndim == 1 else p.shape
         raise ParameterError(f"{what} on {robot} (task dimension {d}) must be {d} finite numbers [{names}], got {got}")
     return p
-
-
-def has_joint_limits(arm: Robot) -> bool:
-    """Whether any joint has a position limit (the planar arm's are +-1.8e308: none)."""
-    return bool((np.abs(arm.position_lower) < 1e10).any() or (np.abs(arm.position_upper) < 1e10).any())

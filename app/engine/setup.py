@@ -111,11 +111,7 @@ class Setup:
         """Initial posture of target j: IK of its DMP's start (y0 unless a demonstration moved it)."""
         key = tuple(self.cmps[j].dmp.y0)
         if key not in self._q0:  # kinematics never change in the lab: cache by start point
-            q0 = self.arm.inverse_kinematics(self.cmps[j].dmp.y0, self.scenario.q0_seed)
-            why = self.arm.limit_violation(q0)
-            if why is not None:
-                raise ParameterError(f"the start {np.round(self.cmps[j].dmp.y0, 3).tolist()}: {why}")
-            self._q0[key] = q0
+            self._q0[key] = self.arm.posture_at(self.cmps[j].dmp.y0, self.scenario.q0_seed)
         return self._q0[key]
 
     def robot_state(self) -> RobotState:
@@ -143,13 +139,8 @@ class Setup:
     def _check_path(self, cmp: CompliantMovementPrimitive) -> CompliantMovementPrimitive:
         """cmp, once its joint path is known to stay inside the joint limits (a robot with limits:
         the library's ParameterError names the joint); the path is kept for its executions."""
-        if robots.has_joint_limits(self.arm):
-            y0 = cmp.dmp.y0
-            q0 = self.arm.inverse_kinematics(y0, self.scenario.q0_seed)
-            why = self.arm.limit_violation(q0)
-            if why is not None:
-                raise ParameterError(f"the start {np.round(y0, 3).tolist()}: {why}")
-            cmp.joint_path(self.arm, q0)
+        if self.arm.has_position_limits:
+            cmp.joint_path(self.arm, self.arm.posture_at(cmp.dmp.y0, self.scenario.q0_seed))
         return cmp
 
     def _retune(self, new_tp) -> None:
