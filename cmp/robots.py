@@ -27,7 +27,7 @@ import numpy as np
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.errors import ParameterError
-from cmp.robot import Drawing, Robot
+from cmp.robot import Drawing
 from cmp.urdf_robot import UrdfRobot, load_urdf
 
 PLANAR = "planar3"
@@ -127,6 +127,11 @@ ROBOTS: dict[str, RobotPreset] = {
 """The shipped robots by name."""
 
 
+ConditionedRobot = PlanarArm | UrdfRobot
+"""The robots :func:`make_robot` returns: both carry their dynamics conditions (``params``,
+:class:`cmp.arm.ArmParams`) and make a changed copy of themselves (``with_params``)."""
+
+
 def example_robot_data() -> Path:
     """example-robot-data's share directory (where ``package://`` paths resolve), or a
     ParameterError saying how to install it."""
@@ -166,7 +171,7 @@ def arm_defaults(robot: RobotParams) -> ArmParams:
     return ArmParams(gravity=preset.gravity, gravity_compensation=preset.gravity_compensation)
 
 
-def make_robot(robot: RobotParams | None = None, arm: ArmParams | None = None) -> Robot:
+def make_robot(robot: RobotParams | None = None, arm: ArmParams | None = None) -> ConditionedRobot:
     """The robot ``robot`` names under the dynamics conditions ``arm`` (default: the robot's own)."""
     robot = robot or RobotParams()
     arm = arm or arm_defaults(robot)
@@ -191,4 +196,13 @@ def make_robot(robot: RobotParams | None = None, arm: ArmParams | None = None) -
     return UrdfRobot(model, ee, name, arm, drawing)
 
 
-__all__ = ["PLANAR", "ROBOTS", "RobotParams", "RobotPreset", "arm_defaults", "available", "make_robot"]
+__all__ = [
+    "PLANAR",
+    "ROBOTS",
+    "ConditionedRobot",
+    "RobotParams",
+    "RobotPreset",
+    "arm_defaults",
+    "available",
+    "make_robot",
+]

@@ -14,16 +14,14 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from cmp.arm import PlanarArm
 from cmp.contact import Wall
 from cmp.controller import Gains
 from cmp.errors import ParameterError
 from cmp.experiments import LAWS
 from cmp.kernels import VonMisesBasis
 from cmp.params import Bounds, bounds_of
-from cmp.robots import RobotParams
+from cmp.robots import ConditionedRobot, RobotParams
 from cmp.torque_primitive import TPParams
-from cmp.urdf_robot import UrdfRobot
 
 LAW_START: dict[str, tuple[float, float]] = {
     law.tp.learning_error: (law.tp.lead, law.tp.initial_gain) for law in (LAWS["eq10"], LAWS["cmp-lab"])
@@ -113,7 +111,6 @@ class TPChange(Change):
         return new
 
 
-Arm = PlanarArm | UrdfRobot  # as app.engine.robots.Arm (which imports this module's neighbours)
 ROBOT_FIELDS = ("model", "ee_frame", "package_dir")  # RobotChange's fields that name the robot itself
 
 
@@ -153,7 +150,7 @@ class RobotChange(Change):
         """This change without the fields that name the robot: its dynamics conditions alone."""
         return replace(self, model=None, ee_frame=None, package_dir=None)
 
-    def apply(self, arm: Arm) -> Arm:
+    def apply(self, arm: ConditionedRobot) -> ConditionedRobot:
         given = {k: v for k, v in self.given().items() if k not in ROBOT_FIELDS}
         return arm.with_params(**given) if given else arm
 

@@ -22,13 +22,9 @@ from cmp.arm import PlanarArm
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingScenario
 from cmp.robot import Robot
-from cmp.robots import ROBOTS, RobotParams, available, make_robot
-from cmp.urdf_robot import UrdfRobot
+from cmp.robots import ROBOTS, ConditionedRobot, RobotParams, available, make_robot
 
 AXES = ("x", "y", "z")
-
-Arm = PlanarArm | UrdfRobot
-"""The robots a lab runs on: both carry their dynamics conditions (``params``, :class:`cmp.arm.ArmParams`)."""
 
 
 @dataclass(frozen=True)
@@ -47,13 +43,12 @@ def robot_list() -> tuple[RobotInfo, ...]:
     return tuple(RobotInfo(name, p.title, len(p.ready), p.task_dim, available(name)) for name, p in ROBOTS.items())
 
 
-def load(preset: str, n_targets: int | None, robot: RobotParams) -> tuple[ReachingScenario, Arm]:
+def load(preset: str, n_targets: int | None, robot: RobotParams) -> tuple[ReachingScenario, ConditionedRobot]:
     """The preset's scenario on ``robot`` and the robot under its dynamics conditions; a
     ParameterError (one line: unknown robot, URDF missing or unparsable, no such frame) if it
     cannot be loaded, and also if its start posture leaves the joint limits."""
     sc = presets.scenario(preset, n_targets, robot)  # a user's URDF: the start and circle of ReachingScenario.on
     arm = make_robot(robot, sc.arm)
-    assert isinstance(arm, PlanarArm | UrdfRobot)
     if arm.d == 3:
         sc.initial_configuration(arm)  # raises if the start leaves the joint limits
     return sc, arm
