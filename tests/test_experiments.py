@@ -5,8 +5,9 @@ import pytest
 
 from cmp.arm import ArmParams, PlanarArm
 from cmp.errors import ParameterError
-from cmp.experiments import PAPER_LAW, ReachingScenario, default_seed, run_reaching
+from cmp.experiments import PAPER_LAW, ReachingScenario, run_reaching
 from cmp.learning import CMPParams
+from cmp.scenario import default_seed
 from cmp.wall_test import run_wall, run_walls, wall_across_path
 
 ITERATIONS, BUMP_AT, N_TARGETS = 10, 5, 2

@@ -6,9 +6,10 @@ The paper's planar arm keeps the lab's planar checks (:mod:`app.engine.workspace
 the inverse kinematics from the preset's posture along a joint path inside the joint limits
 (:func:`cmp.joint_path.resolve` raises a ParameterError that names the joint).
 
-A user's URDF has no preset of its own: its start y0 is the end effector at the posture
-closest to zero inside the joint limits, with a circle of :data:`cmp.experiments.URDF_RADIUS`
-around it in the vertical plane y-z (:meth:`cmp.experiments.ReachingScenario.on`).
+A user's URDF has no preset of its own: its start y0 is the end effector at its most
+manipulable posture (:func:`cmp.scenario.manipulable_posture`), with a circle of
+:data:`cmp.scenario.URDF_RADIUS` around it in the vertical plane y-z
+(:meth:`cmp.scenario.ReachingScenario.on`).
 """
 
 from __future__ import annotations
