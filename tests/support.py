@@ -173,6 +173,43 @@ class ViserTab:
         self._reader.join(5)
 
 
+def viewer_lab(settings: Settings):
+    """An engine and its viewer, both started, the viewer drawing without a browser (stop both)."""
+    from app.engine.engine import Engine
+    from app.viewer.viewer import Viewer
+
+    engine = Engine(settings)
+    engine.start()
+    viewer = Viewer(engine, settings)
+    viewer.draw_without_clients = True
+    viewer.start()
+    return engine, viewer
+
+
+def step_and_wait_until_still(engine, viewer) -> None:
+    """One execution, then until its playback's last step is drawn (frames counted before that
+    step may all have come before it), so that the arm stands still from here on."""
+    from app.engine import commands as c
+    from app.viewer.viewer import playback_step
+
+    engine.call(c.Step())
+    pb = engine.snapshot().playback
+    poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
+    ended = viewer.frames
+    poll(lambda: viewer.frames > ended + 2)
+
+
+def positions_sent(viewer, monkeypatch, cls: type, frames: int = 10) -> list[str]:
+    """The names of the scene nodes of class ``cls`` (and its subclasses) whose position the
+    viewer sets over its next ``frames`` frames."""
+    sent: list[str] = []
+    prop = next(vars(k)["position"] for k in cls.__mro__ if "position" in vars(k))
+    monkeypatch.setattr(cls, "position", property(prop.fget, lambda h, v: (sent.append(h.name), prop.fset(h, v))))
+    n = viewer.frames
+    poll(lambda: viewer.frames >= n + frames)
+    return sent
+
+
 def poll(fn, timeout: float = 30.0, every: float = 0.05, explain=None):
     """fn() until it returns something truthy (returned); fail at the deadline, saying explain()."""
     deadline = time.monotonic() + timeout

@@ -3,11 +3,9 @@ and turns widget changes and drags into engine commands."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
-from support import fast, poll
+from support import fast, poll, positions_sent, step_and_wait_until_still, viewer_lab
 
 from app.engine import commands as c
 from app.engine.changes import GainsChange, WallChange
@@ -19,11 +17,7 @@ SETTINGS = fast(viewer=True)
 
 @pytest.fixture
 def lab():
-    engine = Engine(SETTINGS)
-    engine.start()
-    viewer = Viewer(engine, SETTINGS)
-    viewer.draw_without_clients = True
-    viewer.start()
+    engine, viewer = viewer_lab(SETTINGS)
     yield engine, viewer
     viewer.stop()
     engine.stop()
@@ -67,24 +61,11 @@ def test_a_setting_beyond_its_slider_starts_the_viewer_shown_clipped():
 def test_a_still_arm_sends_the_browsers_nothing(monkeypatch):
     """A live playback that has ended holds its last posture: after it, frames send no scene
     update (each would make the page render for 250 ms), until the arm moves again."""
-    settings = fast(viewer=True, pace="live", realtime=True, speed=100.0)
-    engine = Engine(settings)
-    engine.start()
-    viewer = Viewer(engine, settings)
-    viewer.draw_without_clients = True
-    viewer.start()
-    sent: list[str] = []
+    engine, viewer = viewer_lab(fast(viewer=True, pace="live", realtime=True, speed=100.0))
     links = viewer.scene.links[0]
     try:
-        engine.call(c.Step())
-        pb = engine.snapshot().playback
-        poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
-        ended = viewer.frames
-        poll(lambda: viewer.frames > ended + 2)  # the last step drawn (frames counted before it may not have)
-        cls, prop = type(links), type(links).position
-        monkeypatch.setattr(cls, "position", property(prop.fget, lambda h, v: (sent.append(h.name), prop.fset(h, v))))
-        n = viewer.frames
-        poll(lambda: viewer.frames >= n + 10)
+        step_and_wait_until_still(engine, viewer)
+        sent = positions_sent(viewer, monkeypatch, type(links))
     finally:
         viewer.stop()
         engine.stop()

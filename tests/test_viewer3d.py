@@ -7,32 +7,22 @@ import time
 
 import numpy as np
 import pytest
-from support import fast, poll
+from support import fast, poll, positions_sent, step_and_wait_until_still, viewer_lab
 
 from app.engine import commands as c
 from app.engine.changes import RobotChange, WallChange
-from app.engine.engine import Engine
 from app.viewer.arm_drawing import PlanarDrawing, UrdfDrawing
 from app.viewer.scene import quat_x_to
-from app.viewer.viewer import Viewer, playback_step
+from app.viewer.viewer import playback_step
 from cmp.robots import available
 
 pytestmark = pytest.mark.skipif(not available("panda"), reason="needs example-robot-data (cmp-lab[robots])")
 
 
-def start(settings):
-    engine = Engine(settings)
-    engine.start()
-    viewer = Viewer(engine, settings)
-    viewer.draw_without_clients = True
-    viewer.start()
-    return engine, viewer
-
-
 @pytest.fixture
 def panda():
     """A lab that started on the Panda, its viewer drawing without a browser."""
-    engine, viewer = start(fast(viewer=True, robot="panda"))
+    engine, viewer = viewer_lab(fast(viewer=True, robot="panda"))
     yield engine, viewer
     viewer.stop()
     engine.stop()
@@ -85,20 +75,12 @@ def test_targets_and_the_wall_are_placed_in_3d(panda):
 def test_a_still_panda_sends_the_browsers_nothing(monkeypatch):
     """A finished live playback on the Panda: frames send no node position (the meshes' joint
     frames, the end effector) until the arm moves again."""
-    engine, viewer = start(fast(viewer=True, robot="panda", pace="live", realtime=True, speed=100.0))
-    sent: list[str] = []
+    engine, viewer = viewer_lab(fast(viewer=True, robot="panda", pace="live", realtime=True, speed=100.0))
     try:
-        engine.call(c.Step())
-        pb = engine.snapshot().playback
-        poll(lambda: playback_step(pb, time.monotonic()) == len(pb.execution.t) - 1)
-        ended = viewer.frames
-        poll(lambda: viewer.frames > ended + 2)  # the last step drawn (frames counted before it may not have)
+        step_and_wait_until_still(engine, viewer)
         handle = viewer.scene.ee
-        cls = next(k for k in type(handle).__mro__ if "position" in vars(k))  # every node's position
-        prop = vars(cls)["position"]
-        monkeypatch.setattr(cls, "position", property(prop.fget, lambda h, v: (sent.append(h.name), prop.fset(h, v))))
-        n = viewer.frames
-        poll(lambda: viewer.frames >= n + 10)
+        every_node = next(k for k in type(handle).__mro__ if "position" in vars(k))  # every node's position
+        sent = positions_sent(viewer, monkeypatch, every_node)
     finally:
         viewer.stop()
         engine.stop()
@@ -109,7 +91,7 @@ def test_switching_robots_rebuilds_the_scene():
     """planar3 -> panda -> planar3 by the engine's command: each switch removes the old robot's
     nodes and draws the new one, with targets of its task dimension and a TP chart per joint;
     the viewer stays healthy."""
-    engine, viewer = start(fast(viewer=True))
+    engine, viewer = viewer_lab(fast(viewer=True))
     try:
         assert isinstance(viewer.scene.arm, PlanarDrawing)
         engine.call(c.Configure(robot=RobotChange(model="panda")))
