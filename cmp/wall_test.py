@@ -22,6 +22,7 @@ from numpy.typing import ArrayLike
 
 from cmp.contact import Wall
 from cmp.controller import Gains
+from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.experiments import ReachingScenario
 from cmp.high_gain import DAMPINGS, GAIN_MARGIN, SOFTER, _search, stiffer, stiffest_with_margin, tune_high_gain
@@ -62,6 +63,21 @@ def wall_across_path(y0: ArrayLike, target: ArrayLike, fraction: float = 0.6, **
     y0, target = np.asarray(y0, float), np.asarray(target, float)
     d = (target - y0) / np.linalg.norm(target - y0)
     return Wall(point=tuple(y0 + fraction * (target - y0)), normal=tuple(-d), **kw)
+
+
+def check_clear_at_start(wall: Wall, arm: Robot, q0: np.ndarray) -> None:
+    """Refuse (ParameterError) a wall that the arm's contact points are already behind at its
+    start posture: an unforeseen wall is one the arm meets during the movement. A 3-D wall is an
+    infinite plane, and one across a reach can cut through the links behind the hand (the Panda's
+    elbow, for a reach up and to the side); both controllers would then push on it from the first
+    step, and their impulse ratio would measure that, not a collision."""
+    distance = wall.signed_distance(arm.link_tips(np.asarray(q0, float)[None])[0])
+    if np.any(distance <= 0):
+        k = int(np.argmin(distance))
+        raise ParameterError(
+            f"the wall cuts the arm at its start posture (contact point {k + 1} of {len(distance)} is "
+            f"{-distance[k]:.3f} m behind it): an unforeseen wall must be met during the movement"
+        )
 
 
 HIGH_GAIN_1KHZ = SimParams(dt=0.001, substeps=1)
@@ -145,6 +161,7 @@ def collision_tests(
     """:func:`collision_test` against one baseline per entry of ``baseline_sims``, the CMP's own
     runs (free and against the wall) made once for all of them."""
     wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
+    check_clear_at_start(wall, arm, q0)
     cmp_free, cmp_wall = drain(batch_steps([cmp_, cmp_], arm, q0, [None, wall]))  # free and walled, one batch
     out = []
     for baseline_sim in baseline_sims:
@@ -170,6 +187,7 @@ __all__ = [
     "SOFTER",
     "HIGH_GAIN_1KHZ",
     "WallResult",
+    "check_clear_at_start",
     "collision_test",
     "collision_tests",
     "run_wall",

@@ -30,10 +30,13 @@ def wall(client, **body) -> dict:
 def test_it_says_which_iteration_target_and_conditions_it_used(client):
     """After 3 iterations, inertia x2 and target 1 active: the reply names iteration 3, target 1
     (0-based, as active_target), inertia x2 and the user's gains, and learning is untouched."""
+    targets = client.get("/api/state").json()["targets"]
+    targets[1] = [1.707, 2.207]  # up and right: a wall across this reach is met during it (the left
+    # target's would cut the arm's links at their start, test_a_wall_through_the_arm_at_its_start_is_refused)
+    client.put("/api/targets", json={"targets": targets, "active_target": 1})
     for _ in range(3):
         client.post("/api/learning/step")
     client.post("/api/robot/bump-inertia", params={"factor": 2.0})
-    client.put("/api/targets", json={"targets": client.get("/api/state").json()["targets"], "active_target": 1})
     state = client.get("/api/state").json()
     r = wall(client)
     k = r["conditions"]
@@ -45,6 +48,16 @@ def test_it_says_which_iteration_target_and_conditions_it_used(client):
     assert r["high_gain"] is not None and r["baseline_error"] is None
     assert client.get("/api/state").json()["iteration"] == 3  # a copy: the lab learned nothing
     assert wall(client, target=0)["conditions"]["target"] == 0
+
+
+def test_a_wall_through_the_arm_at_its_start_is_refused(client):
+    """The wall across the reach to the left target is an infinite line through the arm's upper
+    links at their start: not an unforeseen wall but one both controllers would push on from the
+    first step. It is a 422 that says so, not an impulse ratio."""
+    client.post("/api/learning/step")
+    r = client.post("/api/experiments/wall", json={"target": 1})
+    assert r.status_code == 422
+    assert "cuts the arm at its start posture" in r.text
 
 
 def test_the_arm_s_current_dynamics_change_the_result(client):
@@ -110,7 +123,7 @@ def test_it_warns_when_the_tp_has_not_learned_the_taught_path(client):
 
     client.post("/api/learning/step")
     client.post("/api/learning/step")
-    path = hand_drawn_path(2, 4.0).tolist()
+    path = hand_drawn_path(7, 4.0).tolist()  # to the right: its wall is met during the movement
     assert client.post("/api/demonstrations", json={"dt": TEACH_DT, "positions": path}).status_code == 200
     r = wall(client)
     assert r["conditions"]["learned_on_this_path_iterations"] == 0

@@ -143,3 +143,18 @@ def test_a_reproduction_on_the_panda_writes_the_same_keys_and_its_robot(tmp_path
     with pytest.raises(SystemExit) as exit_info:
         main(["reproduce", "--robot", "kuka", "--quick", "--out", str(tmp_path / "x")])
     assert exit_info.value.code == 2
+
+
+def test_a_reproduction_whose_wall_cuts_the_arm_says_so_instead_of_a_ratio(tmp_path):
+    """The wall across the first reach of a Panda circle turned 40 degrees cuts its links at their
+    start: metrics.json has the reason in place of both wall tests, and the run still completes."""
+    from cmp.robots import available
+
+    if not available("panda"):
+        pytest.skip("example-robot-data is not installed")
+    args = ["--robot", "panda", "--quick", "--no-figures", "--radius", "0.15", "--angle-offset-deg", "40"]
+    assert main(["reproduce", *args, "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert "cuts the arm at its start posture" in m["wall"]["error"] and "ratio" not in m["wall"]
+    assert m["wall_1khz"]["error"] == m["wall"]["error"]
+    assert m["converged_mean_rms_error_m"] < 1e-3  # the learning itself is unaffected

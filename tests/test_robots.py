@@ -252,3 +252,16 @@ def test_a_run_that_diverges_reports_no_finite_error():
 def test_continuous_joints_are_refused_with_one_line():
     with pytest.raises(ParameterError, match="only revolute and prismatic joints"):
         make_robot(RobotParams(_erd("kinova_description/robots/kinova.urdf"), ee_frame="j2s6s200_end_effector"))
+
+
+@needs_robots
+def test_a_wall_through_the_arm_at_its_start_is_no_collision_test():
+    """A circle turned 40 degrees on the Panda: the infinite plane across the first reach cuts the
+    links behind the hand at their start, so there is no collision test to run (the impulse ratio
+    of two controllers pushing on it from the first step was 2.0), and the error says so."""
+    from cmp.wall_test import run_walls
+
+    sc = ReachingScenario.on("panda", radius=0.15, n_targets=5, angle_offset_deg=40.0)
+    with pytest.raises(ParameterError, match="the wall cuts the arm at its start posture"):
+        run_walls(sc, target=0, iterations=1)
+    run_walls(ReachingScenario.on("panda"), target=0, iterations=1, baseline_sims=(None,))  # the preset's is clear

@@ -32,7 +32,7 @@ from cmp.periodic_dmp import PeriodicDMP
 from cmp.robots import RobotParams, make_robot
 from cmp.simulation import SimParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
-from cmp.wall_test import collision_test, wall_across_path
+from cmp.wall_test import check_clear_at_start, collision_test, wall_across_path
 
 
 def _as_in(cls: Any, name: str) -> Any:
@@ -132,6 +132,7 @@ def run_wall_experiment(setup: WallSetup, test: WallTest) -> dict[str, Any]:
     tp.set_state(setup.tp_w, setup.tp_P)
     cmp_ = CompliantMovementPrimitive(setup.dmp, arm.n, CMPParams(setup.gains, setup.tp_params, setup.sim), tp=tp)
     head = {"target": setup.target, "conditions": conditions(setup), "warnings": warnings(setup)}
+    check_clear_at_start(_wall(setup, test), arm, setup.q0)  # a 422: the wall is not unforeseen
     try:
         r = collision_test(cmp_, arm, setup.q0, setup.goal, test.fraction, test.stiffness, test.damping)
     except ParameterError as exc:  # the baseline search (the user's values were validated before)

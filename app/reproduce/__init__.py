@@ -14,6 +14,7 @@ import numpy as np
 
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
+from cmp.errors import ParameterError
 from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
 from cmp.robots import ROBOTS, RobotParams
 from cmp.stability import SampledLoop
@@ -116,7 +117,9 @@ def _warn_if_unstable(scenario: ReachingScenario) -> None:
         )
 
 
-def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingScenario, ReachingResult, WallResult]:
+def _one_law(
+    args: argparse.Namespace, law: str, bar
+) -> tuple[dict, ReachingScenario, ReachingResult, WallResult | str]:
     scenario = scenario_from_args(args, law)
     _warn_if_unstable(scenario)
     t0 = time.perf_counter()
@@ -131,7 +134,11 @@ def _one_law(args: argparse.Namespace, law: str, bar) -> tuple[dict, ReachingSce
     )
     bar.set_description("wall test")
     weights = reaching.tp_weights_pre_bump[0]
-    wall, wall_1khz = run_walls(replace(scenario), target=0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
+    wall: WallResult | str
+    try:
+        wall, wall_1khz = run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
+    except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
+        wall, wall_1khz = str(exc), None
     bar.update(2)
     bar.set_description("learning")
     seconds = time.perf_counter() - t0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -108,8 +109,9 @@ def fig2(r: ReachingResult, path: Path) -> None:
     plt.close(fig)
 
 
-def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
-    """Mean +- std tracking error over iterations with the change of dynamics; wall forces."""
+def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
+    """Mean +- std tracking error over iterations with the change of dynamics; wall forces (or,
+    when there was no collision test, why)."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
     it = np.arange(1, len(r.mean_rms) + 1)
     m, s = r.mean_rms * 1e3, r.rms_error.std(axis=1) * 1e3
@@ -124,6 +126,12 @@ def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
     a.set_title("Learning and re-adaptation")
     a.grid(alpha=0.3, which="both")
     a.legend(fontsize=8)
+    if isinstance(w, str):
+        b.set_axis_off()
+        b.text(0.5, 0.5, "No collision test:\n" + textwrap.fill(w, 60), ha="center", va="center", fontsize=9)
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+        return
     for ex, name, color, z in ((w.cmp, "CMP", BLUE, 3), (w.high_gain, "high-gain feedback", RED, 2)):
         f = np.linalg.norm(ex.force, axis=1)  # the CMP on top: its short impact spikes stay visible
         b.plot(ex.t, f, color=color, lw=1.5, zorder=z, label=f"{name}: impulse {ex.impulse:.3g} N s")
@@ -143,7 +151,7 @@ def fig3(r: ReachingResult, w: WallResult, path: Path) -> None:
     plt.close(fig)
 
 
-def save_all(out: Path, scenario: ReachingScenario, r: ReachingResult, w: WallResult) -> None:
+def save_all(out: Path, scenario: ReachingScenario, r: ReachingResult, w: WallResult | str) -> None:
     fig1(scenario, r, out / "fig1.png")
     fig2(r, out / "fig2.png")
     fig3(r, w, out / "fig3.png")

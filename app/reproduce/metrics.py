@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cmp.experiments import ReachingResult, ReachingScenario
-from cmp.wall_test import WallResult
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult
 
 
 def _finite(x):
@@ -21,6 +21,11 @@ def _std(rms: np.ndarray) -> np.ndarray:
 def _median(x) -> float | None:
     x = np.asarray(x, float)
     return float(np.nanmedian(x)) if np.any(np.isfinite(x)) else None
+
+
+def _no_wall(error: str, control_period: float) -> dict:
+    """A collision test that was not run, and why (a wall through the arm at its start)."""
+    return {"control_period_s": control_period, "error": error}
 
 
 def _wall_metrics(wall: WallResult) -> dict:
@@ -60,13 +65,15 @@ def _robot(scenario: ReachingScenario) -> dict:
 
 def metrics(
     reaching: ReachingResult,
-    wall: WallResult,
+    wall: WallResult | str,
     scenario: ReachingScenario,
     seconds: float,
     law: str = "cmp-lab",
     wall_1khz: WallResult | None = None,
 ) -> dict:
-    """The numbers of metrics.json, SI units (each defined in the README, *What the numbers mean*)."""
+    """The numbers of metrics.json, SI units (each defined in the README, *What the numbers mean*).
+    ``wall``: the collision test, or why there is none (then ``wall`` and ``wall_1khz`` hold only
+    ``error`` and the control period)."""
     b = reaching.bump_at
     pre = (b - 1) if b else len(reaching.mean_rms)
     rows = [
@@ -106,7 +113,7 @@ def metrics(
         "posture_return_rad_per_target": [_finite(x) for x in reaching.posture],
         "tp_vs_rnea_relative_rms": _median(reaching.tp_vs_rnea),
         "tp_vs_rnea_relative_rms_per_target": [_finite(x) for x in reaching.tp_vs_rnea],
-        "wall": _wall_metrics(wall),
+        "wall": _wall_metrics(wall) if isinstance(wall, WallResult) else _no_wall(wall, scenario.cmp.sim.dt),
         "torque_clipped_steps": int(reaching.clipped.sum()) if reaching.clipped is not None else 0,
         "joint_limit_margin_rad": _finite(reaching.limit_margin),
         "robot": _robot(scenario),
@@ -137,6 +144,8 @@ def metrics(
     }
     if wall_1khz is not None:
         out["wall_1khz"] = _wall_metrics(wall_1khz)
+    elif isinstance(wall, str):
+        out["wall_1khz"] = _no_wall(wall, HIGH_GAIN_1KHZ.dt)
     if b is None and len(reaching.mean_rms) > 25:
         after = reaching.mean_rms[25:]
         out["long_run"] = {

@@ -28,9 +28,13 @@ def _cells(m: dict) -> list[str]:
     def pct(x):
         return "n/a" if x is None else f"{x * 100:.1f} %"
 
-    wall = f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)"
-    if not w["accuracy_matched"]:
-        wall += f"; high gain tracks at {w['high_gain_free_rms_error_m'] * mm:.1f} mm"
+    if "error" in w:  # no collision test (a wall through the arm at its start)
+        wall, free = "not run: " + w["error"], "n/a"
+    else:
+        wall = f"{w['ratio']:.1f} ({w['high_gain_impulse_Ns']:.3g} vs {w['cmp_impulse_Ns']:.3g} N s)"
+        if not w["accuracy_matched"]:
+            wall += f"; high gain tracks at {w['high_gain_free_rms_error_m'] * mm:.1f} mm"
+        free = f"{w['cmp_free_rms_error_m'] * mm:.2f} vs {w['high_gain_free_rms_error_m'] * mm:.2f} mm"
     cells = [
         _pair_mm(m["converged_mean_rms_error_m"], m["converged_worst_rms_error_m"]),
         str(m["iterations_to_1cm"]),
@@ -40,9 +44,11 @@ def _cells(m: dict) -> list[str]:
         pct(m["feedback_share"]),
         "n/a" if m["posture_return_rad"] is None else f"{m['posture_return_rad']:.3f} rad",
         wall,
-        f"{w['cmp_free_rms_error_m'] * mm:.2f} vs {w['high_gain_free_rms_error_m'] * mm:.2f} mm",
+        free,
     ]
-    if w1 is not None:
+    if w1 is not None and "error" in w1:
+        cells.append("not run")
+    elif w1 is not None:
         cells.append(f"{w1['ratio']:.0f} (Kp {w1['high_gain_kp']:.3g}, {w1['high_gain_free_rms_error_m'] * mm:.2f} mm)")
     if "long_run" in m:
         lr = m["long_run"]
