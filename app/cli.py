@@ -1,4 +1,5 @@
-"""The ``cmp-lab`` command: ``cmp-lab`` starts the lab, ``cmp-lab reproduce`` the paper's experiments."""
+"""The ``cmp-lab`` command: ``cmp-lab`` starts the lab, ``cmp-lab reproduce`` the paper's experiments,
+``cmp-lab sweep`` many of them over a grid of their parameters."""
 
 from __future__ import annotations
 
@@ -12,6 +13,11 @@ def build_parser() -> argparse.ArgumentParser:
     from app import reproduce
 
     reproduce.add_arguments(sub.add_parser("reproduce", help="reproduce the paper's experiments and figures"))
+    from app import sweep
+
+    sweep.add_arguments(
+        sub.add_parser("sweep", help="run reproduce experiments over a grid of parameters, locally or on Ray")
+    )
     from app import server
 
     server.add_arguments(parser)
@@ -30,6 +36,14 @@ def main(argv: list[str] | None = None) -> int:
             return reproduce.run(args)
         except CMPError as exc:
             parser.exit(2, f"cmp-lab reproduce: {exc}\n")
+    if args.command == "sweep":
+        from app import sweep
+        from app.sweep.grid import SweepError
+
+        try:
+            return sweep.run(args)
+        except (SweepError, CMPError) as exc:
+            parser.exit(2, f"cmp-lab sweep: {exc}\n")
     from app import server
 
     return server.run(args)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.reproduce.learning_options import add_learning_arguments, with_learning
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
 from cmp.errors import ParameterError
@@ -75,6 +76,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare-laws", action="store_true", help="run every law and print them side by side")
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    add_learning_arguments(p)
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
@@ -97,7 +99,12 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Reac
     compensation = arm.gravity_compensation if args.gravity_compensation is None else args.gravity_compensation
     arm = replace(arm, gravity_compensation=arm.gravity and compensation)
     return replace(
-        base, radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=LAWS[law or args.law]
+        base,
+        radius=radius,
+        n_targets=args.n_targets,
+        angle_offset_deg=offset,
+        arm=arm,
+        cmp=with_learning(LAWS[law or args.law], args),
     )
 
 
