@@ -9,6 +9,8 @@ load, fuzzing, the reproduction), ``browser`` for headless Chromium. The quick t
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from support import CHROMIUM, FAST, FLAGS, SEED, Y0, lab_client, require_chromium
@@ -57,3 +59,19 @@ def browser():
         b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         yield b
         b.close()
+
+
+@pytest.fixture(scope="session")
+def ray_instance():
+    """A local Ray instance of 2 CPUs for the whole test run: its start-up (seconds) is paid once;
+    ``cmp-lab sweep --backend ray`` uses an initialised Ray as it is. Dashboard and usage stats off."""
+    if os.environ.get("CI") == "true":
+        import ray  # CI installs the ray extra (./dev): missing, it is a failure
+    else:
+        ray = pytest.importorskip("ray")
+    from app.sweep.threads import THREAD_ENV
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": dict(THREAD_ENV)})
+    yield ray
+    ray.shutdown()

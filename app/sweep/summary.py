@@ -65,8 +65,11 @@ def save(rows: list[dict[str, Any]], swept: list[str], path: Path) -> Path | Non
         for ax, h in zip(axs[0], heads):
             _effect(ax, rows, swept[0], h)
     elif len(swept) == 2:
-        fig, axs = plt.subplots(1, len(heads), figsize=(4.2 * len(heads), 3.7), squeeze=False, layout="constrained")
-        for ax, h in zip(axs[0], heads):
+        cols = 2 if len(heads) == 4 else len(heads)
+        fig, axs = plt.subplots(
+            len(heads) // cols, cols, figsize=(4.6 * cols, 3.6 * (len(heads) // cols)), squeeze=False, layout="constrained"
+        )
+        for ax, h in zip(axs.flat, heads):
             _heatmap(fig, ax, rows, swept[0], swept[1], h)
     else:
         fig, axs = plt.subplots(
@@ -75,9 +78,13 @@ def save(rows: list[dict[str, Any]], swept: list[str], path: Path) -> Path | Non
         for i, h in enumerate(heads):
             for j, name in enumerate(swept):
                 _effect(axs[i][j], rows, name, h, label=j == 0)
-        fig.suptitle("main effects: each figure's mean over the other parameters (band: min to max)", fontsize=10)
     n_bad = sum(r.get("status") != "ok" for r in rows)
-    fig.text(0.005, 0.005, f"{len(rows)} runs" + (f", {n_bad} not ok (left out)" if n_bad else ""), fontsize=7)
+    note = f"{len(rows)} runs" + (f", {n_bad} not ok, left out" if n_bad else "")
+    if len(swept) == 2:
+        note += "; a cell: the mean of its runs, n/a: none has the figure (diverged, or not re-adapted within the run)"
+    elif len(swept) > 2:
+        note += "; main effects: each figure's mean over the runs at a value (band: their min to max)"
+    fig.suptitle(note, fontsize=8)
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
@@ -107,7 +114,7 @@ def _effect(ax, rows: list[dict], name: str, head: tuple, label: bool = True) ->
         ax.set_xticks(xs, [str(v) for v in values])
     elif len(xs) > 2 and min(xs) > 0 and max(xs) / min(xs) >= 20:
         ax.set_xscale("log")
-    if log and pts and min(p[2] for p in pts) > 0:
+    if log and pts and min(p[2] for p in pts) > 0 and max(p[3] for p in pts) / min(p[2] for p in pts) > 10:
         ax.set_yscale("log")
     ax.set_xlabel(name)
     ax.set_title(title if label else "", fontsize=9)
@@ -144,13 +151,16 @@ def _heatmap(fig, ax, rows: list[dict], x_name: str, y_name: str, head: tuple) -
                 if g:
                     grid[i, j] = sum(g) / len(g)
         finite = grid[np.isfinite(grid)]
-        norm = LogNorm() if log and finite.size and finite.min() > 0 else None
-        ax.set_facecolor("0.8")
+        wide = finite.size and finite.min() > 0 and finite.max() / finite.min() > 10
+        norm = LogNorm() if log and wide else None
+        ax.set_facecolor("0.85")
         im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", norm=norm)
         fig.colorbar(im, ax=ax, shrink=0.85)
-        if grid.size <= 64:
+        if grid.size <= 100:
             for (i, j), v in np.ndenumerate(grid):
-                ax.text(j, i, "-" if np.isnan(v) else f"{v:.3g}", ha="center", va="center", fontsize=7, color="w")
+                dark = np.isnan(v) or sum(im.cmap(im.norm(v))[:3]) > 1.8  # text that reads on the cell
+                text = "n/a" if np.isnan(v) else f"{v:.3g}"
+                ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k" if dark else "w")
         ax.set_xticks(range(len(xv)), [f"{_num(v):g}" if _numeric([v]) else str(v) for v in xv])
         ax.set_yticks(range(len(yv)), [f"{_num(v):g}" if _numeric([v]) else str(v) for v in yv])
     ax.set_xlabel(x_name)
