@@ -66,9 +66,8 @@ def save(rows: list[dict[str, Any]], swept: list[str], path: Path) -> Path | Non
             _effect(ax, rows, swept[0], h)
     elif len(swept) == 2:
         cols = 2 if len(heads) == 4 else len(heads)
-        fig, axs = plt.subplots(
-            len(heads) // cols, cols, figsize=(4.6 * cols, 3.6 * (len(heads) // cols)), squeeze=False, layout="constrained"
-        )
+        lines = len(heads) // cols
+        fig, axs = plt.subplots(lines, cols, figsize=(4.6 * cols, 3.6 * lines), squeeze=False, layout="constrained")
         for ax, h in zip(axs.flat, heads):
             _heatmap(fig, ax, rows, swept[0], swept[1], h)
     else:
