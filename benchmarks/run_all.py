@@ -21,6 +21,7 @@ def main() -> int:
         ["benchmarks.bench_dmp"],
         ["benchmarks.bench_physics"],
         ["benchmarks.bench_reproduce", "--naive-iterations", "4" if args.quick else "40"],
+        ["benchmarks.bench_sweep", *(["--iterations", "10"] if args.quick else [])],
     ]
     if not args.no_lab:
         runs.append(["benchmarks.bench_lab"])

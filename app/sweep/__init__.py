@@ -79,7 +79,7 @@ def run(args: argparse.Namespace, experiment=None) -> int:
             file=sys.stderr,
         )
         failed = 0
-        bar = stack.enter_context(tqdm(total=len(todo), desc="sweep", unit="run", dynamic_ncols=True))
+        bar = stack.enter_context(tqdm(total=len(todo), desc="sweep", unit="run", dynamic_ncols=True, disable=not todo))
 
         def on_done(row, learned) -> None:
             nonlocal failed

@@ -66,7 +66,7 @@ class Results:
 
     def write_table(self) -> None:
         t0 = time.monotonic()
-        atomic_write(self.out / TABLE, to_csv(self.ordered()).encode())
+        atomic_write(self.out / TABLE, to_csv(self.ordered()).encode(), before_replace=_readable)
         self._written = time.monotonic()
         self._cost = self._written - t0
 
@@ -78,6 +78,13 @@ class Results:
     def close(self) -> None:
         self.write_table()
         self._journal.close()
+
+
+def _readable(tmp: Path) -> None:
+    """A table as readable as any file the user writes (a temporary file is made 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o666 & ~umask)
 
 
 def columns(rows: list[dict[str, Any]]) -> list[str]:

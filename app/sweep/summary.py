@@ -157,7 +157,8 @@ def _heatmap(fig, ax, rows: list[dict], x_name: str, y_name: str, head: tuple) -
         fig.colorbar(im, ax=ax, shrink=0.85)
         if grid.size <= 100:
             for (i, j), v in np.ndenumerate(grid):
-                dark = np.isnan(v) or sum(im.cmap(im.norm(v))[:3]) > 1.8  # text that reads on the cell
+                r, g, b, _ = im.cmap(im.norm(v))
+                dark = np.isnan(v) or 0.299 * r + 0.587 * g + 0.114 * b > 0.5  # text that reads on the cell (luma)
                 text = "n/a" if np.isnan(v) else f"{v:.3g}"
                 ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k" if dark else "w")
         ax.set_xticks(range(len(xv)), [f"{_num(v):g}" if _numeric([v]) else str(v) for v in xv])
