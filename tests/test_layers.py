@@ -1,12 +1,13 @@
 """The wings of app/ import only downward, and no module imports itself round a cycle.
 
-    cmp  <-  app.settings, app.origins  <-  app.engine  <-  app.store  <-  app.api, app.viewer  <-  app (top)
+    cmp  <-  app.settings, app.origins  <-  app.engine  <-  app.store  <-  app.api, app.viewer, app.sweep  <-  app (top)
 
 - ``app.settings`` is what every wing reads (ports, pacing, the write token); it imports no app module.
   ``app.origins`` beside it is the lab's own hosts and origins, which the API and the viewer check.
 - ``app.engine`` owns the learning state and does no I/O of its own: no files, no HTTP, no viser.
 - ``app.store`` keeps what the engine holds on disk: it reads snapshots and sends engine commands.
 - ``app.api`` and ``app.viewer`` are the two faces of the lab, side by side: neither imports the other.
+  ``app.sweep`` beside them runs the reproduction (``app.reproduce``) many times and writes with ``app.store``.
 - The top (``app.main``, ``app.cli``, ``app.server``, the reproduction) composes them.
 
 Imports are read with :mod:`ast` from the source, lazy ones inside functions included.
@@ -29,6 +30,7 @@ LAYERS = {
     "app.store": 3,
     "app.api": 4,
     "app.viewer": 4,
+    "app.sweep": 4,
 }
 TOP = 5  # modules directly in app/ other than settings
 

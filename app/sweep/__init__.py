@@ -43,11 +43,13 @@ def run(args: argparse.Namespace, experiment=None) -> int:
     :class:`app.sweep.grid.SweepError` for bad input, before any run starts."""
     from tqdm import tqdm
 
-    from app.sweep import backends, hook, summary
+    from app.sweep.backends import ray_session, run_local, run_ray
     from app.sweep.experiment import reproduce
     from app.sweep.grid import SweepError
+    from app.sweep.hook import open_database
     from app.sweep.plan import plan
     from app.sweep.results import JOURNAL, TABLE, Results
+    from app.sweep.summary import save
 
     workers = args.workers or os.cpu_count() or 1
     if args.workers is not None and args.workers < 1:
@@ -57,11 +59,11 @@ def run(args: argparse.Namespace, experiment=None) -> int:
     p = plan(args)
     with contextlib.ExitStack() as stack:
         # an unreachable cluster or a bad database fails here, before any run
-        ray = stack.enter_context(backends.ray_session(args.address, args.workers)) if args.backend == "ray" else None
+        ray = stack.enter_context(ray_session(args.address, args.workers)) if args.backend == "ray" else None
         sink = None
         if args.database:
             try:
-                sink = hook.open_database(args.database)
+                sink = open_database(args.database)
             except (LookupError, OSError, ValueError) as exc:
                 raise SweepError(f"--database {args.database}: {exc}") from None
             stack.callback(sink.close)
@@ -94,9 +96,9 @@ def run(args: argparse.Namespace, experiment=None) -> int:
         try:
             run_one, with_cmps = experiment or reproduce, sink is not None
             if ray is not None:
-                backends.run_ray(todo, on_done, run_one, with_cmps)
+                run_ray(todo, on_done, run_one, with_cmps)
             else:
-                backends.run_local(todo, on_done, workers, run_one, with_cmps)
+                run_local(todo, on_done, workers, run_one, with_cmps)
         except KeyboardInterrupt:
             interrupted = True
     rows = [results.rows[s.run_id] for s in p.specs if s.run_id in results.rows]
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace, experiment=None) -> int:
             file=sys.stderr,
         )
         return 130
-    figure = summary.save(rows, p.swept, args.out / "summary.png")
+    figure = save(rows, p.swept, args.out / "summary.png")
     statuses = {s: sum(r["status"] == s for r in rows) for s in ("ok", "diverged", "error", "crashed")}
     print(
         f"{len(rows)} runs in {args.out / TABLE} ({', '.join(f'{n} {s}' for s, n in statuses.items() if n)})"
