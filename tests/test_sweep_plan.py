@@ -235,3 +235,17 @@ def test_bad_toml_and_unknown_keys_are_errors(tmp_path):
     f.write_text("[params]\nkp = []")
     with pytest.raises(SweepError, match="kp: empty list"):
         plan(sweep_args("--config", str(f)))
+
+
+def test_reproduce_takes_the_learning_parameters_on_top_of_its_law():
+    """--kp, --lambda, --n-kernels ... set the scenario's CMPParams; none set leaves the law itself."""
+    from app.reproduce import scenario_from_args
+    from app.sweep.grid import reproduce_parser
+    from cmp.experiments import LAWS
+
+    p = reproduce_parser()
+    assert scenario_from_args(p.parse_args([])).cmp is LAWS["cmp-lab"]
+    sc = scenario_from_args(p.parse_args(["--kp", "60", "--lambda", "0.98", "--n-kernels", "30", "--law", "paper"]))
+    assert sc.cmp.gains.kp == 60.0 and sc.cmp.gains.kd == LAWS["paper"].gains.kd
+    assert sc.cmp.tp.regression.lam == 0.98 and sc.cmp.tp.basis.n == 30
+    assert sc.cmp.tp.alpha_t == LAWS["paper"].tp.alpha_t and sc.cmp.posture is None  # the rest: the paper's law
