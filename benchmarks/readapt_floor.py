@@ -12,6 +12,11 @@ For each robot and change this prints: the level before the change (iteration 25
 own level (25 iterations from zero TP, and the best of 40), their ratio, and the iterations after
 the change until the re-adapting arm is at or below each (1 = the change's own iteration; "-" =
 not within 15). ``python -m benchmarks.readapt_floor [--robots planar3,panda,ur5]``. Deterministic.
+
+``--model-scales 0.25,0.5,1,2`` prints instead what the learner's model does to the level it
+settles at: the unchanged planar arm learns from zero TPs with its learning error's model M(q_d)
+scaled by s (the model is the arm with every mass times s, which scales the planar arm's M by s
+exactly), and the table gives the mean RMS error at iterations 5, 25 and 40.
 """
 
 from __future__ import annotations
@@ -48,6 +53,18 @@ def own_level(sc: ReachingScenario, inertia: float, mass: float, payload: float)
     )
 
 
+def model_scale_curve(s: float) -> np.ndarray:
+    """Mean RMS error [m] per iteration of the planar arm learning with its model's M(q_d) times s."""
+    sc = ReachingScenario.on("planar3")
+    arm = sc.make_robot()
+    model = arm.with_params(mass_scale=sc.arm.mass_scale * s)
+    q0 = sc.initial_configuration(arm)
+    primitives = [sc.primitive(t, arm.n) for t in sc.targets()]
+    for c in primitives:
+        c.joint_path(model, q0)  # the path (and the model inertia it carries) is the model's
+    return np.array([np.mean([ex.rms_error for ex in iterate_batch(primitives, arm, q0)]) for _ in range(ITERATIONS)])
+
+
 def first_at_or_below(curve: np.ndarray, level: float) -> str:
     hit = np.flatnonzero(curve <= level * (1 + 1e-9))
     return str(int(hit[0]) + 1) if hit.size else "-"
@@ -56,7 +73,15 @@ def first_at_or_below(curve: np.ndarray, level: float) -> str:
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--robots", default="planar3,panda,ur5")
+    p.add_argument("--model-scales", default=None, help="e.g. 0.25,0.5,1,2: the model-scale table instead")
     args = p.parse_args()
+    if args.model_scales:
+        print(f"{'model scale':>11} {'at 5':>8} {'at 25':>8} {'at 40':>8}")
+        for scale in (float(x) for x in args.model_scales.split(",")):
+            c = model_scale_curve(scale) * 1e3
+            print(f"{scale:11.2f} {c[4]:8.3f} {c[24]:8.4f} {c[39]:8.4f}")
+        print("mean RMS error in mm, planar arm, learning from zero TPs")
+        return 0
     robots = [r for r in args.robots.split(",") if r == "planar3" or example_robot_data() is not None]
     head = ("robot", "change", "before", "own@25", "own best", "ratio", "to before", "to own")
     print("{:8} {:13} {:>8} {:>8} {:>8} {:>6} {:>9} {:>6}".format(*head))
