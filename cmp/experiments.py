@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.ideal_torques import feedback_share, ideal_path_torques, ideal_torques, relative_rms
 from cmp.joint_path import posture_return
-from cmp.learning import CMPParams, CompliantMovementPrimitive, iterate_batch
+from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState, iterate_batch
 from cmp.regression import RegressionParams
 from cmp.robot import Robot
 from cmp.scenario import ReachingScenario
@@ -68,7 +68,9 @@ class ReachingResult:
     tp_vs_rnea: the TP against RNEA of the executed motion, which equals the applied torque, so
     it is only the feedback share (kept for comparison). feedback: ||tau - tau_f|| / ||tau||
     per target. posture: ||q(T) - q(0)||_inf per target [rad]. tp_weights_pre_bump: TP weights
-    per target before the change. clipped: per iteration and target, the control steps at which
+    per target before the change; tp_P_pre_bump, learning_pre_bump: their covariances and learning
+    state (gain, lead, last errors), what a database of learned CMPs keeps (:mod:`cmp.generalisation`).
+    clipped: per iteration and target, the control steps at which
     an applied torque was clipped to the URDF's effort limit. limit_margin: the closest any
     executed joint came to its position limits over the whole run [rad] (negative: beyond).
     """
@@ -91,6 +93,8 @@ class ReachingResult:
     detail_target: int
     clipped: np.ndarray | None = None  # control steps with a torque clipped to its limit, (iterations, n_targets)
     limit_margin: float = float("inf")  # [rad] the smallest distance of any executed q to its joint limits
+    tp_P_pre_bump: list[np.ndarray] = field(default_factory=list)  # TP covariances per target before the change, (N,)
+    learning_pre_bump: list[LearningState] = field(default_factory=list)  # gain, lead, last errors, per target
 
     @property
     def mean_rms(self) -> np.ndarray:
@@ -165,6 +169,8 @@ def run_reaching(
     pre: list[Execution] = []
     ideal: list[np.ndarray] = []
     weights: list[np.ndarray] = []
+    covariances: list[np.ndarray] = []
+    states: list[LearningState] = []
     tp_vs_id, tp_vs, feedback, posture = np.zeros(T), np.zeros(T), np.zeros(T), np.zeros(T)
     clipped = np.zeros((iterations, T), int)
     margin = float("inf")
@@ -202,6 +208,8 @@ def run_reaching(
             feedback = np.array([feedback_share(ex) if ok else np.nan for ex, ok in zip(executions, whole)])
             posture = np.array([posture_return(ex.q, ex.q_end) if ok else np.nan for ex, ok in zip(executions, whole)])
             weights = [c.tp.w.copy() for c in primitives]
+            covariances = [c.tp.P.copy() for c in primitives]
+            states = [c.learning_state() for c in primitives]
         if progress:
             progress((i + 1) * T, iterations * T)
     last = executions
@@ -224,6 +232,8 @@ def run_reaching(
         detail_target,
         clipped,
         margin,
+        covariances,
+        states,
     )
 
 
