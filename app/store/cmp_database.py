@@ -205,7 +205,8 @@ class CMPDatabase:
     ) -> list[Row]:
         """Rows by robot and region of their target: inside ``box`` (low, high corners, 2 or 3
         numbers each; a 2-D box ignores z) and/or within ``radius`` [m] of ``center``; by id."""
-        conds, args = [], []
+        conds: list[str] = []
+        args: list[Any] = []
         if robot is not None:
             conds.append("robot = ?")
             args.append(robot)
