@@ -158,3 +158,52 @@ def test_a_reproduction_whose_wall_cuts_the_arm_says_so_instead_of_a_ratio(tmp_p
     assert "cuts the arm at its start posture" in m["wall"]["error"] and "ratio" not in m["wall"]
     assert m["wall_1khz"]["error"] == m["wall"]["error"]
     assert m["converged_mean_rms_error_m"] < 1e-3  # the learning itself is unaffected
+
+
+GENERALISATION_KEYS = {
+    "n_database",
+    "first_try_mean_rms_error_m",
+    "nearest_first_try_mean_rms_error_m",
+    "zero_tp_first_try_mean_rms_error_m",
+    "improvement_factor",
+    "iterations_to_1mm_predicted",
+    "iterations_to_1mm_zero",
+    "iterations_saved_fraction",
+    "first_try_wall_impulse_Ns",
+}
+
+
+@pytest.fixture(scope="module")
+def eight(tmp_path_factory):
+    """The paper's 8 targets, a short run (the database is their CMPs at iteration 8)."""
+    out = tmp_path_factory.mktemp("repro8")
+    assert main(["reproduce", "--iterations", "12", "--bump-at", "9", "--out", str(out)]) == 0
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def test_the_generalisation_block_has_the_issue_s_keys_and_orders_the_starts(eight):
+    """From 8 stored CMPs, the predicted first try beats the nearest stored TP, which beats zero TPs,
+    on both held-out sets; learning from the prediction gets no worse at any target; fig4 is drawn."""
+    out, m = eight
+    g = m["generalisation"]
+    assert GENERALISATION_KEYS <= g.keys() and g["n_database"] == 8 and set(g["sets"]) == {"offset", "inner"}
+    for s in g["sets"].values():
+        assert s["first_try_mean_rms_error_m"] < s["nearest_first_try_mean_rms_error_m"]
+        assert s["nearest_first_try_mean_rms_error_m"] < s["zero_tp_first_try_mean_rms_error_m"]
+        assert s["targets_worse_after_first_update"] == 0
+    assert g["improvement_factor"] > 5
+    assert g["iterations_to_1mm_predicted"] < g["iterations_to_1mm_zero"]
+    assert 0.67 < g["wall_impulse_ratio_first_try_to_learned"] < 1.5
+    assert (out / "fig4.png").stat().st_size > 10_000
+
+
+def test_a_database_too_sparse_for_the_held_out_targets_says_so(quick):
+    """--quick stores 3 CMPs: the turned targets are too far from them, and the block says why."""
+    _, m = quick
+    assert "too far outside the database" in m["generalisation"]["error"]
+
+
+def test_the_generalisation_can_be_left_out(tmp_path):
+    """--no-generalisation: no block, the other numbers as with it."""
+    assert main(["reproduce", "--quick", "--no-figures", "--no-generalisation", "--out", str(tmp_path)]) == 0
+    assert "generalisation" not in json.loads((tmp_path / "metrics.json").read_text())

@@ -12,10 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
+from app.reproduce.generalisation import fig4, generalisation_metrics
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.table import table
 from cmp.errors import ParameterError
 from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
+from cmp.generalisation_experiment import STARTS, GeneralisationResult, database_from_reaching, run_generalisation
 from cmp.robots import ROBOTS, RobotParams
 from cmp.stability import SampledLoop
 from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
@@ -75,6 +77,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare-laws", action="store_true", help="run every law and print them side by side")
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--no-generalisation",
+        action="store_true",
+        help="skip the generalisation experiment (a database of the learned CMPs, held-out targets; README)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
@@ -117,9 +124,34 @@ def _warn_if_unstable(scenario: ReachingScenario) -> None:
         )
 
 
+GENERALISATION_ITERATIONS = 10
+"""Learning iterations at every held-out target of the generalisation experiment (the first try is 1)."""
+
+
+def _generalisation_executions(args: argparse.Namespace) -> int:
+    return 0 if args.no_generalisation else GENERALISATION_ITERATIONS * len(STARTS) * 2 * args.n_targets
+
+
+def _generalise(scenario: ReachingScenario, reaching: ReachingResult, bar) -> tuple[dict, GeneralisationResult | None]:
+    """The generalisation block (README, *Generalisation*), or why there is none."""
+    bar.set_description("generalisation")
+    start = bar.n
+
+    def progress(done: int, total: int) -> None:
+        bar.update(start + done - bar.n)
+
+    try:
+        g = run_generalisation(
+            scenario, database_from_reaching(scenario, reaching), GENERALISATION_ITERATIONS, progress=progress
+        )
+    except ParameterError as exc:  # too few stored CMPs, or held-out targets too far from them
+        return {"error": str(exc)}, None
+    return generalisation_metrics(g), g
+
+
 def _one_law(
     args: argparse.Namespace, law: str, bar
-) -> tuple[dict, ReachingScenario, ReachingResult, WallResult | str]:
+) -> tuple[dict, ReachingScenario, ReachingResult, WallResult | str, GeneralisationResult | None]:
     scenario = scenario_from_args(args, law)
     _warn_if_unstable(scenario)
     t0 = time.perf_counter()
@@ -140,9 +172,15 @@ def _one_law(
     except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
         wall, wall_1khz = str(exc), None
     bar.update(2)
+    seconds = time.perf_counter() - t0  # the paper's experiments, as before the generalisation
+    m = metrics(reaching, wall, scenario, seconds, law, wall_1khz)
+    g = None
+    if not args.no_generalisation:
+        t1 = time.perf_counter()
+        m["generalisation"], g = _generalise(scenario, reaching, bar)
+        m["generalisation"]["seconds"] = time.perf_counter() - t1
     bar.set_description("learning")
-    seconds = time.perf_counter() - t0
-    return metrics(reaching, wall, scenario, seconds, law, wall_1khz), scenario, reaching, wall
+    return m, scenario, reaching, wall, g
 
 
 def run(args: argparse.Namespace) -> int:
@@ -153,9 +191,10 @@ def run(args: argparse.Namespace) -> int:
     laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
     columns: dict[str, dict] = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
+    per_law = args.n_targets * args.iterations + 2 + _generalisation_executions(args)
+    with tqdm(total=len(laws) * per_law, desc="learning", unit="exec") as bar:
         for law in laws:
-            m, scenario, reaching, wall = _one_law(args, law, bar)
+            m, scenario, reaching, wall, g = _one_law(args, law, bar)
             columns[law] = m
             if law == args.law:
                 (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
@@ -163,12 +202,14 @@ def run(args: argparse.Namespace) -> int:
                     from app.reproduce.figures import save_all
 
                     save_all(args.out, scenario, reaching, wall)
+                    if g is not None:
+                        fig4(g, args.out / "fig4.png")
             else:
                 (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
     print(table(columns, args.inertia_scale, args.mass_scale, args.payload_kg))
     seconds = columns[args.law]["seconds"]
     print(
         f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"
-        + ("" if args.no_figures else " and fig1-3.png")
+        + ("" if args.no_figures else f" and fig1-{3 if args.no_generalisation else 4}.png")
     )
     return 0
