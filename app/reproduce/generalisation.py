@@ -101,14 +101,14 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
     ax.set_ylabel("first-try RMS error [mm]")
     ax.set_title(f"first try at held-out targets (database of {g.n_database})")
     ax.legend(fontsize=8)
-    for ax, s in zip(axes[1:], g.sets):
-        it = np.arange(1, s.rms["zero"].shape[0] + 1)
+    for ax, held in zip(axes[1:], g.sets):
+        it = np.arange(1, held.rms["zero"].shape[0] + 1)
         for k in STARTS:
-            ax.semilogy(it, 1e3 * s.rms[k].mean(axis=1), "-o", ms=3, color=colors[k], label=labels[k])
+            ax.semilogy(it, 1e3 * held.rms[k].mean(axis=1), "-o", ms=3, color=colors[k], label=labels[k])
         ax.axhline(1.0, color="k", ls=":", lw=1)
         ax.set_xlabel("iteration (1 = first try)")
         ax.set_ylabel("mean RMS error [mm]")
-        ax.set_title(f"learning at the '{s.name}' targets")
+        ax.set_title(f"learning at the '{held.name}' targets")
         ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
     plt.close(fig)
