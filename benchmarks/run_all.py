@@ -20,6 +20,7 @@ def main() -> int:
     runs = [
         ["benchmarks.bench_dmp"],
         ["benchmarks.bench_physics"],
+        ["benchmarks.bench_database"],
         ["benchmarks.bench_reproduce", "--naive-iterations", "4" if args.quick else "40"],
     ]
     if not args.no_lab:
