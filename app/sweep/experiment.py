@@ -48,7 +48,7 @@ def reproduce(spec: RunSpec, with_cmps: bool = False) -> tuple[dict, LearnedCMPs
     from app.reproduce import _one_law
 
     args = reproduce_parser().parse_args([*spec.argv, "--no-figures"])
-    m, scenario, reaching, _ = _one_law(args, args.law, _NoBar())
+    m, scenario, reaching, *_ = _one_law(args, args.law, _NoBar())
     learned = LearnedCMPs.of(spec, scenario, reaching) if with_cmps else None
     return m, learned
 
