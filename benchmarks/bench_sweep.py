@@ -21,6 +21,7 @@ from pathlib import Path
 
 from app.cli import build_parser
 from app.sweep import run
+from app.sweep.experiment import deterministic
 from app.sweep.results import JOURNAL, read_journal
 from benchmarks.common import machine, table
 
@@ -50,7 +51,7 @@ def sweep(out: Path, *argv: str) -> dict:
         "busy": (busy1 - busy0) / max(total1 - total0, 1.0),
         "load": (load0, os.getloadavg()[0]),
         "work": sum(r["seconds"] for r in rows),
-        "rows": {r["run_id"]: {k: v for k, v in r.items() if k not in ("seconds", "host")} for r in rows},
+        "rows": {r["run_id"]: deterministic(r) for r in rows},
     }
 
 

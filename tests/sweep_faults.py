@@ -30,3 +30,21 @@ def threads(spec, with_cmps):
     from app.sweep import threads as t
 
     return {"omp_threads": int(os.environ["OMP_NUM_THREADS"]), "numpy_before": t.numpy_loaded_before}, None
+
+
+def quick_or_dies_after_another(spec, with_cmps):
+    """No experiment, only its parameters as figures. kp = BAD_KP waits until another run has
+    returned (the file $SWEEP_TEST_MARKER exists) and kills its worker at once: the sweep is then
+    busy recording that other run, and its next submit meets the broken pool."""
+    import time
+    from pathlib import Path
+
+    marker = Path(os.environ["SWEEP_TEST_MARKER"])
+    kp = dict(spec.params)["kp"]
+    if kp == BAD_KP:
+        deadline = time.monotonic() + 30
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.001)
+        os._exit(9)
+    marker.touch()
+    return {"kp_seen": kp}, None

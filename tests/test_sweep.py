@@ -20,7 +20,7 @@ from support import poll
 from app import sweep
 from app.cli import build_parser
 from app.sweep import hook
-from app.sweep.experiment import run_row
+from app.sweep.experiment import deterministic, run_row
 from app.sweep.grid import axes_from, runs
 from app.sweep.results import JOURNAL, TABLE, read_journal
 
@@ -34,10 +34,8 @@ def run_sweep(out: Path, *argv: str, experiment=None) -> int:
 
 
 def rows(out: Path) -> dict[str, dict]:
-    """The journal's rows by run id, without what may differ between machines and runs."""
-    return {
-        r["run_id"]: {k: v for k, v in r.items() if k not in ("seconds", "host")} for r in read_journal(out / JOURNAL)
-    }
+    """The journal's rows by run id, without what may differ between machines and runs (times, host)."""
+    return {r["run_id"]: deterministic(r) for r in read_journal(out / JOURNAL)}
 
 
 def table(out: Path) -> list[dict]:
@@ -52,7 +50,7 @@ def serial():
     out = {}
     for s in specs:
         r, _ = run_row(s)
-        out[s.run_id] = {k: v for k, v in r.items() if k not in ("seconds", "host")}
+        out[s.run_id] = deterministic(r)
     return out
 
 
@@ -109,6 +107,28 @@ def test_a_worker_that_dies_is_retried_once_then_recorded_as_crashed(tmp_path):
     by = {r["kp"]: r for r in rows(tmp_path).values()}
     assert by[77.0]["status"] == "crashed" and by[77.0]["error"] == "its worker process died, twice"
     assert by[60.0]["status"] == by[100.0]["status"] == "ok"
+
+
+def test_runs_submitted_while_the_pool_breaks_are_run_once_each(tmp_path, monkeypatch):
+    """A run kills its worker while the sweep records another's row: the run it submits next meets
+    the broken pool, and is neither lost nor failed; every run has its row once, the killer is crashed."""
+    import time
+
+    from app.sweep.backends import run_local
+
+    monkeypatch.setenv("SWEEP_TEST_MARKER", str(tmp_path / "returned"))
+    specs = runs(axes_from([f"kp=1,{sweep_faults.BAD_KP},2,3"], None))
+    got = []
+
+    def on_done(row, learned):
+        if not got:
+            time.sleep(0.5)  # the pool breaks meanwhile (the killer waits for the first return)
+        got.append(row)
+
+    run_local(specs, on_done, 2, sweep_faults.quick_or_dies_after_another)
+    assert sorted(r["kp"] for r in got) == [1.0, 2.0, 3.0, sweep_faults.BAD_KP]  # each run once
+    assert all((r["status"] == "crashed") == (r["kp"] == sweep_faults.BAD_KP) for r in got)
+    assert all(r["kp_seen"] == r["kp"] for r in got if r["status"] == "ok")
 
 
 def start(out: Path, *argv: str) -> subprocess.Popen:
@@ -194,7 +214,7 @@ def test_the_database_hook_gets_every_runs_learned_cmps(tmp_path, monkeypatch):
             self.closed = True
 
     sinks = []
-    monkeypatch.setattr(hook, "_opener", lambda path: sinks.append(Sink(path)) or sinks[-1])
+    monkeypatch.setattr(hook, "_opener", lambda path: sinks.append(Sink(path)) or sinks[-1])  # any sink
     db = tmp_path / "cmps.db"
     assert run_sweep(tmp_path / "out", *TINY, "--workers", "2", "--database", str(db)) == 0
     (sink,) = sinks
@@ -207,3 +227,25 @@ def test_the_database_hook_gets_every_runs_learned_cmps(tmp_path, monkeypatch):
         assert np.array_equal(c.tp.w, learned.tp_weights[1])
         reach = c.dmp.rollout(0.01, 200).y  # its DMP reaches target 1 and returns
         assert np.min(np.linalg.norm(reach - learned.targets[1], axis=1)) < 0.02
+
+
+def test_database_stores_every_target_of_every_run_in_the_cmp_database(tmp_path):
+    """--database FILE with the lab's CMP database: one row per target and run, its task with the
+    planar link mass as the mass scale, its CMP loading back with the learned TP weights."""
+    from app.engine.cmp_io import build_cmp
+    from app.store.cmp_database import CMPDatabase
+
+    db = tmp_path / "cmps.sqlite"
+    argv = ["--param", "link_mass=1,2", "--param", "iterations=4", "--param", "n_targets=2", "--database", str(db)]
+    assert run_sweep(tmp_path / "out", *argv, "--workers", "2") == 0
+    with CMPDatabase(db) as d:
+        got = d.rows()
+    assert len(got) == 4
+    assert sorted(r.task.mass_scale for r in got) == [1.0, 1.0, 2.0, 2.0]
+    targets = sorted(r.task.target for r in got)
+    assert np.allclose(targets, [(0.0, 1.5)] * 2 + [(2.0, 1.5)] * 2) and all(r.iterations == 4 for r in got)
+    for row in rows(tmp_path / "out").values():  # each run's worst target is the one metrics.json names
+        worst = max(r.final_rms_error_m for r in got if r.task.mass_scale == row["link_mass"])
+        assert worst == row["converged_worst_rms_error_m"]
+    loaded = build_cmp(got[0].cmp)
+    assert loaded.tp_w.shape == (50, 3) and np.any(loaded.tp_w != 0)

@@ -97,7 +97,6 @@ def test_a_toml_file_gives_the_same_runs_as_the_command_line(tmp_path):
         ([], "nothing to sweep"),
         (["--param", "kp=60", "--address", "auto"], "--address is for --backend ray"),
         (["--param", "kp=60", "--workers", "0"], "--workers takes a number >= 1"),
-        (["--param", "kp=60", "--database", "cmps.db"], "--database cmps.db: no CMP database is available"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2_before_any_run(tmp_path, capsys, argv, message):
@@ -249,3 +248,15 @@ def test_reproduce_takes_the_learning_parameters_on_top_of_its_law():
     assert sc.cmp.gains.kp == 60.0 and sc.cmp.gains.kd == LAWS["paper"].gains.kd
     assert sc.cmp.tp.regression.lam == 0.98 and sc.cmp.tp.basis.n == 30
     assert sc.cmp.tp.alpha_t == LAWS["paper"].tp.alpha_t and sc.cmp.posture is None  # the rest: the paper's law
+
+
+def test_a_database_file_that_is_not_sqlite_is_an_error_before_any_run(tmp_path, capsys):
+    """--database on a file that is not a CMP database: one line, exit 2, the file untouched."""
+    db = tmp_path / "notes.db"
+    db.write_bytes(b"my notes, not a database\n")
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", "--out", str(tmp_path / "o"), "--param", "kp=60", "--database", str(db)])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"cmp-lab sweep: --database {db}: ") and "\n" not in err
+    assert db.read_bytes() == b"my notes, not a database\n" and not (tmp_path / "o").exists()

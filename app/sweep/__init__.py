@@ -64,7 +64,7 @@ def run(args: argparse.Namespace, experiment=None) -> int:
         if args.database:
             try:
                 sink = open_database(args.database)
-            except (LookupError, OSError, ValueError) as exc:
+            except (OSError, ValueError) as exc:  # not SQLite, a newer schema (DatabaseError), unwritable
                 raise SweepError(f"--database {args.database}: {exc}") from None
             stack.callback(sink.close)
         results = Results(args.out, [s.run_id for s in p.specs])

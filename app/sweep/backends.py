@@ -54,21 +54,33 @@ def run_local(
     executor = pool()
     running: dict[Future, RunSpec] = {}
 
-    def submit(spec: RunSpec) -> None:
-        running[executor.submit(run_row, spec, experiment, with_cmps)] = spec
+    def submit(queue: deque[RunSpec]) -> None:
+        spec = queue.popleft()
+        try:
+            future = executor.submit(run_row, spec, experiment, with_cmps)
+        except BrokenProcessPool:  # it broke since the last wait: the run did not start
+            queue.appendleft(spec)
+            raise
+        running[future] = spec
 
     try:
         while todo or alone or running:
-            if alone:  # a run suspected of killing its worker runs with no other in flight
-                if not running:
-                    submit(alone.popleft())
-            else:
-                while todo and len(running) < workers:
-                    submit(todo.popleft())
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
-                wait(running)  # the other runs in flight fail the same way (or had just finished)
-                done = set(running)
+            broke = False
+            try:
+                if alone:  # a run suspected of killing its worker runs with no other in flight
+                    if not running:
+                        submit(alone)
+                else:
+                    while todo and len(running) < workers:
+                        submit(todo)
+            except BrokenProcessPool:
+                broke = True
+            done: set[Future] = set()
+            if running:
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                if broke or any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                    wait(running)  # the other runs in flight fail the same way (or had just finished)
+                    done = set(running)
             died = []
             for f in done:
                 spec = running.pop(f)
@@ -79,15 +91,15 @@ def run_local(
                     died.append(spec)
                 else:  # not the run's own error (run_row catches those): e.g. a result that does not pickle
                     on_done(failed_row(spec, "error", f"{type(exc).__name__}: {exc}"), None)
-            if died:
+            if died or broke:
                 executor.shutdown(wait=True)
                 executor = pool()
-                for spec in died:
-                    if spec.run_id in died_once:
-                        on_done(failed_row(spec, "crashed", "its worker process died, twice"), None)
-                    else:
-                        died_once.add(spec.run_id)
-                        alone.append(spec)
+            for spec in died:
+                if spec.run_id in died_once:
+                    on_done(failed_row(spec, "crashed", "its worker process died, twice"), None)
+                else:
+                    died_once.add(spec.run_id)
+                    alone.append(spec)
     except BaseException:  # Ctrl-C (or an error in on_done): stop the workers, keep what is recorded
         _stop(executor)
         raise

@@ -7,8 +7,8 @@ row (:func:`run_row`). Everything a run can do wrong becomes the row's ``status`
     error     it raised; error: the exception
     crashed   its worker process died twice running it (set by the backend, :mod:`.backends`)
 
-A run is deterministic: its row, but for ``seconds`` and ``host``, is the same bit for bit on any
-backend (floats are written with ``repr``, which round-trips).
+A run is deterministic: its row, but for its times and host (:func:`deterministic`), is the same
+bit for bit on any backend (floats are written with ``repr``, which round-trips).
 """
 
 from __future__ import annotations
@@ -79,6 +79,12 @@ def run_row(
         "host": socket.gethostname(),
     }
     return row | {k: v for k, v in figures.items() if k not in row}, learned
+
+
+def deterministic(row: dict[str, Any]) -> dict[str, Any]:
+    """A row without what differs between two runs of it: its times (``seconds``,
+    ``generalisation.seconds``, ...) and its host. The rest is the same bit for bit on any backend."""
+    return {k: v for k, v in row.items() if k != "host" and k != "seconds" and not k.endswith(".seconds")}
 
 
 def first_divergence(m: dict) -> str | None:

@@ -1,13 +1,14 @@
 """The hook by which a sweep hands each run's learned CMPs to a CMP database (``--database FILE``).
 
-The database itself is issue 11's (the generalisation work, ``app/store/``); a sweep only calls
+A sweep only calls
 
     sink = open_database(path)      # once, before any run: a bad file is an exit-2 error
-    sink.add(learned)               # in the parent, once per finished run (status ok or diverged)
+    sink.add(learned)               # in the parent, once per run that finished (status ok or diverged)
     sink.close()                    # at the end, also after Ctrl-C
 
-with a :class:`LearnedCMPs` per run. Whoever builds the database registers its opener with
-:func:`register` (``app.sweep.hook.register(open_cmp_database)``) so that ``--database`` finds it.
+with a :class:`LearnedCMPs` per run. By default the sink is the lab's CMP database
+(:class:`app.sweep.database.DatabaseSink` over :class:`app.store.cmp_database.CMPDatabase`);
+:func:`register` puts another in its place.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
 
     from app.sweep.grid import RunSpec
     from cmp.experiments import ReachingResult
-    from cmp.learning import CompliantMovementPrimitive
+    from cmp.learning import CompliantMovementPrimitive, LearningState
     from cmp.scenario import ReachingScenario
 
 
@@ -34,7 +35,8 @@ class LearnedCMPs:
     run_id, params: the run (:class:`app.sweep.grid.RunSpec`). scenario: its task (robot, start,
     circle, period, dynamics conditions, learning parameters): the DMP of target j is
     ``scenario.primitive(targets[j], n)`` (a DMP is fitted to the demonstration deterministically).
-    targets: (T, d) [m]. tp_weights: (T, N, n), the torque primitives' weights w [N m].
+    targets: (T, d) [m]. tp_weights: (T, N, n), the torque primitives' weights w [N m];
+    tp_P: (T, N), their covariances; learning: per target the learning gain, lead and last errors.
     rms_error: (T,) [m], each target's tracking error at that iteration (inf: it diverged).
     """
 
@@ -43,6 +45,8 @@ class LearnedCMPs:
     scenario: ReachingScenario
     targets: np.ndarray
     tp_weights: np.ndarray
+    tp_P: np.ndarray
+    learning: tuple[LearningState, ...]
     iterations: int
     rms_error: np.ndarray
 
@@ -58,16 +62,18 @@ class LearnedCMPs:
             scenario,
             np.array(reaching.targets),
             np.array(reaching.tp_weights_pre_bump),
+            np.array(reaching.tp_P_pre_bump),
+            tuple(reaching.learning_pre_bump),
             pre,
             np.array(reaching.rms_error[pre - 1]),
         )
 
     def primitive(self, j: int) -> CompliantMovementPrimitive:
-        """Target j's CMP: its DMP and the learned TP weights (the regression's covariances fresh:
-        what a reused CMP's learning starts from is the database's choice)."""
-        n = self.tp_weights.shape[2]
-        c = self.scenario.primitive(self.targets[j], n)
-        c.tp.set_state(self.tp_weights[j], c.tp.P)
+        """Target j's CMP as it was learned: its DMP, TP weights and covariances, learning state."""
+        c = self.scenario.primitive(self.targets[j], self.tp_weights.shape[2])
+        c.tp.set_state(self.tp_weights[j], self.tp_P[j])
+        if j < len(self.learning):
+            c.restore_learning_state(self.learning[j])
         return c
 
 
@@ -82,14 +88,16 @@ class CMPSink(Protocol):
 _opener: Callable[[Path], CMPSink] | None = None
 
 
-def register(opener: Callable[[Path], CMPSink]) -> None:
-    """Make ``--database FILE`` open ``opener(FILE)``."""
+def register(opener: Callable[[Path], CMPSink] | None) -> None:
+    """Make ``--database FILE`` open ``opener(FILE)`` (None: the lab's CMP database again)."""
     global _opener
     _opener = opener
 
 
 def open_database(path: Path) -> CMPSink:
-    """The sink of ``--database``; :class:`LookupError` while no database is registered."""
-    if _opener is None:
-        raise LookupError("no CMP database is available in this version (issue 11 brings it)")
-    return _opener(Path(path))
+    """The sink of ``--database``: the registered opener's, or the lab's CMP database."""
+    if _opener is not None:
+        return _opener(Path(path))
+    from app.sweep.database import DatabaseSink
+
+    return DatabaseSink(Path(path))
