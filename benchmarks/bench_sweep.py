@@ -2,13 +2,14 @@
 on a local Ray instance against the local pool (the same rows, Ray's overhead).
 
 The sweep is kp = 60, 80, 100, 150 x link_mass = 0.5, 1, 2, 3, each run the whole reproduction
-(8 targets x 40 iterations, the bump at 26, both wall tests; ``--iterations`` to shorten it).
+(8 targets x 40 iterations, the bump at 26, both wall tests, the generalisation experiment;
+``--iterations`` to shorten it, ``--no-generalisation`` to leave that out).
 Each configuration sweeps into a fresh folder; the rows (but seconds and host) of the three must
 be identical. Ray's start-up is timed apart from its sweep. How loaded the machine was: the load
 average, and the share of the machine's CPU time that was busy during each sweep (/proc/stat),
 beside what the sweep's own runs needed (the sum of their seconds).
 
-    python -m benchmarks.bench_sweep [--iterations 40] [--no-ray]
+    python -m benchmarks.bench_sweep [--iterations 40] [--no-generalisation] [--no-ray]
 """
 
 from __future__ import annotations
@@ -36,19 +37,42 @@ def cpu_times() -> tuple[float, float]:
     return sum(fields) - idle, sum(fields)
 
 
+def ours() -> float:
+    """CPU jiffies of this process and every live descendant (pool workers, Ray's processes and
+    workers), with the children they have reaped."""
+    stats = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                text = (d / "stat").read_text()
+            except OSError:
+                continue
+            fields = text[text.rindex(")") + 2 :].split()
+            stats[int(d.name)] = (int(fields[1]), sum(float(x) for x in fields[11:15]))  # ppid; utime..cstime
+    mine, todo = 0.0, [os.getpid()]
+    while todo:
+        pid = todo.pop()
+        mine += stats.get(pid, (0, 0.0))[1]
+        todo += [p for p, (ppid, _) in stats.items() if ppid == pid]
+    return mine
+
+
 def sweep(out: Path, *argv: str) -> dict:
-    """One sweep into ``out``: its wall time, the machine's busy share meanwhile, its rows."""
+    """One sweep into ``out``: its wall time, the machine's busy share meanwhile and the part of it
+    that was not ours, its rows."""
     args = build_parser().parse_args(["sweep", "--out", str(out), *GRID, *argv])
-    load0, (busy0, total0) = os.getloadavg()[0], cpu_times()
+    load0, (busy0, total0), ours0 = os.getloadavg()[0], cpu_times(), ours()
     t0 = time.perf_counter()
     assert run(args) == 0
     seconds = time.perf_counter() - t0
     busy1, total1 = cpu_times()
+    mine = ours() - ours0  # a local pool's workers are reaped by now: in our children's time
     rows = read_journal(out / JOURNAL)
     assert len(rows) == 16 and all(r["status"] == "ok" for r in rows), [r["status"] for r in rows]
     return {
         "seconds": seconds,
         "busy": (busy1 - busy0) / max(total1 - total0, 1.0),
+        "others": (busy1 - busy0 - mine) / max(total1 - total0, 1.0),
         "load": (load0, os.getloadavg()[0]),
         "work": sum(r["seconds"] for r in rows),
         "rows": {r["run_id"]: deterministic(r) for r in rows},
@@ -59,8 +83,12 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--iterations", type=int, default=40)
     p.add_argument("--no-ray", action="store_true")
+    p.add_argument(
+        "--no-generalisation", action="store_true", help="runs without reproduce's generalisation experiment"
+    )
     a = p.parse_args()
     extra = [] if a.iterations == 40 else ["--param", f"iterations={a.iterations}"]
+    extra += ["--param", "no_generalisation=true"] if a.no_generalisation else []
     print(machine(), f"; load average at the start {os.getloadavg()[0]:.2f}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         one = sweep(Path(tmp, "one"), *extra, "--workers", "1")
@@ -100,11 +128,15 @@ def main() -> None:
     same = one["rows"] == two["rows"] and (ray is None or ray["rows"] == one["rows"])
     rows.append(("rows identical (1 worker, 2 workers, Ray)", "yes" if same else "NO", "", ""))
     print(table(rows, "cmp-lab sweep, kp x link_mass (4 x 4), the whole reproduction each"))
-    print("\nhow loaded the machine was (busy: share of its 2 cores' time during the sweep, all processes):")
+    print(
+        "\nhow loaded the machine was (busy: share of its cores' time during the sweep, all processes; others: "
+        "not the sweep's own processes):"
+    )
     for name, r in (("1 worker", one), ("2 workers", two), ("Ray", ray)):
         if r is not None:
             print(
-                f"  {name:9s}: busy {r['busy']:.0%}, load average {r['load'][0]:.2f} -> {r['load'][1]:.2f}, "
+                f"  {name:9s}: busy {r['busy']:.0%} (others {r['others']:.0%}), "
+                f"load average {r['load'][0]:.2f} -> {r['load'][1]:.2f}, "
                 f"the runs' own seconds {r['work']:.1f} s ({r['work'] / 16:.2f} s a run)"
             )
     if not same:

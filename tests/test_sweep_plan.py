@@ -38,6 +38,7 @@ def test_values_are_lists_ranges_and_log_ranges_of_the_options_type():
     assert values("0.1:0.3:3", "lead") == (0.1, 0.2, 0.3)  # tidy, not 0.30000000000000004
     assert values("2:8:4", "n_targets") == (2, 4, 6, 8) and all(type(v) is int for v in values("2:8:4", "n_targets"))
     assert values("true,false", "gravity") == (True, False)
+    assert values("true", "no_generalisation") == (True,) and values("true", "no-bump") == (True,)
     assert values("planar3,panda", "robot") == ("planar3", "panda")
 
 

@@ -114,7 +114,7 @@ def options() -> dict[str, Option]:
     """Every parameter a sweep can vary, by name."""
     out = {}
     for a in reproduce_parser()._actions:
-        flags = [s for s in a.option_strings if s.startswith("--") and not s.startswith("--no-") or s == "--no-bump"]
+        flags = [s for s in a.option_strings if s.startswith("--")]  # --gravity before --no-gravity
         if not flags:
             continue
         name = flags[0][2:].replace("-", "_")
