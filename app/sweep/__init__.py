@@ -34,7 +34,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--workers", type=int, default=None, help="processes (local) or CPUs of a local Ray (default: cores)"
     )
-    p.add_argument("--address", default=None, help="a Ray cluster to join: auto, host:port or ray://host:port")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="a Ray cluster to join: auto or host:port (the head's GCS port, 6379 by default)",
+    )
     p.add_argument("--database", type=Path, default=None, help="also store each run's learned CMPs in this database")
 
 
@@ -44,6 +48,7 @@ def run(args: argparse.Namespace, experiment=None) -> int:
     from tqdm import tqdm
 
     from app.sweep.backends import ray_session, run_local, run_ray
+    from app.sweep.database import DatabaseSink
     from app.sweep.experiment import reproduce
     from app.sweep.grid import SweepError
     from app.sweep.hook import open_database
@@ -63,7 +68,9 @@ def run(args: argparse.Namespace, experiment=None) -> int:
         sink = None
         if args.database:
             try:
-                sink = open_database(args.database)
+                from app.sweep.database import DatabaseSink
+
+                sink = open_database(args.database, DatabaseSink)
             except (OSError, ValueError) as exc:  # not SQLite, a newer schema (DatabaseError), unwritable
                 raise SweepError(f"--database {args.database}: {exc}") from None
             stack.callback(sink.close)

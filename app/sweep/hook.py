@@ -94,10 +94,7 @@ def register(opener: Callable[[Path], CMPSink] | None) -> None:
     _opener = opener
 
 
-def open_database(path: Path) -> CMPSink:
-    """The sink of ``--database``: the registered opener's, or the lab's CMP database."""
-    if _opener is not None:
-        return _opener(Path(path))
-    from app.sweep.database import DatabaseSink
-
-    return DatabaseSink(Path(path))
+def open_database(path: Path, default: Callable[[Path], CMPSink]) -> CMPSink:
+    """The sink of ``--database``: the registered opener's, else ``default``'s (the sweep passes the
+    lab's CMP database, :class:`app.sweep.database.DatabaseSink`)."""
+    return (_opener or default)(Path(path))
