@@ -8,7 +8,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +71,10 @@ class ReachingResult:
     per target before the change. clipped: per iteration and target, the control steps at which
     an applied torque was clipped to the URDF's effort limit. limit_margin: the closest any
     executed joint came to its position limits over the whole run [rad] (negative: beyond).
+    indices: which of the scenario's targets these are (``run_reaching(targets=...)``), in the
+    order of every per-target field; None: all of them, in order. ``detail_target`` is an index of
+    the scenario's targets; a part without it has an empty ``tp_history``. :meth:`joined` puts
+    parts back together.
     """
 
     targets: np.ndarray
@@ -91,6 +95,54 @@ class ReachingResult:
     detail_target: int
     clipped: np.ndarray | None = None  # control steps with a torque clipped to its limit, (iterations, n_targets)
     limit_margin: float = float("inf")  # [rad] the smallest distance of any executed q to its joint limits
+    indices: np.ndarray | None = None  # the scenario's targets these are; None: all, in order
+
+    @classmethod
+    def joined(cls, parts: Sequence[ReachingResult]) -> ReachingResult:
+        """One result from parts that learned disjoint targets of the same run (the same scenario,
+        iterations and change), together every target in order: what the whole run would have
+        given, since every target learns on its own (a batch's arms do not interact)."""
+        index = np.concatenate([p.indices if p.indices is not None else np.arange(len(p.targets)) for p in parts])
+        if not np.array_equal(np.sort(index), np.arange(len(index))):
+            raise ParameterError(f"the parts must hold every target once, got targets {index.tolist()}")
+        first = parts[0]
+        if any(p.bump_at != first.bump_at or p.detail_target != first.detail_target for p in parts):
+            raise ParameterError("the parts are not of the same run")
+        order = np.argsort(index, kind="stable")
+
+        def rows(name: str) -> np.ndarray:
+            return np.ascontiguousarray(np.concatenate([getattr(p, name) for p in parts], axis=0)[order])
+
+        def columns(name: str) -> np.ndarray:  # C order, as a whole run's: a mean over targets sums in that order
+            return np.ascontiguousarray(np.concatenate([getattr(p, name) for p in parts], axis=1)[:, order])
+
+        def items(name: str) -> list:
+            every = [x for p in parts for x in getattr(p, name)]
+            return [every[i] for i in order]
+
+        detail = next(p for p in parts if p.indices is None or first.detail_target in p.indices)
+        diverged: list[list[str | None]] = [sum(rs, []) for rs in zip(*(p.diverged for p in parts))]
+        clipped = None if any(p.clipped is None for p in parts) else columns("clipped")
+        return cls(
+            rows("targets"),
+            columns("rms_error"),
+            columns("max_error"),
+            [[row[i] for i in order] for row in diverged],
+            first.bump_at,
+            items("first"),
+            items("pre_bump"),
+            items("last"),
+            detail.tp_history,
+            items("ideal"),
+            rows("tp_vs_id"),
+            rows("tp_vs_rnea"),
+            rows("feedback"),
+            rows("posture"),
+            items("tp_weights_pre_bump"),
+            first.detail_target,
+            clipped,
+            min(p.limit_margin for p in parts),
+        )
 
     @property
     def mean_rms(self) -> np.ndarray:
@@ -128,8 +180,13 @@ def run_reaching(
     detail_target: int = 0,
     progress: Progress | None = None,
     batched: bool = True,
+    targets: Sequence[int] | None = None,
 ) -> ReachingResult:
     """Learn every target's CMP over ``iterations`` iterations from zero TPs.
+
+    ``targets``: indices of the scenario's targets to learn (None: all). Every target learns on its
+    own, so parts run apart (in two processes, say) and :meth:`ReachingResult.joined` give the
+    numbers of the whole run, bit for bit.
 
     ``batched`` simulates all targets of an iteration in one batch (one ABA call per physics
     step for all); False runs them one at a time. Both give the same numbers.
@@ -154,12 +211,24 @@ def run_reaching(
         else arm
     )
     q0 = sc.initial_configuration(arm)
-    targets = sc.targets()
-    T = len(targets)
+    every = sc.targets()
+    indices = None if targets is None else np.asarray(targets, int)
+    if indices is not None and (
+        indices.ndim != 1
+        or len(np.unique(indices)) != len(indices)
+        or not np.all((0 <= indices) & (indices < len(every)))
+    ):
+        raise ParameterError(f"targets must be distinct indices of the {len(every)} targets, got {targets!r}")
+    goals = every if indices is None else every[indices]
+    T = len(goals)
+    # the detail target's place among these targets (None: not among them)
+    hits = np.arange(len(every)) if indices is None else indices
+    detail = int(np.flatnonzero(hits == detail_target)[0]) if detail_target in hits else None
     rms, mx = np.full((iterations, T), np.nan), np.full((iterations, T), np.nan)
     diverged: list[list[str | None]] = [[None] * T for _ in range(iterations)]
-    primitives = [sc.primitive(t, arm.n) for t in targets]
-    tp_hist = np.zeros((iterations,) + primitives[detail_target].feedforward().shape)
+    primitives = [sc.primitive(t, arm.n) for t in goals]
+    shape = primitives[0].feedforward().shape
+    tp_hist = np.zeros((iterations,) + shape if detail is not None else (0,) + shape)
     pre_iter = (bump_at - 1) if bump_at and bump_at <= iterations else iterations
     first: list[Execution] = []
     pre: list[Execution] = []
@@ -170,7 +239,8 @@ def run_reaching(
     margin = float("inf")
     for i in range(iterations):
         robot = bumped if bump_at and i + 1 >= bump_at else arm
-        tp_hist[i] = primitives[detail_target].feedforward()
+        if detail is not None:
+            tp_hist[i] = primitives[detail].feedforward()
         if batched:
             executions = iterate_batch(primitives, robot, q0)
         else:
@@ -206,7 +276,7 @@ def run_reaching(
             progress((i + 1) * T, iterations * T)
     last = executions
     return ReachingResult(
-        targets,
+        goals,
         rms,
         mx,
         diverged,
@@ -224,6 +294,7 @@ def run_reaching(
         detail_target,
         clipped,
         margin,
+        indices,
     )
 
 

@@ -375,3 +375,43 @@ def test_the_printed_law_agrees_with_a_naive_loop_written_from_the_paper():
     library = run_reaching(ReachingScenario(n_targets=2, cmp=CMPParams(tp=tp, posture=None)), 3, 3)
     assert naive[-1].min() != naive[0].min()  # it learned and met the bump
     np.testing.assert_allclose(library.rms_error, naive, rtol=1e-9, atol=1e-12)
+
+
+def _same(x, y) -> bool:
+    """Bit for bit, through the result's fields (arrays, lists, executions)."""
+    import dataclasses
+
+    if isinstance(x, np.ndarray):
+        return isinstance(y, np.ndarray) and x.shape == y.shape and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+    if isinstance(x, list):
+        return isinstance(y, list) and len(x) == len(y) and all(_same(u, v) for u, v in zip(x, y))
+    if dataclasses.is_dataclass(x):
+        return all(_same(getattr(x, f.name), getattr(y, f.name)) for f in dataclasses.fields(x))
+    return x == y
+
+
+def test_parts_of_a_run_joined_are_the_whole_run_bit_for_bit():
+    from cmp.experiments import ReachingResult
+
+    sc = ReachingScenario(n_targets=3)
+    whole = run_reaching(sc, 6, 4)
+    parts = [run_reaching(sc, 6, 4, targets=[2]), run_reaching(sc, 6, 4, targets=[0, 1])]
+    assert parts[0].tp_history.shape[0] == 0 and parts[1].tp_history.shape[0] == 6  # target 0 is the detail
+    joined = ReachingResult.joined(parts)
+    assert _same(joined, whole)
+    assert np.array_equal(joined.mean_rms, whole.mean_rms)  # the mean over targets sums in the same order
+
+
+def test_joined_parts_must_hold_every_target_once():
+    from cmp.experiments import ReachingResult
+
+    sc = ReachingScenario(n_targets=3)
+    a, b = run_reaching(sc, 2, None, targets=[0, 1]), run_reaching(sc, 2, None, targets=[1])
+    with pytest.raises(ParameterError, match="every target once"):
+        ReachingResult.joined([a, b])
+
+
+@pytest.mark.parametrize("targets", [[3], [0, 0], [-1], [[0, 1]]])
+def test_run_reaching_refuses_targets_that_are_not_distinct_indices(targets):
+    with pytest.raises(ParameterError, match="distinct indices"):
+        run_reaching(ReachingScenario(n_targets=3), 2, None, targets=targets)
