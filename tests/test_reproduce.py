@@ -158,3 +158,26 @@ def test_a_reproduction_whose_wall_cuts_the_arm_says_so_instead_of_a_ratio(tmp_p
     assert "cuts the arm at its start posture" in m["wall"]["error"] and "ratio" not in m["wall"]
     assert m["wall_1khz"]["error"] == m["wall"]["error"]
     assert m["converged_mean_rms_error_m"] < 1e-3  # the learning itself is unaffected
+
+
+def test_two_processes_give_the_numbers_of_one(tmp_path):
+    """The command line as a user runs it (a fresh process, which forks its worker): the reaching
+    run in two halves and the figures beside the wall tests give metrics.json bit for bit."""
+    import subprocess
+    import sys
+
+    runs = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        cmd = [sys.executable, "-m", "app.cli", "reproduce", "--quick", "--workers", str(workers), "--out", str(out)]
+        subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+        runs[workers] = json.loads((out / "metrics.json").read_text())
+        runs[workers].pop("seconds")
+        assert all((out / f"fig{i}.png").stat().st_size > 10_000 for i in (1, 2, 3))
+    assert runs[1] == runs[2]
+
+
+def test_a_bad_worker_count_is_one_line(tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "--quick", "--workers", "0", "--out", str(tmp_path)])
+    assert exc.value.code == 2

@@ -7,18 +7,19 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from app.reproduce.metrics import _finite, metrics
+from app.reproduce.pipeline import Pipeline, Run
 from app.reproduce.table import table
 from cmp.errors import ParameterError
-from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
+from cmp.experiments import LAWS, ReachingScenario
 from cmp.robots import ROBOTS, RobotParams
 from cmp.stability import SampledLoop
-from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -75,6 +76,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare-laws", action="store_true", help="run every law and print them side by side")
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="processes to compute in (default 2: the reaching run in two halves, the figures beside "
+        "the wall tests; 1: all in this one, in order; the numbers are the same)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
@@ -118,31 +126,19 @@ def _warn_if_unstable(scenario: ReachingScenario) -> None:
 
 
 def _one_law(
-    args: argparse.Namespace, law: str, bar
-) -> tuple[dict, ReachingScenario, ReachingResult, WallResult | str]:
+    args: argparse.Namespace, law: str, bar, pipeline: Pipeline, figures: Path | None
+) -> tuple[dict, Callable[[], None]]:
+    """One law's experiments and metrics; the figures into ``figures`` (None: none). Returns the
+    metrics and a function that waits until the figures are written."""
     scenario = scenario_from_args(args, law)
     _warn_if_unstable(scenario)
     t0 = time.perf_counter()
-    start = bar.n
-
-    def progress(done: int, total: int) -> None:
-        bar.update(start + done - bar.n)
-
     bump = None if args.no_bump else (args.bump_at or None)
-    reaching = run_reaching(
-        scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg, progress=progress
-    )
-    bar.set_description("wall test")
-    weights = reaching.tp_weights_pre_bump[0]
-    wall: WallResult | str
-    try:
-        wall, wall_1khz = run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
-    except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
-        wall, wall_1khz = str(exc), None
-    bar.update(2)
-    bar.set_description("learning")
+    run = Run(args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg)
+    outcome, drawn = pipeline.run(scenario, run, bar.update, figures)
+    bar.update(2)  # the wall tests
     seconds = time.perf_counter() - t0
-    return metrics(reaching, wall, scenario, seconds, law, wall_1khz), scenario, reaching, wall
+    return metrics(outcome.reaching, outcome.wall, scenario, seconds, law, outcome.wall_1khz), drawn
 
 
 def run(args: argparse.Namespace) -> int:
@@ -150,21 +146,26 @@ def run(args: argparse.Namespace) -> int:
 
     if args.quick:
         args.n_targets, args.iterations, args.bump_at = min(args.n_targets, 3), min(args.iterations, 12), 9
+    if args.workers < 1:
+        raise ParameterError(f"--workers must be at least 1, got {args.workers}")
     laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
     columns: dict[str, dict] = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
-        for law in laws:
-            m, scenario, reaching, wall = _one_law(args, law, bar)
-            columns[law] = m
-            if law == args.law:
-                (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
-                if not args.no_figures:
-                    from app.reproduce.figures import save_all
-
-                    save_all(args.out, scenario, reaching, wall)
-            else:
-                (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+    pipeline = Pipeline(args.workers)  # forks its worker now, before any physics
+    try:
+        with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
+            waits = []
+            for law in laws:
+                figures = args.out if law == args.law and not args.no_figures else None
+                m, drawn = _one_law(args, law, bar, pipeline, figures)
+                waits.append(drawn)
+                columns[law] = m
+                name = "metrics.json" if law == args.law else f"metrics_{law}.json"
+                (args.out / name).write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+            for drawn in waits:
+                drawn()
+    finally:
+        pipeline.close()
     print(table(columns, args.inertia_scale, args.mass_scale, args.payload_kg))
     seconds = columns[args.law]["seconds"]
     print(

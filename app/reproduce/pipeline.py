@@ -1,0 +1,206 @@
+"""One law's experiments on two cores: the reaching run in two halves, the two wall tests and the
+figures, spread over this process and one forked worker.
+
+The work and what it waits for (seconds of compute on the planar arm, 2-core VM):
+
+    this process:  reach targets 0..T/2 (0.7) -> wall test at 10 ms (0.25) -> wall test at 1 kHz (0.6)
+    the worker:    import matplotlib (0.4) -> reach the other targets (0.7) -> the figures (0.4)
+
+The figures need both halves and the 10 ms wall test; the wall tests need target 0's CMP before the
+change, which this process learns. Every target learns on its own (a batch's arms do not
+interact), so the halves joined (:meth:`cmp.experiments.ReachingResult.joined`) are the whole run
+bit for bit, and so are the numbers: ``--workers 1`` runs everything here, in order, as before.
+
+The worker is forked (Linux), before this process has run any physics, and only from a process
+with no other thread (the command line's): a thread's locks would stay locked in the child. Where
+fork is not available, or other threads run (a test calling ``main`` in-process), the run is serial.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import queue
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cmp.errors import ParameterError
+from cmp.experiments import ReachingResult, ReachingScenario, run_reaching
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
+
+_progress: Any = None  # the worker's queue of executions done (set by _start_worker)
+
+
+@dataclass(frozen=True)
+class Run:
+    """What one law's experiments take besides the scenario (``cmp-lab reproduce``'s arguments)."""
+
+    iterations: int
+    bump_at: int | None
+    inertia: float
+    mass: float
+    payload_kg: float
+
+
+@dataclass(frozen=True, eq=False)
+class Outcome:
+    """One law's results: the reaching run, the 10 ms wall test (or why there is none) and the
+    1 kHz one (None without a wall test)."""
+
+    reaching: ReachingResult
+    wall: WallResult | str
+    wall_1khz: WallResult | None
+
+
+def can_fork() -> bool:
+    """Whether a worker can be forked safely here: the platform has fork and no other thread runs."""
+    return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
+
+
+def _start_worker(progress: Any) -> None:
+    global _progress
+    _progress = progress
+    import app.reproduce.figures  # noqa: F401  (matplotlib, while the other process computes)
+
+
+def _ticker(tick: Callable[[int], None]) -> Callable[[int, int], None]:
+    """run_reaching's progress (done so far, total) as ``tick(more done)``."""
+    done = [0]
+
+    def progress(n: int, _total: int) -> None:
+        tick(n - done[0])
+        done[0] = n
+
+    return progress
+
+
+def _reach(scenario: ReachingScenario, run: Run, targets: list[int]) -> ReachingResult:
+    return _reach_here(scenario, run, targets, _ticker(_progress.put))
+
+
+def _reach_here(
+    scenario: ReachingScenario, run: Run, targets: list[int] | None, progress: Callable[[int, int], None] | None
+) -> ReachingResult:
+    return run_reaching(
+        scenario,
+        run.iterations,
+        run.bump_at,
+        run.inertia,
+        run.mass,
+        run.payload_kg,
+        progress=progress,
+        targets=targets,
+    )
+
+
+def _figures(out: Path, scenario: ReachingScenario, reaching: ReachingResult, wall: WallResult | str) -> None:
+    from app.reproduce.figures import save_all
+
+    save_all(out, scenario, reaching, wall)
+
+
+def _wall(scenario: ReachingScenario, weights: np.ndarray, sim) -> WallResult:
+    return run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(sim,))[0]
+
+
+class Pipeline:
+    """The worker process, kept for every law of one ``cmp-lab reproduce`` (None: serial)."""
+
+    def __init__(self, workers: int):
+        self.pool: ProcessPoolExecutor | None = None
+        self.progress: Any = None
+        if workers >= 2 and can_fork():
+            ctx = multiprocessing.get_context("fork")
+            self.progress = ctx.Queue()
+            self.pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_start_worker, initargs=(self.progress,))
+            self.pool.submit(int).result()  # fork now, before any physics here
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(
+        self,
+        scenario: ReachingScenario,
+        run: Run,
+        tick: Callable[[int], None],
+        figures: Path | None,
+    ) -> tuple[Outcome, Callable[[], None]]:
+        """One law's experiments; ``tick(n)``: n more executions done. Returns the outcome and a
+        function that waits until the figures (``figures``: their folder, or None) are written."""
+        if self.pool is None or scenario.n_targets < 2:
+            reaching = _reach_here(scenario, run, None, _ticker(tick))
+            wall, wall_1khz = _both_walls(scenario, reaching)
+            if figures is not None:
+                _figures(figures, scenario, reaching, wall)
+            return Outcome(reaching, wall, wall_1khz), lambda: None
+        return self._parallel(self.pool, scenario, run, tick, figures)
+
+    def _parallel(
+        self,
+        pool: ProcessPoolExecutor,
+        scenario: ReachingScenario,
+        run: Run,
+        tick: Callable[[int], None],
+        figures: Path | None,
+    ) -> tuple[Outcome, Callable[[], None]]:
+        T = scenario.n_targets
+        mine, theirs = list(range((T + 1) // 2)), list(range((T + 1) // 2, T))
+        far: Future = pool.submit(_reach, scenario, run, theirs)
+        ticks = _ticker(tick)
+
+        def progress(n: int, total: int) -> None:
+            ticks(n, total)
+            self._drain(tick)
+
+        near = _reach_here(scenario, run, mine, progress)
+        weights = near.tp_weights_pre_bump[0]  # target 0's CMP before the change
+        wall: WallResult | str
+        try:
+            wall = _wall(scenario, weights, None)
+        except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
+            wall = str(exc)
+        reaching = ReachingResult.joined([near, self._wait(far, tick)])
+        drawn: Future | None = None
+        if figures is not None:
+            drawn = pool.submit(_figures, figures, scenario, reaching, wall)
+        wall_1khz = None if isinstance(wall, str) else _wall(scenario, weights, HIGH_GAIN_1KHZ)
+
+        def wait() -> None:
+            if drawn is not None:
+                drawn.result()
+
+        return Outcome(reaching, wall, wall_1khz), wait
+
+    def _drain(self, tick: Callable[[int], None]) -> None:
+        while True:
+            try:
+                tick(self.progress.get_nowait())
+            except queue.Empty:
+                return
+
+    def _wait(self, future: Future, tick: Callable[[int], None]) -> Any:
+        while True:
+            try:
+                result = future.result(timeout=0.05)
+            except TimeoutError:
+                self._drain(tick)
+                continue
+            self._drain(tick)
+            return result
+
+
+def _both_walls(scenario: ReachingScenario, reaching: ReachingResult) -> tuple[WallResult | str, WallResult | None]:
+    """Both wall tests in this process, their CMP's runs made once (the serial order)."""
+    try:
+        wall, wall_1khz = run_walls(
+            replace(scenario), 0, tp_weights=reaching.tp_weights_pre_bump[0], baseline_sims=(None, HIGH_GAIN_1KHZ)
+        )
+    except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
+        return str(exc), None
+    return wall, wall_1khz
