@@ -15,6 +15,21 @@ from cmp.experiments import ReachingResult, ReachingScenario  # noqa: E402
 from cmp.wall_test import WallResult  # noqa: E402
 
 BLUE, RED, GREEN = "#1f5fbf", "#d62728", "#2ca02c"
+DPI = 130
+PNG = {"compress_level": 3}  # zlib level: a third of the default 6's encoding time, files ~10 % larger
+
+
+def _margins(fig, left=0.75, right=0.15, bottom=0.5, top=0.4, wspace=0.3, hspace=0.45) -> None:
+    """Fixed margins in inches (a constrained layout solves them at every save, half its cost)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(
+        left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, wspace=wspace, hspace=hspace
+    )
+
+
+def _save(fig, path: Path) -> None:
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG)
+    plt.close(fig)
 
 
 _AXES = "xyz"
@@ -38,8 +53,9 @@ def _in_plane(scenario: ReachingScenario) -> tuple:
 def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
     """Initial (blue) and learned (red) paths for every target; one target in detail. A 3-D
     robot's paths and posture are drawn in the targets' plane (projected onto it)."""
-    fig = plt.figure(figsize=(11, 5.2), layout="constrained")
+    fig = plt.figure(figsize=(11, 5.2))
     gs = fig.add_gridspec(2, 2, width_ratios=[1.15, 1])
+    _margins(fig, right=0.35, wspace=0.22, hspace=0.4)
     ax = fig.add_subplot(gs[:, 0])
     arm = scenario.make_robot()
     flat, (xlabel, ylabel) = _in_plane(scenario)
@@ -76,8 +92,7 @@ def fig1(scenario: ReachingScenario, r: ReachingResult, path: Path) -> None:
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc="center right")
     a.set_xlabel("t [s]")
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig2(r: ReachingResult, path: Path) -> None:
@@ -87,7 +102,8 @@ def fig2(r: ReachingResult, path: Path) -> None:
     n_pre = len(r.tp_history) if r.bump_at is None else r.bump_at - 1
     hist, ideal, t = r.tp_history[:n_pre], r.ideal[j], r.pre_bump[j].t
     n = hist.shape[2]
-    fig, grid = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, squeeze=False, layout="constrained")
+    fig, grid = plt.subplots(n, 1, figsize=(8, 2.3 * n), sharex=True, squeeze=False)
+    _margins(fig, bottom=0.5, top=0.35, hspace=0.12)
     axes = list(grid[:, 0])
     cmap = plt.get_cmap("Blues")
     for k, ax in enumerate(axes):
@@ -105,14 +121,14 @@ def fig2(r: ReachingResult, path: Path) -> None:
         f"{r.tp_vs_id[j] * 100:.1f} %"
     )
     axes[-1].set_xlabel("t [s]")
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
     """Mean +- std tracking error over iterations with the change of dynamics; wall forces (or,
     when there was no collision test, why)."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    _margins(fig, left=0.7, right=0.5, top=0.6, wspace=0.2)
     it = np.arange(1, len(r.mean_rms) + 1)
     m, s = r.mean_rms * 1e3, r.rms_error.std(axis=1) * 1e3
     a.fill_between(it, np.maximum(m - s, 1e-3), m + s, color=BLUE, alpha=0.25, label="± std over targets")
@@ -129,8 +145,7 @@ def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
     if isinstance(w, str):
         b.set_axis_off()
         b.text(0.5, 0.5, "No collision test:\n" + textwrap.fill(w, 60), ha="center", va="center", fontsize=9)
-        fig.savefig(path, dpi=130)
-        plt.close(fig)
+        _save(fig, path)
         return
     for ex, name, color, z in ((w.cmp, "CMP", BLUE, 3), (w.high_gain, "high-gain feedback", RED, 2)):
         f = np.linalg.norm(ex.force, axis=1)  # the CMP on top: its short impact spikes stay visible
@@ -147,8 +162,7 @@ def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
     )
     b.grid(alpha=0.3)
     b.legend(fontsize=8)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def save_all(out: Path, scenario: ReachingScenario, r: ReachingResult, w: WallResult | str) -> None:
