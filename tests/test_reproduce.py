@@ -181,3 +181,54 @@ def test_a_bad_worker_count_is_one_line(tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["reproduce", "--quick", "--workers", "0", "--out", str(tmp_path)])
     assert exc.value.code == 2
+
+
+GENERALISATION_KEYS = {
+    "n_database",
+    "first_try_mean_rms_error_m",
+    "nearest_first_try_mean_rms_error_m",
+    "zero_tp_first_try_mean_rms_error_m",
+    "improvement_factor",
+    "iterations_to_1mm_predicted",
+    "iterations_to_1mm_zero",
+    "iterations_saved_fraction",
+    "first_try_wall_impulse_Ns",
+}
+
+
+@pytest.fixture(scope="module")
+def eight(tmp_path_factory):
+    """The paper's 8 targets, a short run (the database is their CMPs at iteration 8)."""
+    out = tmp_path_factory.mktemp("repro8")
+    assert main(["reproduce", "--iterations", "12", "--bump-at", "9", "--generalisation", "--out", str(out)]) == 0
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def test_the_generalisation_block_has_the_issue_s_keys_and_orders_the_starts(eight):
+    """From 8 stored CMPs, the predicted first try beats the nearest stored TP, which beats zero TPs,
+    on both held-out sets; learning from the prediction gets no worse at any target; fig4 is drawn."""
+    out, m = eight
+    g = m["generalisation"]
+    assert GENERALISATION_KEYS <= g.keys() and g["n_database"] == 8 and set(g["sets"]) == {"offset", "inner"}
+    for s in g["sets"].values():
+        assert s["first_try_mean_rms_error_m"] < s["nearest_first_try_mean_rms_error_m"]
+        assert s["nearest_first_try_mean_rms_error_m"] < s["zero_tp_first_try_mean_rms_error_m"]
+        assert s["targets_worse_after_first_update"] == 0
+    assert g["improvement_factor"] > 5
+    assert g["iterations_to_1mm_predicted"] < g["iterations_to_1mm_zero"]
+    assert 0.67 < g["wall_impulse_ratio_first_try_to_learned"] < 1.5
+    assert (out / "fig4.png").stat().st_size > 10_000
+
+
+def test_a_database_too_sparse_for_the_held_out_targets_says_so(tmp_path):
+    """--quick stores 3 CMPs: the turned targets are too far from them, and the block says why."""
+    assert main(["reproduce", "--quick", "--no-figures", "--generalisation", "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert "too far outside the database" in m["generalisation"]["error"]
+    assert not (tmp_path / "fig4.png").exists()
+
+
+def test_the_generalisation_is_asked_for(quick):
+    """The paper's reproduction alone by default (issue 12's time): no block, no fig4."""
+    out, m = quick
+    assert "generalisation" not in m and not (out / "fig4.png").exists()

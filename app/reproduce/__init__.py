@@ -13,11 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
+from app.reproduce.generalisation import fig4, generalisation_metrics
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.pipeline import Pipeline, Run
 from app.reproduce.table import table
 from cmp.errors import ParameterError
-from cmp.experiments import LAWS, ReachingScenario
+from cmp.experiments import LAWS, ReachingResult, ReachingScenario
+from cmp.generalisation_experiment import STARTS, GeneralisationResult, database_from_reaching, run_generalisation
 from cmp.robots import ROBOTS, RobotParams
 from cmp.stability import SampledLoop
 
@@ -83,6 +85,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="processes to compute in (default 2: the reaching run in two halves, the figures beside "
         "the wall tests; 1: all in this one, in order; the numbers are the same)",
     )
+    p.add_argument(
+        "--generalisation",
+        action="store_true",
+        help="also the generalisation experiment: a database of the learned CMPs, held-out targets, fig4.png "
+        "(README, Generalisation; about 2.5 s more)",
+    )
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
@@ -125,6 +133,31 @@ def _warn_if_unstable(scenario: ReachingScenario) -> None:
         )
 
 
+GENERALISATION_ITERATIONS = 10
+"""Learning iterations at every held-out target of the generalisation experiment (the first try is 1)."""
+
+
+def _generalisation_executions(args: argparse.Namespace) -> int:
+    return 0 if not args.generalisation else GENERALISATION_ITERATIONS * len(STARTS) * 2 * args.n_targets
+
+
+def _generalise(scenario: ReachingScenario, reaching: ReachingResult, bar) -> tuple[dict, GeneralisationResult | None]:
+    """The generalisation block (README, *Generalisation*), or why there is none."""
+    bar.set_description("generalisation")
+    start = bar.n
+
+    def progress(done: int, total: int) -> None:
+        bar.update(start + done - bar.n)
+
+    try:
+        g = run_generalisation(
+            scenario, database_from_reaching(scenario, reaching), GENERALISATION_ITERATIONS, progress=progress
+        )
+    except ParameterError as exc:  # too few stored CMPs, or held-out targets too far from them
+        return {"error": str(exc)}, None
+    return generalisation_metrics(g), g
+
+
 def _one_law(
     args: argparse.Namespace, law: str, bar, pipeline: Pipeline, figures: Path | None
 ) -> tuple[dict, Callable[[], None]]:
@@ -137,8 +170,16 @@ def _one_law(
     run = Run(args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg)
     outcome, drawn = pipeline.run(scenario, run, bar.update, figures)
     bar.update(2)  # the wall tests
-    seconds = time.perf_counter() - t0
-    return metrics(outcome.reaching, outcome.wall, scenario, seconds, law, outcome.wall_1khz), drawn
+    seconds = time.perf_counter() - t0  # the paper's experiments, without the generalisation
+    m = metrics(outcome.reaching, outcome.wall, scenario, seconds, law, outcome.wall_1khz)
+    if args.generalisation:
+        t1 = time.perf_counter()
+        m["generalisation"], g = _generalise(scenario, outcome.reaching, bar)
+        m["generalisation"]["seconds"] = time.perf_counter() - t1
+        if figures is not None and g is not None:
+            drawn = pipeline.also(drawn, fig4, g, figures / "fig4.png")
+        bar.set_description("learning")
+    return m, drawn
 
 
 def run(args: argparse.Namespace) -> int:
@@ -153,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     pipeline = Pipeline(args.workers)  # forks its worker now, before any physics
     try:
-        with tqdm(total=len(laws) * (args.n_targets * args.iterations + 2), desc="learning", unit="exec") as bar:
+        per_law = args.n_targets * args.iterations + 2 + _generalisation_executions(args)
+        with tqdm(total=len(laws) * per_law, desc="learning", unit="exec") as bar:
             waits = []
             for law in laws:
                 figures = args.out if law == args.law and not args.no_figures else None
@@ -168,8 +210,9 @@ def run(args: argparse.Namespace) -> int:
         pipeline.close()
     print(table(columns, args.inertia_scale, args.mass_scale, args.payload_kg))
     seconds = columns[args.law]["seconds"]
+    generalised = "error" not in columns[args.law].get("generalisation", {"error": "not run"})
     print(
         f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"
-        + ("" if args.no_figures else " and fig1-3.png")
+        + ("" if args.no_figures else f" and fig1-{4 if generalised else 3}.png")
     )
     return 0

@@ -177,6 +177,20 @@ class Pipeline:
 
         return Outcome(reaching, wall, wall_1khz), wait
 
+    def also(self, drawn: Callable[[], None], draw: Callable[..., None], *args: Any) -> Callable[[], None]:
+        """Draw one more figure, ``draw(*args)``, in the worker (here when serial); returns a function
+        that waits until it and ``drawn`` are done."""
+        if self.pool is None:
+            draw(*args)
+            return drawn
+        future = self.pool.submit(draw, *args)
+
+        def wait() -> None:
+            drawn()
+            future.result()
+
+        return wait
+
     def _drain(self, tick: Callable[[int], None]) -> None:
         while True:
             try:
