@@ -114,6 +114,13 @@ class Robot:
             ids.append(self.model.getFrameId(name))
         return ids + [self.ee]
 
+    def __getstate__(self) -> dict:
+        """A robot pickles (to a worker process, say) without its ModelPools, which Pinocchio cannot
+        pickle; :meth:`model_pool` makes them again where they are asked for."""
+        state = self.__dict__.copy()
+        state["_pools"] = {}
+        return state
+
     @property
     def kinematics_key(self) -> tuple:
         """What fixes the arm's kinematics (not its inertia): equal keys, equal joint paths."""

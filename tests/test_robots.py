@@ -265,3 +265,19 @@ def test_a_wall_through_the_arm_at_its_start_is_no_collision_test():
     with pytest.raises(ParameterError, match="the wall cuts the arm at its start posture"):
         run_walls(sc, target=0, iterations=1)
     run_walls(ReachingScenario.on("panda"), target=0, iterations=1, baseline_sims=(None,))  # the preset's is clear
+
+
+def test_a_robot_pickles_after_its_batched_physics_ran():
+    """A robot goes to a worker process (the reproduction's, a sweep's) after it has made its
+    ModelPool, which Pinocchio cannot pickle: the copy has the same model and makes its own pool."""
+    import pickle
+
+    from cmp.scenario import ReachingScenario
+
+    sc = ReachingScenario()
+    arm = sc.make_robot()
+    arm.model_pool(4)
+    copy = pickle.loads(pickle.dumps(arm))
+    q = sc.initial_configuration(arm)
+    np.testing.assert_array_equal(copy.mass_matrix(q), arm.mass_matrix(q))
+    assert copy.model_pool(4) is not None
