@@ -17,6 +17,16 @@ which); the CMP database selects compatible rows (``app.store.cmp_database``). W
 the DMP of a reach-and-return is affine in its target (Eq. 4 and the regression are linear in the
 demonstration), which the models' linear part reproduces exactly, and the TP varies smoothly with it.
 
+**The model's torques as the prior mean** (:class:`ModelPrior`, the default wherever a robot is at
+hand). What the statistics regress is the TP minus the robot's rigid-body model of it: inverse
+dynamics of the CMP's desired motion along the joint path it follows, as TP weights. The GP's prior
+mean is then the model and the data correct it, as Nguyen-Tuong & Peters do for inverse dynamics
+[NguyenTuong2010]_: a model is right about how torques change with the target (the reach's length
+and direction change the accelerations and the postures they act in), which eight CMPs on one circle
+cannot say away from it, and the learned TPs know what the model misses (the payload, a changed
+inertia, the controller's own share). The same learner already uses this model's inertia to scale
+its learning error (:mod:`cmp.torque_primitive`, 1).
+
 **The learning state of a predicted CMP** (:meth:`Prediction.primitive`). The TP's covariances P
 are those of the nearest stored CMP: Eq. (6) makes P a function of the phase and of how many
 updates a TP has had, not of its data, so this treats the prediction as a TP learned as long as
@@ -30,15 +40,43 @@ execution at this target has been seen.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from cmp.errors import ParameterError
+from cmp.ideal_torques import ideal_path_torques
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robot import Robot
 from cmp.task_regression import MIN_ROWS, Regressor, RegressorParams, fit_regressor
+
+TorquePrior = Callable[[PeriodicDMP], np.ndarray]
+"""TP weights (N, n) [N m] that a model gives the CMP of a DMP: the prior mean of the TP."""
+
+
+class ModelPrior:
+    """The robot's rigid-body model as the TP's prior (module docstring): for a DMP, the inverse
+    dynamics of its desired motion (RNEA along the joint path the CMP follows from q0, less the
+    gravity compensation where the controller adds it; :func:`cmp.ideal_torques.ideal_path_torques`)
+    fitted to the TP's kernels (:meth:`CompliantMovementPrimitive.tp_weights_for`). A law without a
+    joint path (the paper's) takes the one the default posture resolves."""
+
+    def __init__(self, robot: Robot, q0: np.ndarray, params: CMPParams | None = None):
+        self.robot, self.q0 = robot, np.asarray(q0, float)
+        params = params or CMPParams()
+        self.params = params if params.posture is not None else CMPParams(sim=params.sim, tp=params.tp)
+        self._cache: dict[bytes, np.ndarray] = {}  # by the DMP's numbers: a joint path costs ~0.05 s
+
+    def __call__(self, dmp: PeriodicDMP) -> np.ndarray:
+        key = b"".join(np.ascontiguousarray(a, float).tobytes() for a in (dmp.g, dmp.w, dmp.y0, dmp.z0, [dmp.omega]))
+        if key not in self._cache:
+            c = CompliantMovementPrimitive(dmp, self.robot.n, self.params)
+            path = c.joint_path(self.robot, self.q0)
+            assert path is not None  # self.params has a posture
+            self._cache[key] = c.tp_weights_for(ideal_path_torques(self.robot, path))
+        return self._cache[key].copy()
 
 
 def query_of(target: np.ndarray | Sequence[float], payload_kg: float | None = None) -> np.ndarray:
@@ -57,8 +95,11 @@ class StoredCMP:
     tp_w: np.ndarray
     tp_P: np.ndarray | None = None
 
-    def outputs(self) -> np.ndarray:
-        return np.concatenate([self.dmp.g, self.dmp.w.ravel(), np.asarray(self.tp_w, float).ravel()])
+    def outputs(self, prior: TorquePrior | None = None) -> np.ndarray:
+        """What the statistics regress: the DMP's anchor and weights, and the TP's weights less the
+        prior's for this DMP (none: the TP's own)."""
+        tp = np.asarray(self.tp_w, float) - (0.0 if prior is None else prior(self.dmp))
+        return np.concatenate([self.dmp.g, self.dmp.w.ravel(), tp.ravel()])
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,7 +164,9 @@ class Generaliser:
     and for samples that are not comparable.
     """
 
-    def __init__(self, samples: Sequence[StoredCMP], params: RegressorParams | None = None):
+    def __init__(
+        self, samples: Sequence[StoredCMP], params: RegressorParams | None = None, prior: TorquePrior | None = None
+    ):
         samples = list(samples)
         if not samples:
             raise ParameterError("the database holds no CMP of this task to generalise from")
@@ -135,8 +178,9 @@ class Generaliser:
         _check_compatible(samples)
         self.samples = samples
         self.X = np.array([s.query for s in samples], float)
-        self.model: Regressor = fit_regressor(self.X, np.array([s.outputs() for s in samples]), params)
-        self.method = self.model.params.method
+        self.prior = prior
+        self.model: Regressor = fit_regressor(self.X, np.array([s.outputs(prior) for s in samples]), params)
+        self.method = self.model.params.method + ("" if prior is None else "+model")
 
     def nearest(self, query: np.ndarray | Sequence[float]) -> int:
         """Index of the stored CMP whose query is nearest (Euclidean, in the queries' units)."""
@@ -155,6 +199,8 @@ class Generaliser:
         d, n_dmp = a.dmp.g.shape[0], a.dmp.w.size
         g, w, tw = mean[0, :d], mean[0, d : d + n_dmp], mean[0, d + n_dmp :]
         dmp = PeriodicDMP(a.dmp.omega, g, w.reshape(a.dmp.w.shape), a.dmp.y0, a.dmp.z0, a.dmp.params)
+        if self.prior is not None:
+            tw = tw + self.prior(dmp).ravel()  # the model's TP for the predicted motion, and the data's correction
         return Prediction(
             q,
             dmp,
@@ -169,4 +215,4 @@ class Generaliser:
         )
 
 
-__all__ = ["Generaliser", "Prediction", "StoredCMP", "query_of"]
+__all__ = ["Generaliser", "ModelPrior", "Prediction", "StoredCMP", "TorquePrior", "query_of"]

@@ -21,16 +21,18 @@ import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingResult
-from cmp.generalisation import Generaliser, Prediction, StoredCMP, query_of
+from cmp.generalisation import Generaliser, ModelPrior, Prediction, StoredCMP, query_of
 from cmp.learning import CompliantMovementPrimitive, batch_steps, drain, iterate_batch
 from cmp.scenario import ReachingScenario
 from cmp.task_regression import RegressorParams
 from cmp.wall_test import check_clear_at_start, wall_across_path
 
-STARTS = ("predicted", "predicted_lwr", "nearest", "zero")
-"""How a held-out target's CMP starts: the GP's prediction (DMP and TP), locally weighted
-regression's, the TP of the stored CMP nearest the target (with its covariances) on the target's
-own DMP, and zero TPs on the target's own DMP (as the paper learns)."""
+STARTS = ("predicted", "predicted_lwr", "predicted_no_model", "model", "nearest", "zero")
+"""How a held-out target's CMP starts: the GP's prediction (DMP and TP) about the robot's model
+(:class:`cmp.generalisation.ModelPrior`), locally weighted regression's about the same model, the GP's
+from the TPs alone (no model), the model's TP alone (no database), the TP of the stored CMP nearest
+the target (with its covariances) on the target's own DMP, and zero TPs on the target's own DMP (as
+the paper learns). The model and no-model starts say what each part of the prediction brings."""
 
 INNER_RADIUS = 0.7
 """[-], the second held-out set's radius as a fraction of the scenario's (0.7 m on the paper's 1 m)."""
@@ -99,10 +101,12 @@ def run_generalisation(
     """Learn every held-out target from every start of :data:`STARTS` (module docstring)."""
     if iterations < 2:
         raise ParameterError("iterations must be at least 2 (the first try and one update)")
-    gp = Generaliser(database, RegressorParams(method="gp"))
-    lwr = Generaliser(database, RegressorParams(method="lwr"))
     arm = scenario.make_robot()
     q0 = scenario.initial_configuration(arm)
+    prior = ModelPrior(arm, q0, scenario.cmp)
+    gp = Generaliser(database, RegressorParams(method="gp"), prior)
+    lwr = Generaliser(database, RegressorParams(method="lwr"), prior)
+    data_only = Generaliser(database, RegressorParams(method="gp"))
     out = []
     sets = held_out(scenario) if sets is None else sets
     total, done = iterations * len(STARTS) * sum(s.n_targets for s in sets.values()), 0
@@ -112,9 +116,15 @@ def run_generalisation(
         starts: dict[str, list[CompliantMovementPrimitive]] = {
             "predicted": [p.primitive(arm.n, held.cmp) for p in preds],
             "predicted_lwr": [lwr.predict(query_of(t)).primitive(arm.n, held.cmp) for t in targets],
+            "predicted_no_model": [data_only.predict(query_of(t)).primitive(arm.n, held.cmp) for t in targets],
+            "model": [],
             "nearest": [],
             "zero": [held.primitive(t, arm.n) for t in targets],
         }
+        for p in preds:  # the model's TP for the predicted motion (the target's own), the prediction's P
+            starts["model"].append(
+                replace(p, tp_w=prior(p.dmp), tp_w_std=np.zeros_like(p.tp_w)).primitive(arm.n, held.cmp)
+            )
         for t, p in zip(targets, preds):
             c, near = held.primitive(t, arm.n), database[p.nearest]
             c.tp.set_state(near.tp_w, near.tp_P if near.tp_P is not None else c.tp.P)

@@ -111,6 +111,14 @@ class CompliantMovementPrimitive:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
         return self._psi_norm @ self.tp.w  # Eq. (9)
 
+    def tp_weights_for(self, torques: np.ndarray) -> np.ndarray:
+        """The TP weights (N, n) whose tau_f of Eq. (9) along the period is nearest ``torques``
+        (K, n) [N m] in least squares: a torque profile (a model's inverse dynamics, say) as a TP."""
+        torques = np.asarray(torques, float)
+        if torques.shape != (len(self.phi), self.tp.n_joints):
+            raise ParameterError(f"torques must have shape {(len(self.phi), self.tp.n_joints)}, got {torques.shape}")
+        return np.linalg.lstsq(self._psi_norm, torques, rcond=None)[0]
+
     def joint_path(self, arm: Robot, q0: np.ndarray) -> JointPath | None:
         """The joint path of :mod:`cmp.joint_path` that realises the DMP's y_d from the rest
         posture q0 (None without a posture, ``params.posture=None``). Computed once per

@@ -166,3 +166,58 @@ def test_the_panda_s_cmps_generalise_in_three_dimensions():
     arm = panda.make_robot()
     ex = pred.primitive(arm.n, panda.cmp).execute(arm, panda.initial_configuration(arm))
     assert ex.diverged is None and np.isfinite(ex.rms_error)
+
+
+# --- the robot's model as the prior mean --------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def learned():
+    """The paper's 8 targets learned for 15 iterations, and the arm, start and law they share."""
+    from cmp.experiments import run_reaching
+
+    sc = ReachingScenario()
+    r = run_reaching(sc, 15, None)
+    arm = sc.make_robot()
+    stored = [
+        StoredCMP(query_of(t), sc.primitive(t, arm.n).dmp, w, P)
+        for t, w, P in zip(r.targets, r.tp_weights_pre_bump, r.tp_P_pre_bump)
+    ]
+    return sc, arm, sc.initial_configuration(arm), stored
+
+
+def test_the_model_prior_is_the_inverse_dynamics_of_the_desired_motion_as_a_tp(learned):
+    """ModelPrior's TP for a DMP reproduces RNEA along the CMP's joint path through the TP's kernels."""
+    from cmp.generalisation import ModelPrior
+    from cmp.ideal_torques import ideal_path_torques, relative_rms
+
+    sc, arm, q0, _ = learned
+    c = sc.primitive(np.array([1.5, 2.2]), arm.n)
+    c.tp.set_state(ModelPrior(arm, q0, sc.cmp)(c.dmp), c.tp.P)
+    assert relative_rms(c.feedforward(), ideal_path_torques(arm, c.joint_path(arm, q0))) < 0.01
+
+
+def test_about_the_model_the_first_try_between_and_inside_the_stored_targets_beats_the_tps_alone(learned):
+    """Held-out targets between the stored ones and on a smaller circle: the GP about the robot's
+    model (which says how torques change with the reach) tracks better on the first try than the GP
+    of the TPs alone and than the model alone; the data correct what the model misses."""
+    from cmp.generalisation import ModelPrior
+    from cmp.learning import iterate_batch
+
+    sc, arm, q0, stored = learned
+    prior = ModelPrior(arm, q0, sc.cmp)
+    about_model, alone = Generaliser(stored, prior=prior), Generaliser(stored)
+    assert about_model.method == "gp+model" and alone.method == "gp"
+    held = np.vstack([ReachingScenario(angle_offset_deg=22.5).targets(), ReachingScenario(radius=0.7).targets()])
+
+    def first_try(cmps) -> float:
+        return float(np.mean([ex.rms_error for ex in iterate_batch(cmps, arm, q0)]))
+
+    with_model = first_try([about_model.predict(t).primitive(arm.n, sc.cmp) for t in held])
+    without = first_try([alone.predict(t).primitive(arm.n, sc.cmp) for t in held])
+    model_only = []
+    for t in held:
+        c = sc.primitive(t, arm.n)
+        c.tp.set_state(prior(c.dmp), c.tp.P)
+        model_only.append(c)
+    assert with_model < 0.5 * without and with_model < 0.5 * first_try(model_only)

@@ -29,11 +29,15 @@ def _numbers(rms: dict[str, np.ndarray], first_impulse: np.ndarray, learned_impu
         "nearest_first_try_mean_rms_error_m": first["nearest"],
         "zero_tp_first_try_mean_rms_error_m": first["zero"],
         "lwr_first_try_mean_rms_error_m": first["predicted_lwr"],
+        "no_model_first_try_mean_rms_error_m": first["predicted_no_model"],
+        "model_first_try_mean_rms_error_m": first["model"],
         "improvement_factor": first["zero"] / first["predicted"],
         "iterations_to_1mm_predicted": it_pred,
         "iterations_to_1mm_nearest": iterations_to(rms["nearest"], LEVEL),
         "iterations_to_1mm_zero": it_zero,
         "iterations_to_1mm_lwr": iterations_to(rms["predicted_lwr"], LEVEL),
+        "iterations_to_1mm_no_model": iterations_to(rms["predicted_no_model"], LEVEL),
+        "iterations_to_1mm_model": iterations_to(rms["model"], LEVEL),
         "iterations_saved_fraction": None if it_pred is None or it_zero is None else 1.0 - it_pred / it_zero,
         "first_try_wall_impulse_Ns": fi,
         "learned_wall_impulse_Ns": li,
@@ -78,13 +82,22 @@ def generalisation_metrics(g: GeneralisationResult) -> dict:
 
 
 def fig4(g: GeneralisationResult, path: Path) -> None:
-    """First try per held-out target (predicted / nearest / zero TP) and the mean learning curves."""
+    """First try per held-out target from every start and the mean learning curves."""
     import matplotlib.pyplot as plt
 
-    colors = {"predicted": "#1f5fbf", "predicted_lwr": "#9467bd", "nearest": "#ff7f0e", "zero": "#d62728"}
+    colors = {
+        "predicted": "#1f5fbf",
+        "predicted_lwr": "#9467bd",
+        "predicted_no_model": "#17becf",
+        "model": "#2ca02c",
+        "nearest": "#ff7f0e",
+        "zero": "#d62728",
+    }
     labels = {
-        "predicted": "predicted (GP)",
-        "predicted_lwr": "predicted (LWR)",
+        "predicted": "predicted (GP about the model)",
+        "predicted_lwr": "predicted (LWR about the model)",
+        "predicted_no_model": "predicted (GP, TPs alone)",
+        "model": "the model's TP alone",
         "nearest": "nearest stored",
         "zero": "zero TP",
     }
@@ -92,16 +105,15 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
     ax = axes[0]
     names = [f"{s.name} {k + 1}" for s in g.sets for k in range(len(s.targets))]
     x = np.arange(len(names))
-    width = 0.2
+    width = 0.8 / len(STARTS)
     for i, s in enumerate(STARTS):
-        ax.bar(x + (i - 1.5) * width, 1e3 * g.rms(s)[0], width, color=colors[s], label=labels[s])
+        ax.bar(x + (i - (len(STARTS) - 1) / 2) * width, 1e3 * g.rms(s)[0], width, color=colors[s], label=labels[s])
     ax.set_yscale("log")
     ax.axhline(5.0, color="k", ls=":", lw=1)
     ax.set_xticks(x, names, rotation=90, fontsize=7)
     ax.set_ylabel("first-try RMS error [mm]")
     ax.set_title(f"first try at held-out targets (database of {g.n_database})")
-    ax.legend(fontsize=8)
-    for ax, held in zip(axes[1:], g.sets):
+    for panel, (ax, held) in enumerate(zip(axes[1:], g.sets)):
         it = np.arange(1, held.rms["zero"].shape[0] + 1)
         for k in STARTS:
             ax.semilogy(it, 1e3 * held.rms[k].mean(axis=1), "-o", ms=3, color=colors[k], label=labels[k])
@@ -109,6 +121,7 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
         ax.set_xlabel("iteration (1 = first try)")
         ax.set_ylabel("mean RMS error [mm]")
         ax.set_title(f"learning at the '{held.name}' targets")
-        ax.legend(fontsize=8)
+        if panel == 0:  # one legend for every panel: the bars have the curves' colours
+            ax.legend(fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)
