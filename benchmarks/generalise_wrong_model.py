@@ -5,8 +5,9 @@ The 8 paper targets are learned for 25 iterations from zero TPs on the changed a
 learner, whose model (M(q_d) of the learning error) is the nominal arm's; they are the database.
 Then the held-out targets of ``cmp-lab reproduce --generalisation`` (turned by half the spacing, and
 on 0.7 x the circle) are executed once on the changed arm from: the GP about the nominal model
-(:class:`cmp.generalisation.ModelPrior`, the default), the GP of the TPs alone, the nominal model's
-TP alone, and zero TPs. Prints the mean first-try RMS error of each set [mm]. Deterministic.
+with its inertial parameters identified from the database's TPs (:class:`cmp.generalisation.ModelPrior`,
+the default), the GP about the nominal model as it is, the GP of the TPs alone, the identified
+model's TP alone, and zero TPs. Prints the mean first-try RMS error of each set [mm]. Deterministic.
 
     python -m benchmarks.generalise_wrong_model [--robots planar3,panda,ur5]
 """
@@ -41,12 +42,17 @@ def first_try(cmps: list[CompliantMovementPrimitive], nominal, plant, q0) -> flo
     return float(np.mean([ex.rms_error for ex in iterate_batch(cmps, plant, q0)]))
 
 
+def predicted_first_try(g: Generaliser, targets, held, nominal, plant, q0) -> float:
+    return first_try([g.predict(query_of(t)).primitive(nominal.n, held.cmp) for t in targets], nominal, plant, q0)
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--robots", default="planar3,panda,ur5")
     args = p.parse_args()
     robots = [r for r in args.robots.split(",") if r == "planar3" or example_robot_data() is not None]
-    print(f"{'robot, arm vs model':28} {'set':7} {'GP+model':>9} {'GP alone':>9} {'model':>8} {'zero':>8}")
+    head = ("robot, arm vs model", "set", "GP+ident.", "GP+nominal", "GP alone", "ident.", "zero")
+    print("{:28} {:7} {:>9} {:>10} {:>9} {:>8} {:>8}".format(*head))
     for robot in robots:
         sc = ReachingScenario.on(robot)
         nominal = sc.make_robot()
@@ -63,26 +69,19 @@ def main() -> int:
                 StoredCMP(query_of(t), c.dmp, c.tp.w.copy(), c.tp.P.copy()) for t, c in zip(sc.targets(), stored)
             ]
             gp = RegressorParams(method="gp")
-            about_model, alone = Generaliser(samples, gp, prior), Generaliser(samples, gp)
+            identified = Generaliser(samples, gp, prior)  # a ModelPrior: identified from the samples
+            as_is = Generaliser(samples, gp, prior.__call__)  # any other callable is used as it is
+            alone = Generaliser(samples, gp)
+            assert identified.prior is not None
             for set_name, held in held_out(sc).items():
                 targets = held.targets()
-                row = [
-                    first_try(
-                        [about_model.predict(query_of(t)).primitive(nominal.n, held.cmp) for t in targets],
-                        nominal,
-                        plant,
-                        q0,
-                    ),
-                    first_try(
-                        [alone.predict(query_of(t)).primitive(nominal.n, held.cmp) for t in targets], nominal, plant, q0
-                    ),
-                ]
+                row = [predicted_first_try(g, targets, held, nominal, plant, q0) for g in (identified, as_is, alone)]
                 model_only = [held.primitive(t, nominal.n) for t in targets]
                 for c in model_only:
-                    c.tp.set_state(prior(c.dmp), c.tp.P)
+                    c.tp.set_state(identified.prior(c.dmp), c.tp.P)
                 row.append(first_try(model_only, nominal, plant, q0))
                 row.append(first_try([held.primitive(t, nominal.n) for t in targets], nominal, plant, q0))
-                print(f"{robot + ', ' + name:28} {set_name:7} " + " ".join(f"{x * 1e3:8.2f} " for x in row))
+                print(f"{robot + ', ' + name:28} {set_name:7} " + " ".join(f"{x * 1e3:9.2f}" for x in row))
     print("mean first-try RMS error over each set's 8 targets [mm], executed on the changed arm")
     return 0
 

@@ -47,6 +47,8 @@ import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.ideal_torques import ideal_path_torques
+from cmp.identification import RIDGE, identify, torques
+from cmp.joint_path import JointPath
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 from cmp.periodic_dmp import PeriodicDMP
 from cmp.robot import Robot
@@ -61,22 +63,56 @@ class ModelPrior:
     dynamics of its desired motion (RNEA along the joint path the CMP follows from q0, less the
     gravity compensation where the controller adds it; :func:`cmp.ideal_torques.ideal_path_torques`)
     fitted to the TP's kernels (:meth:`CompliantMovementPrimitive.tp_weights_for`). A law without a
-    joint path (the paper's) takes the one the default posture resolves."""
+    joint path (the paper's) takes the one the default posture resolves.
 
-    def __init__(self, robot: Robot, q0: np.ndarray, params: CMPParams | None = None):
+    ``parameters``: the model's inertial parameters (:mod:`cmp.identification`); None: the robot's
+    own. :meth:`fit` identifies them from stored CMPs' TPs, which :class:`Generaliser` does.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        q0: np.ndarray,
+        params: CMPParams | None = None,
+        parameters: np.ndarray | None = None,
+        ridge: float = RIDGE,
+    ):
         self.robot, self.q0 = robot, np.asarray(q0, float)
         params = params or CMPParams()
         self.params = params if params.posture is not None else CMPParams(sim=params.sim, tp=params.tp)
-        self._cache: dict[bytes, np.ndarray] = {}  # by the DMP's numbers: a joint path costs ~0.05 s
+        self.parameters = None if parameters is None else np.asarray(parameters, float)
+        self.ridge = ridge
+        self._paths: dict[bytes, tuple[CompliantMovementPrimitive, JointPath]] = {}  # a path costs ~0.05 s
 
-    def __call__(self, dmp: PeriodicDMP) -> np.ndarray:
+    def _path(self, dmp: PeriodicDMP) -> tuple[CompliantMovementPrimitive, JointPath]:
         key = b"".join(np.ascontiguousarray(a, float).tobytes() for a in (dmp.g, dmp.w, dmp.y0, dmp.z0, [dmp.omega]))
-        if key not in self._cache:
+        if key not in self._paths:
             c = CompliantMovementPrimitive(dmp, self.robot.n, self.params)
             path = c.joint_path(self.robot, self.q0)
             assert path is not None  # self.params has a posture
-            self._cache[key] = c.tp_weights_for(ideal_path_torques(self.robot, path))
-        return self._cache[key].copy()
+            self._paths[key] = c, path
+        return self._paths[key]
+
+    def __call__(self, dmp: PeriodicDMP) -> np.ndarray:
+        c, path = self._path(dmp)
+        if self.parameters is None:
+            return c.tp_weights_for(ideal_path_torques(self.robot, path))
+        tau = torques(self.robot, self.parameters, path.q, path.v, path.a)
+        return c.tp_weights_for(tau - np.array([self.robot.gravity_torques(q) for q in path.q]))
+
+    def fit(self, samples: Sequence[StoredCMP]) -> ModelPrior:
+        """This prior with the inertial parameters identified from the samples' TPs: a learned TP
+        is the torque its motion needs less the gravity compensation, so tau_f + g(q_d) along each
+        stored CMP's joint path is the measured torque of :func:`cmp.identification.identify`."""
+        motions, measured = [], []
+        for s in samples:
+            c, path = self._path(s.dmp)
+            gravity = np.array([self.robot.gravity_torques(q) for q in path.q])
+            motions.append((path.q, path.v, path.a))
+            measured.append(c.weights_feedforward(np.asarray(s.tp_w, float)) + gravity)
+        fitted = ModelPrior(self.robot, self.q0, self.params, identify(self.robot, motions, measured, self.ridge))
+        fitted._paths = self._paths  # the same paths
+        return fitted
 
 
 def query_of(target: np.ndarray | Sequence[float], payload_kg: float | None = None) -> np.ndarray:
@@ -178,7 +214,8 @@ class Generaliser:
         _check_compatible(samples)
         self.samples = samples
         self.X = np.array([s.query for s in samples], float)
-        self.prior = prior
+        self.prior = prior.fit(samples) if isinstance(prior, ModelPrior) else prior
+        prior = self.prior
         self.model: Regressor = fit_regressor(self.X, np.array([s.outputs(prior) for s in samples]), params)
         self.method = self.model.params.method + ("" if prior is None else "+model")
 

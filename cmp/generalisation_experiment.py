@@ -29,10 +29,12 @@ from cmp.wall_test import check_clear_at_start, wall_across_path
 
 STARTS = ("predicted", "predicted_lwr", "predicted_no_model", "model", "nearest", "zero")
 """How a held-out target's CMP starts: the GP's prediction (DMP and TP) about the robot's model
-(:class:`cmp.generalisation.ModelPrior`), locally weighted regression's about the same model, the GP's
-from the TPs alone (no model), the model's TP alone (no database), the TP of the stored CMP nearest
-the target (with its covariances) on the target's own DMP, and zero TPs on the target's own DMP (as
-the paper learns). The model and no-model starts say what each part of the prediction brings."""
+identified from the database's TPs (:class:`cmp.generalisation.ModelPrior`), locally weighted
+regression's about the same model, the GP's from the TPs alone (no model), that identified model's
+TP alone (no regression), the TP of the stored CMP nearest the target (with its covariances) on the
+target's own DMP, and zero TPs on the target's own DMP (as the paper learns). The model and
+no-model starts say what each part of the prediction brings."""
+
 
 INNER_RADIUS = 0.7
 """[-], the second held-out set's radius as a fraction of the scenario's (0.7 m on the paper's 1 m)."""
@@ -107,6 +109,8 @@ def run_generalisation(
     gp = Generaliser(database, RegressorParams(method="gp"), prior)
     lwr = Generaliser(database, RegressorParams(method="lwr"), prior)
     data_only = Generaliser(database, RegressorParams(method="gp"))
+    model = gp.prior  # the model identified from the database's TPs
+    assert model is not None
     out = []
     sets = held_out(scenario) if sets is None else sets
     total, done = iterations * len(STARTS) * sum(s.n_targets for s in sets.values()), 0
@@ -123,7 +127,7 @@ def run_generalisation(
         }
         for p in preds:  # the model's TP for the predicted motion (the target's own), the prediction's P
             starts["model"].append(
-                replace(p, tp_w=prior(p.dmp), tp_w_std=np.zeros_like(p.tp_w)).primitive(arm.n, held.cmp)
+                replace(p, tp_w=model(p.dmp), tp_w_std=np.zeros_like(p.tp_w)).primitive(arm.n, held.cmp)
             )
         for t, p in zip(targets, preds):
             c, near = held.primitive(t, arm.n), database[p.nearest]

@@ -111,6 +111,10 @@ class CompliantMovementPrimitive:
         """tau_f(phi) of Eq. (9) at every control step [N m], shape (K, n)."""
         return self._psi_norm @ self.tp.w  # Eq. (9)
 
+    def weights_feedforward(self, w: np.ndarray) -> np.ndarray:
+        """tau_f of Eq. (9) at every control step for TP weights w (N, n) [N m], shape (K, n)."""
+        return self._psi_norm @ np.asarray(w, float)  # Eq. (9)
+
     def tp_weights_for(self, torques: np.ndarray) -> np.ndarray:
         """The TP weights (N, n) whose tau_f of Eq. (9) along the period is nearest ``torques``
         (K, n) [N m] in least squares: a torque profile (a model's inverse dynamics, say) as a TP."""

@@ -221,3 +221,34 @@ def test_about_the_model_the_first_try_between_and_inside_the_stored_targets_bea
         c.tp.set_state(prior(c.dmp), c.tp.P)
         model_only.append(c)
     assert with_model < 0.5 * without and with_model < 0.5 * first_try(model_only)
+
+
+def test_about_a_model_identified_from_the_tps_an_arm_unlike_its_model_generalises():
+    """Links twice as heavy as the model the learner and the prior have: the database's TPs tell
+    the prior how heavy (its parameters identified from them), and the first try between and inside
+    the stored targets beats the GP about the model as it is."""
+    from cmp.generalisation import ModelPrior
+    from cmp.learning import iterate_batch
+
+    sc = ReachingScenario()
+    nominal = sc.make_robot()
+    plant = nominal.with_params(mass_scale=2.0)
+    q0 = sc.initial_configuration(nominal)
+    stored = [sc.primitive(t, nominal.n) for t in sc.targets()]
+    for c in stored:
+        c.joint_path(nominal, q0)  # the learner's model is the nominal arm
+    for _ in range(15):
+        iterate_batch(stored, plant, q0)
+    samples = [StoredCMP(query_of(t), c.dmp, c.tp.w.copy(), c.tp.P.copy()) for t, c in zip(sc.targets(), stored)]
+    prior = ModelPrior(nominal, q0, sc.cmp)
+    identified, as_is = Generaliser(samples, prior=prior), Generaliser(samples, prior=prior.__call__)
+    assert identified.prior is not prior and identified.prior.parameters is not None
+    held = ReachingScenario(radius=0.7).targets()
+
+    def first_try(g: Generaliser) -> float:
+        cmps = [g.predict(t).primitive(nominal.n, sc.cmp) for t in held]
+        for c in cmps:
+            c.joint_path(nominal, q0)
+        return float(np.mean([ex.rms_error for ex in iterate_batch(cmps, plant, q0)]))
+
+    assert first_try(identified) < 0.25 * first_try(as_is)

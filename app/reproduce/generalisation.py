@@ -97,7 +97,7 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
         "predicted": "predicted (GP about the model)",
         "predicted_lwr": "predicted (LWR about the model)",
         "predicted_no_model": "predicted (GP, TPs alone)",
-        "model": "the model's TP alone",
+        "model": "the identified model alone",
         "nearest": "nearest stored",
         "zero": "zero TP",
     }
