@@ -14,7 +14,8 @@ body's radius of gyration), so that the ridge weighs relative deviations alike:
     min_pi ||Y pi - tau'||^2 + mu ||Y S||^2 / p  ||S^-1 (pi - pi_0)||^2,   tau' = tau - armature q''
 
 mu (``ridge``) is relative to the data: 1e-4 leaves the model where the data are silent and lets
-them move it where they speak (the generalisation's first tries are the same from 1e-6 to 1e-2).
+them move it where they speak (the generalisation's first tries are the same to 0.01 mm from 1e-6
+to 1e-4, within 0.15 mm at 1e-2).
 """
 
 from __future__ import annotations
