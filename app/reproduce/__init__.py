@@ -172,7 +172,7 @@ def _one_law(
     bar.update(2)  # the wall tests
     seconds = time.perf_counter() - t0  # the paper's experiments, without the generalisation
     m = metrics(outcome.reaching, outcome.wall, scenario, seconds, law, outcome.wall_1khz)
-    if args.generalisation:
+    if args.generalisation and law == args.law:  # the main law's CMPs: the others are for comparison
         t1 = time.perf_counter()
         m["generalisation"], g = _generalise(scenario, outcome.reaching, bar)
         m["generalisation"]["seconds"] = time.perf_counter() - t1
@@ -194,8 +194,8 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     pipeline = Pipeline(args.workers)  # forks its worker now, before any physics
     try:
-        per_law = args.n_targets * args.iterations + 2 + _generalisation_executions(args)
-        with tqdm(total=len(laws) * per_law, desc="learning", unit="exec") as bar:
+        total = len(laws) * (args.n_targets * args.iterations + 2) + _generalisation_executions(args)
+        with tqdm(total=total, desc="learning", unit="exec") as bar:
             waits = []
             for law in laws:
                 figures = args.out if law == args.law and not args.no_figures else None
