@@ -2,14 +2,14 @@
 on a local Ray instance against the local pool (the same rows, Ray's overhead).
 
 The sweep is kp = 60, 80, 100, 150 x link_mass = 0.5, 1, 2, 3, each run the whole reproduction
-(8 targets x 40 iterations, the bump at 26, both wall tests, the generalisation experiment;
-``--iterations`` to shorten it, ``--no-generalisation`` to leave that out).
+(8 targets x 40 iterations, the bump at 26, both wall tests, as ``cmp-lab reproduce`` does by
+default; ``--iterations`` to shorten it, ``--generalisation`` to add that experiment).
 Each configuration sweeps into a fresh folder; the rows (but seconds and host) of the three must
 be identical. Ray's start-up is timed apart from its sweep. How loaded the machine was: the load
 average, and the share of the machine's CPU time that was busy during each sweep (/proc/stat),
 beside what the sweep's own runs needed (the sum of their seconds).
 
-    python -m benchmarks.bench_sweep [--iterations 40] [--no-generalisation] [--no-ray]
+    python -m benchmarks.bench_sweep [--iterations 40] [--generalisation] [--no-ray]
 """
 
 from __future__ import annotations
@@ -83,12 +83,10 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--iterations", type=int, default=40)
     p.add_argument("--no-ray", action="store_true")
-    p.add_argument(
-        "--no-generalisation", action="store_true", help="runs without reproduce's generalisation experiment"
-    )
+    p.add_argument("--generalisation", action="store_true", help="runs with reproduce's generalisation experiment")
     a = p.parse_args()
     extra = [] if a.iterations == 40 else ["--param", f"iterations={a.iterations}"]
-    extra += ["--param", "no_generalisation=true"] if a.no_generalisation else []
+    extra += ["--param", "generalisation=true"] if a.generalisation else []
     print(machine(), f"; load average at the start {os.getloadavg()[0]:.2f}", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         one = sweep(Path(tmp, "one"), *extra, "--workers", "1")

@@ -249,3 +249,19 @@ def test_database_stores_every_target_of_every_run_in_the_cmp_database(tmp_path)
         assert worst == row["converged_worst_rms_error_m"]
     loaded = build_cmp(got[0].cmp)
     assert loaded.tp_w.shape == (50, 3) and np.any(loaded.tp_w != 0)
+
+
+def test_a_row_is_the_metrics_of_cmp_lab_reproduce_with_its_arguments(tmp_path, serial):
+    """Each row's figures are the metrics.json that `cmp-lab reproduce --no-figures` writes with
+    the run's arguments (on reproduce's own two workers), number for number."""
+    import json
+
+    from app.cli import main
+    from app.sweep.experiment import flatten
+
+    for spec in runs(axes_from(TINY[1::2], None)):
+        out = tmp_path / spec.run_id
+        assert main(["reproduce", "--no-figures", "--out", str(out), *spec.argv]) == 0
+        want = deterministic(flatten(json.loads((out / "metrics.json").read_text())))
+        got = serial[spec.run_id]
+        assert {k: got[k] for k in want} == want

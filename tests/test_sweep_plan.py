@@ -38,7 +38,7 @@ def test_values_are_lists_ranges_and_log_ranges_of_the_options_type():
     assert values("0.1:0.3:3", "lead") == (0.1, 0.2, 0.3)  # tidy, not 0.30000000000000004
     assert values("2:8:4", "n_targets") == (2, 4, 6, 8) and all(type(v) is int for v in values("2:8:4", "n_targets"))
     assert values("true,false", "gravity") == (True, False)
-    assert values("true", "no_generalisation") == (True,) and values("true", "no-bump") == (True,)
+    assert values("true", "generalisation") == (True,) and values("true", "no-bump") == (True,)
     assert values("planar3,panda", "robot") == ("planar3", "panda")
 
 
@@ -85,6 +85,7 @@ def test_a_toml_file_gives_the_same_runs_as_the_command_line(tmp_path):
         (["--param", "kp="], "kp: empty list of values"),
         (["--param", "link_mass=0.5:3:0"], "link_mass: empty range '0.5:3:0'"),
         (["--param", "kp=1e8"], "kp must be finite and in [0, 1e7] N/m, got 100000000.0"),
+        (["--param", "workers=2"], "unknown parameter 'workers'"),
         (["--param", "alpha_t=-1"], "alpha_t must be finite and in [0, 10000] 1/s^2"),
         (["--param", "lambda=0.3"], "lam must be finite and in [0.5, 1], got 0.3"),
         (["--param", "link_mass=0.5,-1"], "link_mass must be finite and in [0.001, 1000] kg, got -1.0"),

@@ -44,12 +44,26 @@ class _NoBar:
 
 
 def reproduce(spec: RunSpec, with_cmps: bool = False) -> tuple[dict, LearnedCMPs | None]:
-    """The reproduce experiment of ``spec``: its ``metrics.json`` dict, and its learned CMPs."""
-    from app.reproduce import _one_law
+    """The reproduce experiment of ``spec``, in this process only (a sweep's parallelism is its
+    runs; reproduce's numbers are the same on any number of its own workers): its ``metrics.json``
+    dict, and its learned CMPs when asked."""
+    from app.reproduce import _one_law, scenario_from_args
+    from app.reproduce.pipeline import Pipeline
+
+    class Kept(Pipeline):
+        """The serial pipeline, keeping what it ran (the learned CMPs are in its reaching result)."""
+
+        def run(self, *args, **kwargs):
+            self.outcome, drawn = super().run(*args, **kwargs)
+            return self.outcome, drawn
 
     args = reproduce_parser().parse_args([*spec.argv, "--no-figures"])
-    m, scenario, reaching, *_ = _one_law(args, args.law, _NoBar())
-    learned = LearnedCMPs.of(spec, scenario, reaching) if with_cmps else None
+    pipeline = Kept(1)
+    try:
+        m, _ = _one_law(args, args.law, _NoBar(), pipeline, None)
+    finally:
+        pipeline.close()
+    learned = LearnedCMPs.of(spec, scenario_from_args(args), pipeline.outcome.reaching) if with_cmps else None
     return m, learned
 
 

@@ -33,8 +33,9 @@ from typing import Any
 from app.reproduce import add_arguments
 
 Value = str | int | float | bool
-NOT_SWEPT = {"out", "compare_laws", "quick", "no_figures", "help"}
-"""Options of ``reproduce`` that are not a run's parameters (a run writes no files, runs one law)."""
+NOT_SWEPT = {"out", "compare_laws", "quick", "no_figures", "workers", "help"}
+"""Options of ``reproduce`` that are not a run's parameters (a run writes no files, runs one law,
+in one process: its numbers are the same on any number of reproduce's own workers)."""
 
 
 class SweepError(ValueError):
