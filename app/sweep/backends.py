@@ -130,11 +130,11 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[Any]:
         import ray
     except ImportError:
         raise SweepError("the ray backend needs Ray: pip install 'cmp-lab[ray]'") from None
+    if address and address != "auto":
+        check_reachable(address)
     if ray.is_initialized():
         yield ray
         return
-    if address and address != "auto":
-        check_reachable(address)
     options: dict[str, Any] = {"log_to_driver": False, "runtime_env": {"env_vars": dict(THREAD_ENV)}}
     try:
         if address:
