@@ -22,6 +22,7 @@ from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.api.access import BodyLimit, TokenGuard, cors_origins
+from app.api.database_routes import router as database_router
 from app.api.library_routes import router as library_router
 from app.api.page_headers import PageHeaders
 from app.api.routes import router
@@ -34,6 +35,7 @@ from app.origins import Sites
 from app.settings import Settings, resolve_token
 from app.store import lab_state
 from app.store.keeper import StateKeeper
+from app.store.lab_database import LabDatabase, default_path
 from app.store.library import Library
 from cmp.errors import CMPError
 
@@ -86,7 +88,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # 5 ms) lets request threads in sooner, which keeps REST latency low while learning.
         previous_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(previous_interval, settings.switch_interval))
-        engine = Engine(settings)
+        database = app.state.database = open_database(settings)
+        engine = Engine(settings, predictor=database)
         engine.start()
         viewer = keeper = None
         app.state.engine, app.state.viewer, app.state.keeper = engine, None, None
@@ -96,7 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if settings.viewer:
                 from app.viewer.viewer import Viewer
 
-                viewer = Viewer(engine, settings, app.state.token)
+                viewer = Viewer(engine, settings, app.state.token, database)
                 viewer.start()
                 app.state.viewer = viewer
             if settings.announce:
@@ -111,6 +114,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if keeper is not None:
                 keeper.stop()  # detaches (one last save, while the engine still runs) and closes the file
             engine.stop()
+            database.close()
             sys.setswitchinterval(previous_interval)
 
     # FastAPIOffline (package fastapi-offline) serves Swagger UI and ReDoc from its own files, not a CDN:
@@ -126,6 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.token = resolve_token(settings.host, settings.token)
     app.include_router(router)
     app.include_router(library_router)
+    app.include_router(database_router)
     # Outermost last: the site guard, CORS answers preflights, then the token guard, the body limit.
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if app.state.token is not None:
@@ -198,6 +203,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return FileResponse(STATIC / "index.html")
 
     return app
+
+
+def open_database(settings: Settings) -> LabDatabase:
+    """The lab's CMP database (``--database``), with the JSON library folder of older labs imported
+    into it as named rows the first time this database meets that folder (reported on stderr)."""
+    database = LabDatabase(settings.database or default_path())
+    folder = Library(settings.library).folder
+    try:
+        ids = database.write(lambda db: db.import_library_once(folder, settings.robot))
+    except (CMPError, ValueError, OSError, KeyError) as exc:  # a file it cannot read: said, retried next start
+        print(f"cmp-lab: the CMP library {folder} was not imported into {database.path}: {exc}", file=sys.stderr)
+        return database
+    if ids:
+        print(f"cmp-lab: imported {len(ids)} CMPs of the library {folder} into {database.path}", file=sys.stderr)
+    return database
 
 
 def start_keeper(engine: Engine, settings: Settings) -> StateKeeper:

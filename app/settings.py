@@ -43,7 +43,8 @@ class Settings:
     switch_interval: float = 0.0005  # [s], GIL switch interval while the app runs (see app.main)
     engine_nice: int = bounded(10, 0, 19, "", "Linux: how much lower the engine thread's CPU priority is", integer=True)
     command_timeout: float = 30.0  # [s], how long a route waits for the engine to apply a command
-    library: Path | None = None  # folder of saved CMPs; None: $XDG_DATA_HOME/cmp-lab/library
+    library: Path | None = None  # JSON CMPs of older labs, imported once; None: $XDG_DATA_HOME/cmp-lab/library
+    database: Path | None = None  # the CMP database (SQLite); None: $XDG_DATA_HOME/cmp-lab/cmps.sqlite
     state_file: Path | None = None  # SQLite database where the lab's state survives restarts; None: not kept
     token: str | None = None  # write token beyond localhost; None: $CMP_LAB_TOKEN or generated
     max_body_bytes: int = bounded(2 << 20, 1 << 10, 1 << 30, "B", "larger request bodies are a 413", integer=True)

@@ -9,9 +9,11 @@ load, fuzzing, the reproduction), ``browser`` for headless Chromium. The quick t
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
-from support import CHROMIUM, FAST, FLAGS, SEED, Y0, lab_client, require_chromium
+from support import CHROMIUM, DATA, FAST, FLAGS, SEED, Y0, lab_client, require_chromium
 
 from app.engine.engine import Engine
 from app.main import create_app
@@ -57,3 +59,8 @@ def browser():
         b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         yield b
         b.close()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The run's lab data (support.DATA: libraries, CMP databases) goes with the run."""
+    shutil.rmtree(DATA, ignore_errors=True)

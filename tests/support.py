@@ -5,8 +5,10 @@ The fixtures built on them are in conftest.py."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import shutil
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -20,8 +22,19 @@ from benchmarks.common import CHROMIUM_FLAGS, SCRIPT
 
 Y0 = (1.0, 1.5)  # [m], the paper's start of every reach
 SEED = (2.4, -1.7, -0.5)  # [rad], the elbow-up seed of the inverse kinematics
+DATA = Path(tempfile.mkdtemp(prefix="cmp-lab-tests-"))
+"""Where the test run's labs keep their data: never the user's own (conftest removes it at the end)."""
+os.environ["XDG_DATA_HOME"] = str(DATA / "xdg")  # the default library and CMP database of every test lab
+_databases = itertools.count()
+
 FAST = Settings(viewer=False, realtime=False, n_targets=2, pace="fast")
-"""A lab for tests: no real-time pacing, no viewer, two targets, fast pace."""
+"""A lab for tests: no real-time pacing, no viewer, two targets, fast pace (the run's shared default
+CMP database: use :func:`fast` for a lab of its own)."""
+
+
+def private_database() -> Path:
+    """A CMP database file of its own for one test lab (not created yet)."""
+    return DATA / f"cmps-{next(_databases)}.sqlite"
 
 
 def lab_client(app, **kwargs):
@@ -33,9 +46,11 @@ def lab_client(app, **kwargs):
 
 
 def fast(**changes) -> Settings:
-    """:data:`FAST` with some settings changed; with ``viewer=True`` the viewer takes a free port."""
+    """:data:`FAST` with some settings changed and a CMP database of its own; with ``viewer=True``
+    the viewer takes a free port."""
     if changes.get("viewer"):
         changes.setdefault("viewer_port", 0)
+    changes.setdefault("database", private_database())
     return replace(FAST, **changes)
 
 
@@ -60,6 +75,7 @@ def running_lab(**settings) -> Iterator[tuple[object, int]]:
     from app.main import create_app
 
     port = free_port()
+    settings.setdefault("database", private_database())
     app = create_app(Settings(port=port, viewer_port=0, **settings))
     with BackgroundServer(app, port=port):
         yield app, port

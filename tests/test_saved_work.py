@@ -27,7 +27,9 @@ def tp_w(client, target: int = 0) -> list:
 def test_library_save_list_read_load_delete_through_rest(lib_client, tmp_path):
     """Save the learned CMP by name, list it, read it, zero the TPs, load it back (same weights), delete it."""
     client = lib_client
-    assert client.get("/api/library").json() == {"folder": str(tmp_path / "lib"), "entries": []}
+    listed = client.get("/api/library").json()
+    assert listed["folder"] == str(tmp_path / "lib") and listed["entries"] == []
+    assert listed["database"].endswith(".sqlite")
     for _ in range(2):
         client.post("/api/learning/step")
     learned = tp_w(client)
@@ -59,21 +61,26 @@ def test_library_names_that_could_escape_the_folder_are_refused(lib_client, tmp_
     assert not (tmp_path / "lib").exists() or list((tmp_path / "lib").iterdir()) == []
 
 
-def test_a_corrupt_library_file_is_a_clear_422(lib_client, tmp_path):
-    """A saved file that is not JSON, or of another format version, is refused with the reason."""
+def test_a_corrupt_library_file_is_reported_and_the_lab_starts(tmp_path, capsys):
+    """A JSON library file that is not JSON, or of another format version: the lab starts, says on
+    stderr that the folder was not imported and why, and imports it at a later start once it is readable."""
     folder = tmp_path / "lib"
     folder.mkdir()
     (folder / "broken.json").write_text("{oops")
+    settings = fast(library=folder)
+    with lab_client(create_app(settings)) as client:
+        assert client.get("/api/library").json()["entries"] == []
+    err = capsys.readouterr().err
+    assert "not imported" in err and "not valid JSON" in err
+    (folder / "broken.json").unlink()
     (folder / "future.json").write_text(json.dumps({"format": "cmp-lab/cmp", "format_version": 9, "cmp": {}}))
-    r = lib_client.post("/api/library/broken/load")
-    assert r.status_code == 422 and "not valid JSON" in r.json()["message"]
-    r = lib_client.post("/api/library/future/load")
-    assert r.status_code == 422 and "format version 9" in r.json()["message"]
+    with lab_client(create_app(settings)) as client:
+        assert client.get("/api/library").json()["entries"] == []
+    assert "format version 9" in capsys.readouterr().err
 
 
 def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path):
     """The viewer's Library folder: a bad name is refused with a visible message; save/load/delete work."""
-    from app.store.library import Library
     from app.viewer.viewer import Viewer
 
     settings = fast(viewer=True, library=tmp_path / "lib")
@@ -91,7 +98,7 @@ def test_viewer_library_panel_saves_loads_deletes_and_refuses_bad_names(tmp_path
         assert run(panel.do_save("mine")) and panel.saved.value == "mine" and "Saved" in panel.status.content
         engine.call(c.Reset("tp"))
         assert run(panel.do_load("mine")) and engine.call(c.ExportCMP(0))["tp"]["w"] == learned
-        assert run(panel.do_delete("mine")) and Library(tmp_path / "lib").list() == []
+        assert run(panel.do_delete("mine")) and viewer.database.library() == []
     finally:
         viewer.stop()
         engine.stop()

@@ -28,5 +28,6 @@ class LibraryEntry(BaseModel):
 
 
 class LibraryList(BaseModel):
-    folder: str
+    folder: str = Field(..., description="the JSON library folder of older labs, imported into the database once")
+    database: str = Field(..., description="the CMP database that holds the library (its named rows)")
     entries: list[LibraryEntry]

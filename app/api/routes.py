@@ -89,6 +89,7 @@ async def patch_config(body: ConfigPatch, request: Request) -> Response:
             wall=WallChange.of(dump.get("wall")),
             pace=body.pace,
             speed=body.speed,
+            generalise=body.generalise,
         )
     )
     return state_response(request)
@@ -119,12 +120,14 @@ async def bump_inertia(
 
 @router.put("/targets")
 async def put_targets(body: TargetsPut, request: Request) -> Response:
-    """Replace the targets (each DMP is relearned, the TPs are kept) and choose the active one."""
+    """Replace the targets (each DMP is relearned, the TPs are kept) and choose the active one; with
+    ``generalise`` (or the lab's switch on) new targets get their CMPs predicted from the database."""
     if body.active_target >= len(body.targets):
         raise HTTPException(
             404, f"there is no active_target {body.active_target}: the body has {len(body.targets)} targets"
         )
-    await engine(request).call_async(c.SetTargets(tuple(tuple(t) for t in body.targets), body.active_target))
+    targets = tuple(tuple(t) for t in body.targets)
+    await engine(request).call_async(c.SetTargets(targets, body.active_target, body.generalise))
     return state_response(request)
 
 

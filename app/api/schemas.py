@@ -111,6 +111,9 @@ class ConfigPatch(Strict):
     wall: WallPatch | None = None
     pace: Literal["live", "fast"] | None = None
     speed: Finite | None = param(Settings, "speed")
+    generalise: StrictBool | None = Field(
+        None, description="the Generalise switch: a target added or dragged gets its CMP from the CMP database"
+    )
 
 
 class TargetsPut(Strict):
@@ -122,6 +125,11 @@ class TargetsPut(Strict):
     )
     active_target: Count = Field(
         0, ge=0, le=MAX_TARGETS - 1, description="the target shown in detail (TP plots, demonstrations)"
+    )
+    generalise: StrictBool | None = Field(
+        None,
+        description="new targets (new positions) get their CMPs predicted from the CMP database; one that cannot "
+        "be predicted is a 422 and nothing changes (default: the lab's Generalise switch)",
     )
 
 

@@ -55,6 +55,7 @@ class Configure(Command):
     wall: WallChange = field(default_factory=WallChange)
     pace: str | None = None
     speed: float | None = None
+    generalise: bool | None = None  # the Generalise switch: new and dragged targets get predicted CMPs
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ class SetTargets(Command):
 
     targets: tuple[tuple[float, ...], ...] | None = None  # [m], each of the robot's task dimension
     active_target: int | None = None
+    generalise: bool | None = None  # new targets get their predicted CMPs (None: the lab's switch)
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,12 @@ class ExportCMP(Command):
     """Reply with the CMP of one target (None: the active one) as plain JSON-able data."""
 
     target: int | None = None
+
+
+@dataclass(frozen=True)
+class ExportLearned(Command):
+    """Reply with an :class:`app.engine.generalise.LearnedExport`: every target's CMP, how it was
+    learned, and the task they share (what ``POST /api/database/add-learned`` stores)."""
 
 
 @dataclass(frozen=True)

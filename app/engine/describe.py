@@ -6,6 +6,7 @@ from __future__ import annotations
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
+from app.engine.generalise import task_of
 from app.engine.snapshot import GainsState, RobotState, TPState, WallState, frozen
 
 if TYPE_CHECKING:
@@ -60,4 +61,7 @@ def snapshot_parts(lab: Lab) -> dict:
         events=tuple(lab.events),
         drawing=s.arm.drawing,
         rest_q=frozen(s.q0(j)),
+        generalise=lab.generalise,
+        generalised=tuple(lab.generalised),
+        task=task_of(s),
     )

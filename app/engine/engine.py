@@ -34,6 +34,7 @@ from app.engine import lab_commands, serialize
 from app.engine.batch import BatchInFlight
 from app.engine.describe import snapshot_parts
 from app.engine.errors import VALIDATION_ERRORS, EngineFault, EngineStopped
+from app.engine.generalise import Predictor, task_of
 from app.engine.lab import Lab
 from app.engine.published import Published
 from app.engine.snapshot import Playback, Snapshot
@@ -56,11 +57,12 @@ class Keeper(Protocol):
 class Engine:
     """Owner of all mutable learning state; see the module docstring."""
 
-    def __init__(self, settings: Settings | None = None, preset: str = "paper"):
+    def __init__(self, settings: Settings | None = None, preset: str = "paper", predictor: Predictor | None = None):
         self.settings = settings or Settings()
         self._queue: queue.Queue[c.Command] = queue.Queue()
         st = self.settings
         self._lab = Lab(preset, st.n_targets, st.max_stored_iterations, st.history_details, st.robot_params())
+        self._lab.predictor = predictor  # the CMP database's: the Generalise switch needs it
         self._running = False
         self._stepping: list[Future] = []
         self._batch: BatchInFlight | None = None  # fast pace: the executions under way
@@ -217,6 +219,8 @@ class Engine:
                     raise ValueError(f"pace must be 'live' or 'fast', got {cmd.pace!r}")
                 if cmd.speed is not None and not SPEED.contains(cmd.speed):
                     raise ValueError(f"speed must be in {SPEED.describe()}, got {cmd.speed!r}")
+                if cmd.generalise and lab.predictor is None:
+                    raise ValueError("generalise needs the CMP database, and this lab has none")
                 setup = lab.setup
                 notice = lab.configure(cmd.gains, cmd.tp, cmd.robot, cmd.wall)
                 self._notice = notice or self._notice
@@ -224,8 +228,17 @@ class Engine:
                     self._running, self._error, self._batch = False, None, None
                 self._pace = cmd.pace or self._pace
                 self._speed = cmd.speed or self._speed
+                if cmd.generalise is not None:
+                    lab.generalise = cmd.generalise
+                if lab.generalise and lab.predictor is not None:  # the task's model, fitted before a drag needs it
+                    lab.predictor.prepare(task_of(lab.setup))
             case _:
-                return lab_commands.apply(lab, cmd)
+                try:
+                    result = lab_commands.apply(lab, cmd)
+                finally:
+                    notice, lab.notice = lab.notice, None
+                self._notice = notice or self._notice  # what a generalisation did, or why it could not
+                return result
         return None
 
     def _advance(self) -> None:

@@ -20,11 +20,14 @@ from app.engine.batch import BatchInFlight
 from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
+from app.engine.errors import check_target
+from app.engine.generalise import Generalised, Predicted, Predictor, task_of
 from app.engine.history import HistoryLog, entry_of
 from app.engine.progress import Progress, check_progress, restore_learning
 from app.engine.setup import Setup
 from app.engine.snapshot import EventKind, LabEvent, Playback, TargetResult, TorqueCurves, frozen
 from app.engine.wall_experiment import WallSetup
+from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.ideal_torques import ideal_path_torques, ideal_torques
 from cmp.learning import batch_steps
@@ -51,6 +54,9 @@ class Lab:
         self.max_stored = max_stored
         self.details = details  # [-], iterations whose per-target results the history keeps
         self.generation = 0  # [-], counts resets of the learning state
+        self.predictor: Predictor | None = None  # the CMP database's (app.store.lab_database), if any
+        self.generalise = False  # new and dragged targets get their CMP from the database
+        self.notice: str | None = None  # what the last generalisation did, for the engine to show once
         self.load_preset(preset, robot)
 
     # --- loading and resetting -----------------------------------------------------------------
@@ -71,6 +77,9 @@ class Lab:
         else:  # the TPs are kept (by index): so is what they learned
             kept = getattr(self, "with_wall", [])
             self.with_wall = (kept + [0] * n)[:n]
+        if zero_tp or not hasattr(self, "generalised"):
+            self.generalised: list[Generalised | None] = [None] * n  # each target's prediction, if predicted
+        self.generalised = (self.generalised + [None] * n)[:n]
         self.on_path = [0] * n  # iterations each target's TP learned on its current DMP
         self.weights_of = 0  # the iteration whose learning made the TP weights (a rollback goes back)
         self.iteration, self.cursor = 0, 0
@@ -97,23 +106,66 @@ class Lab:
         """Record an event at the present iteration, for the error plot."""
         self.events.append(LabEvent(self.iteration, kind))
 
-    def set_targets(self, targets, active: int | None) -> None:
+    def set_targets(self, targets, active: int | None, generalise: bool | None = None) -> None:
+        """New targets and/or the active one. With ``generalise`` (None: the lab's switch) each new
+        target (an index beyond the old ones, or a new position) gets its predicted CMP; one that
+        cannot be predicted refuses the whole change (ParameterError saying which and why)."""
         before = list(self.setup.targets)
-        recount, moved = self.setup.set_targets(targets, active)
+        use = self.generalise if generalise is None else generalise
+        predicted = self._predict_new(targets, before) if use and targets is not None else None
+        recount, moved, shown = self.setup.set_targets(targets, active, predicted)
         if targets is not None:  # a target that stayed keeps what it learned on its path
             n = len(self.setup.targets)
-            self.on_path = [
-                self.on_path[i] if i < len(before) and before[i] == t and i < len(self.on_path) else 0
-                for i, t in enumerate(self.setup.targets)
-            ][:n]
+            stayed = [i < len(before) and before[i] == t for i, t in enumerate(self.setup.targets)]
+            self.on_path = [self.on_path[i] if stayed[i] and i < len(self.on_path) else 0 for i in range(n)]
+            old = self.generalised
+            self.generalised = [shown.get(i, old[i] if stayed[i] and i < len(old) else None) for i in range(n)]
+            if shown:
+                self.notice = f"generalise: targets {sorted(shown)} start from their predicted CMPs"
         if recount:
             self.reset_learning(zero_tp=False)
         if moved:
             self.torques, self.latest_active = None, None
 
+    def _predict(self, target: tuple[float, ...]) -> Predicted:
+        if self.predictor is None:
+            raise ParameterError("generalise: this lab has no CMP database")
+        return self.predictor.predict(task_of(self.setup), target)
+
+    def _predict_new(self, targets, before: list[tuple[float, ...]]) -> dict[int, Predicted]:
+        out = {}
+        for i, t in enumerate(targets):
+            p = self.setup.check_target(t)
+            if i >= len(before) or before[i] != p:
+                try:
+                    out[i] = self._predict(p)
+                except Exception as exc:  # noqa: BLE001 - whatever the database says, the change is refused
+                    raise ParameterError(f"generalise: target {i} {list(p)} cannot be predicted: {exc}") from None
+        return out
+
     def move_target(self, index: int, position) -> None:
-        self.setup.move_target(index, position)
+        """Move a target (a drag). With the Generalise switch on its CMP is predicted; when that
+        fails the move still applies, the TP is kept as without the switch, and ``notice`` says why."""
+        check_target(index, len(self.setup.targets))
+        predicted = None
+        if self.generalise:
+            target = self.setup.check_target(position)  # out of reach: refused, as without the switch
+            try:
+                predicted = self._predict(target)
+            except Exception as exc:  # noqa: BLE001 - a database that fails must not refuse the drag
+                self.notice = f"generalise: target {index} not predicted ({exc}); it keeps its TP"
+        info = self.setup.move_target(index, position, predicted)
         self.on_path[index] = 0
+        self.generalised[index] = info
+        if info is not None:
+            self.notice = (
+                f"generalise: target {index} starts from the CMP predicted from {info.rows} stored CMPs "
+                f"({info.method}, {info.distance:.2f} std from the nearest, row {info.nearest_row})"
+            )
+            if index == self.setup.active:  # the plot shows the prediction before it executes
+                c = self.setup.cmps[index]
+                ff = frozen(c.feedforward())
+                self.torques = TorqueCurves(frozen(c.reference.t), ff, None, None, info.band_mean, info.band_std)
 
     def configure(
         self,
@@ -134,6 +186,7 @@ class Lab:
         rebased = self.setup.configure(*changes)
         if rebased:
             self.reset_learning(zero_tp=False)
+            self.generalised = [None] * len(self.setup.cmps)  # new TPs: nothing predicted is left
         if self.setup.wall_enabled != wall_was:
             self.mark("wall on" if self.setup.wall_enabled else "wall off")
         if not rebased:
@@ -181,11 +234,13 @@ class Lab:
         self.torques, self.latest_active = None, None
         self.previous[j].clear()
         self.on_path[j] = 0
+        self.generalised[j] = None
         self.mark("demonstration")
 
     def load_cmp(self, target: int | None, loaded) -> None:
         self.setup.load_cmp(target, loaded)
-        self.on_path[self.setup.active if target is None else target] = 0
+        j = self.setup.active if target is None else target
+        self.on_path[j], self.generalised[j] = 0, None
         self.torques = None
 
     def wall_setup(self, target: int | None) -> WallSetup:
@@ -258,7 +313,9 @@ class Lab:
             self.latest_active = self.latest
             path = c.joint_path(arm, self.setup.q0(j))  # the ideal: RNEA of the desired motion, as reproduce's
             ideal = frozen(ideal_torques(arm, ex) if path is None else ideal_path_torques(arm, path))
-            self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal)
+            g = self.generalised[j]  # a predicted target's band stays as the reference it started from
+            band = (g.band_mean, g.band_std) if g is not None else (None, None)
+            self.torques = TorqueCurves(frozen(c.reference.t), frozen(c.feedforward()), ex.tau_f, ideal, *band)
         if reason is None and self.cursor < len(self.setup.cmps):
             return False
         if reason is None:

@@ -14,9 +14,10 @@ from app.engine.changes import GainsChange, TPChange
 from app.engine.cmp_io import export_cmp
 from app.engine.describe import gains_state, tp_state
 from app.engine.errors import check_target
+from app.engine.generalise import LearnedExport, TargetLearned, task_of
 from app.engine.lab import Lab
 
-READS = (c.ExportCMP, c.ExportState, c.PrepareWallExperiment)  # commands that only read the lab
+READS = (c.ExportCMP, c.ExportState, c.ExportLearned, c.PrepareWallExperiment)  # commands that only read the lab
 
 
 def apply(lab: Lab, cmd: c.Command) -> object:
@@ -39,7 +40,7 @@ def apply(lab: Lab, cmd: c.Command) -> object:
         case c.BumpInertia():
             lab.bump_inertia(cmd.factor)
         case c.SetTargets():
-            lab.set_targets(cmd.targets, cmd.active_target)
+            lab.set_targets(cmd.targets, cmd.active_target, cmd.generalise)
         case c.MoveTarget():
             lab.move_target(cmd.index, cmd.position)
         case c.LearnDemonstration():
@@ -53,8 +54,26 @@ def apply(lab: Lab, cmd: c.Command) -> object:
             return lab.wall_setup(cmd.target)
         case c.LoadCMP():
             lab.load_cmp(cmd.target, cmd.loaded)
+        case c.ExportLearned():
+            return export_learned(lab)
         case c.ExportState():
             return [export_cmp(cm, j) for j, cm in enumerate(s.cmps)], lab.progress()
         case _:
             raise TypeError(f"unknown command {type(cmd).__name__}")
     return None
+
+
+def export_learned(lab: Lab) -> LearnedExport:
+    """Every target's CMP with how it was learned: iterations on its present path, the RMS error of
+    its last execution there (from the history's last iteration), its learning gain and lead."""
+    s = lab.setup
+    last = lab.history.view().last
+    out = []
+    for j, cm in enumerate(s.cmps):
+        n = lab.on_path[j]
+        err = last.targets[j].rms_error_m if n and last is not None and j < len(last.targets) else None
+        st = cm.learning_state()
+        lead = cm.lead if st.lead is None else st.lead
+        predicted = lab.generalised[j] is not None and n == 0
+        out.append(TargetLearned(j, s.targets[j], export_cmp(cm, j), n, err, st.gain, lead, predicted))
+    return LearnedExport(task_of(s), lab.iteration, tuple(out))

@@ -31,7 +31,20 @@ def state(s: Snapshot) -> dict[str, Any]:
         "notice": s.notice,
         "preset": s.preset,
         "y0": list(s.y0),
+        "generalise": s.generalise,
+        "generalised": [None if g is None else generalised(g) for g in s.generalised],
         "version": s.version,
+    }
+
+
+def generalised(g) -> dict[str, Any]:
+    """A predicted target's entry in the state's ``generalised``: where its CMP came from and how sure."""
+    return {
+        "distance": g.distance,
+        "method": g.method,
+        "nearest_row": g.nearest_row,
+        "rows": g.rows,
+        "tp_std_mean_Nm": g.tp_std_mean_Nm,
     }
 
 

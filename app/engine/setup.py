@@ -19,6 +19,7 @@ from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.demonstration import MAX_UNDO, Taught, Undo, demonstration_trajectory
 from app.engine.errors import Conflict, check_target
 from app.engine.feasibility import Limits, limits_along, reference_motion
+from app.engine.generalise import Generalised, Predicted, predicted_cmp
 from app.engine.snapshot import RobotState, frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import (
@@ -153,6 +154,18 @@ class Setup:
                 tp.set_state(c.tp.w, c.tp.P)
                 c.tp = tp
 
+    def _predicted(self, predicted: Predicted) -> tuple[CompliantMovementPrimitive, Generalised]:
+        """The CMP of a prediction, with the lab's parameters for its period, checked along its joint path."""
+        dmp = predicted.prediction.dmp
+        if dmp.y0.shape != (self.d,) or not np.allclose(dmp.y0, self.scenario.y0, atol=1e-6):
+            raise ParameterError(f"the predicted CMP starts at {dmp.y0.tolist()}, the lab at {list(self.scenario.y0)}")
+        c, info = predicted_cmp(predicted, self.arm.n, replace(self.params(), tp=self.tp_params_for(dmp)))
+        return self._check_path(c), info
+
+    def check_target(self, p) -> tuple[float, ...]:
+        """p as a target of this lab (in reach, away from the base and the start); ParameterError else."""
+        return self._check_target(p)
+
     def _check_target(self, p) -> tuple[float, ...]:
         p = robots.check_point(p, self.d, "a target", self.robot.model)
         if self.d == 3:
@@ -175,19 +188,28 @@ class Setup:
         return check_target(self.active if target is None else target, len(self.targets))
 
     # --- changes ---------------------------------------------------------------------------------
-    def set_targets(self, targets, active: int | None) -> tuple[bool, bool]:
-        """New targets and/or active target; returns (the number of targets changed, the active one changed)."""
+    def set_targets(
+        self, targets, active: int | None, predicted: dict[int, Predicted] | None = None
+    ) -> tuple[bool, bool, dict[int, Generalised]]:
+        """New targets and/or active target; returns (the number of targets changed, the active one
+        changed, the targets given a predicted CMP: index -> what it shows). ``predicted``: the
+        predictions of some new targets (by index), whose CMPs they become; all or nothing."""
         recount = False
+        shown: dict[int, Generalised] = {}
         if targets is not None:
             checked = [self._check_target(t) for t in targets]
             if not 1 <= len(checked) <= MAX_TARGETS:
                 raise ParameterError(f"between 1 and {MAX_TARGETS} targets")
             old = self.cmps
-            # Keep the learned TPs of the targets that remain (by index); new ones start from the nearest.
-            cmps = [
-                self._check_path(self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp))
-                for i, t in enumerate(checked)
-            ]
+            # Keep the learned TPs of the targets that remain (by index); new ones start from the
+            # nearest by index, or from their prediction.
+            cmps = []
+            for i, t in enumerate(checked):
+                if predicted is not None and i in predicted:
+                    c, shown[i] = self._predicted(predicted[i])
+                else:
+                    c = self._check_path(self._new_cmp(self._reach_dmp(t), tp=old[min(i, len(old) - 1)].tp))
+                cmps.append(c)
             self.targets, self.cmps = checked, cmps
             recount = len(checked) != len(old)
             self.active = min(self.active, len(checked) - 1)
@@ -199,16 +221,24 @@ class Setup:
             moved = active != self.active
             if moved:
                 self.active, self.demonstration = active, None
-        return recount, moved
+        return recount, moved, shown
 
-    def move_target(self, index: int, position) -> None:
+    def move_target(self, index: int, position, predicted: Predicted | None = None) -> Generalised | None:
+        """Move target ``index``: its DMP is relearned and its TP kept, or with ``predicted`` its CMP
+        is the prediction's (what it shows is returned)."""
         check_target(index, len(self.targets))
         target = self._check_target(position)
-        self.cmps[index] = self._check_path(self._new_cmp(self._reach_dmp(target), tp=self.cmps[index].tp))
+        info = None
+        if predicted is not None:
+            cmp, info = self._predicted(predicted)
+        else:
+            cmp = self._check_path(self._new_cmp(self._reach_dmp(target), tp=self.cmps[index].tp))
+        self.cmps[index] = cmp
         self.targets[index] = target
         self.undo = [u for u in self.undo if u.target != index]
         if index == self.active:
             self.demonstration = None
+        return info
 
     def configure(self, gains: GainsChange, tp: TPChange, robot: RobotChange, wall: WallChange) -> bool:
         """Apply typed partial changes all or nothing; True when the TP basis changed (the TPs are new).

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from types import MappingProxyType
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -97,12 +97,15 @@ class Playback:
 
 @dataclass(frozen=True, eq=False)
 class TorqueCurves:
-    """TP of the active target along its period [N m] (K, n): now, in the last execution, RNEA."""
+    """TP of the active target along its period [N m] (K, n): now, in the last execution, RNEA,
+    and for a target whose CMP was predicted the prediction's mean and std (else None)."""
 
     t: np.ndarray
     current: np.ndarray
     previous: np.ndarray | None
     ideal: np.ndarray | None
+    predicted: np.ndarray | None = None
+    predicted_std: np.ndarray | None = None
 
 
 EventKind = Literal["inertia bump", "wall on", "wall off", "demonstration", "reset"]
@@ -153,6 +156,9 @@ class Snapshot:
     events: tuple[LabEvent, ...] = ()  # since the last reset (which is the first, unless the lab just began)
     drawing: Drawing = Drawing()  # how the viewer draws the robot (its URDF and joints; none: the planar arm)
     rest_q: np.ndarray | None = None  # [rad] (n,), the active target's initial posture q0 (for a URDF drawing)
+    generalise: bool = False  # the Generalise switch: new and dragged targets get predicted CMPs
+    generalised: tuple[Any, ...] = ()  # per target, its app.engine.generalise.Generalised or None
+    task: Any = None  # the app.engine.generalise.TaskKey of the lab's task (what the database compares)
 
     def executions(self, iteration: int) -> tuple[Execution, ...] | None:
         return self.archive.get(iteration)

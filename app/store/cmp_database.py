@@ -2,7 +2,9 @@
 
     cmps   id, name (unique or NULL), robot, target_x/y/z [m], start_x/y/z [m], period_s,
            payload_kg, inertia_scale, mass_scale, gains (JSON), iterations, final_rms_error_m,
-           learning_gain, lead_s, saved_at [s since the epoch], cmp (the JSON of GET /api/cmp)
+           learning_gain, lead_s, saved_at [s since the epoch], cmp (the JSON of GET /api/cmp),
+           gravity, gravity_compensation (NULL: not known)
+    library_imports   folder, imported_at, files: the JSON library folders already imported
 
 A row holds the task's parameters (what it was learned for), how it was learned, and the CMP itself
 as :func:`app.engine.cmp_io.export_cmp` writes it; a 2-D task has NULL z. Every save is one
@@ -51,11 +53,19 @@ MIGRATIONS = (
     );
     CREATE INDEX cmps_robot_target ON cmps (robot, target_x, target_y)
     """,
+    # 2: gravity and its compensation (NULL: not known, rows saved before), and which JSON library
+    # folders were imported (each once: a row deleted afterwards is not imported again)
+    """
+    ALTER TABLE cmps ADD COLUMN gravity INTEGER;
+    ALTER TABLE cmps ADD COLUMN gravity_compensation INTEGER;
+    CREATE TABLE library_imports (folder TEXT PRIMARY KEY, imported_at REAL NOT NULL, files INTEGER NOT NULL)
+    """,
 )
 TOLERANCE = 1e-9  # [m], [s]: starts and periods this close are the same (compatible)
 COLUMNS = (
     "id, name, robot, target_x, target_y, target_z, start_x, start_y, start_z, period_s, payload_kg, "
-    "inertia_scale, mass_scale, gains, iterations, final_rms_error_m, learning_gain, lead_s, saved_at, cmp"
+    "inertia_scale, mass_scale, gains, iterations, final_rms_error_m, learning_gain, lead_s, saved_at, cmp, "
+    "gravity, gravity_compensation"
 )
 
 
@@ -72,6 +82,8 @@ class Task:
     inertia_scale: float = 1.0
     mass_scale: float = 1.0
     gains: Gains = field(default_factory=Gains)
+    gravity: bool | None = None  # None: not known (a row saved before the lab recorded it)
+    gravity_compensation: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "target", tuple(float(x) for x in self.target))
@@ -154,32 +166,60 @@ class CMPDatabase:
             for item in items:
                 _check(item)
         now = time.time()
-        ids = []
         with transaction(self.con):
-            for it in items:
-                t = it.task
-                cur = self.con.execute(
-                    f"INSERT INTO cmps ({COLUMNS.split(', ', 1)[1]}) VALUES ({', '.join('?' * 19)})",
-                    (
-                        it.name,
-                        t.robot,
-                        *_xyz(t.target),
-                        *_xyz(t.start),
-                        t.period_s,
-                        t.payload_kg,
-                        t.inertia_scale,
-                        t.mass_scale,
-                        json.dumps(asdict(t.gains)),
-                        it.iterations,
-                        it.final_rms_error_m,
-                        it.learning_gain,
-                        it.lead_s,
-                        now,
-                        json.dumps(it.cmp, allow_nan=False),
-                    ),
-                )
-                ids.append(int(cur.lastrowid or 0))
-        return ids
+            return [self._insert(it, now) for it in items]
+
+    def _insert(self, it: Learned, now: float) -> int:
+        t = it.task
+        flags = [None if b is None else int(b) for b in (t.gravity, t.gravity_compensation)]
+        cur = self.con.execute(
+            f"INSERT INTO cmps ({COLUMNS.split(', ', 1)[1]}) VALUES ({', '.join('?' * 21)})",
+            (
+                it.name,
+                t.robot,
+                *_xyz(t.target),
+                *_xyz(t.start),
+                t.period_s,
+                t.payload_kg,
+                t.inertia_scale,
+                t.mass_scale,
+                json.dumps(asdict(t.gains)),
+                it.iterations,
+                it.final_rms_error_m,
+                it.learning_gain,
+                it.lead_s,
+                now,
+                json.dumps(it.cmp, allow_nan=False),
+                *flags,
+            ),
+        )
+        return int(cur.lastrowid or 0)
+
+    # --- named rows: the CMP library ----------------------------------------------------------------
+    def named(self) -> list[tuple[str, float, int]]:
+        """The named rows (the library): (name, saved_at [s since the epoch], size of the CMP's JSON [B]), by name."""
+        sql = "SELECT name, saved_at, length(cmp) FROM cmps WHERE name IS NOT NULL ORDER BY name"
+        return [(str(n), float(at), int(size)) for n, at, size in self.con.execute(sql)]
+
+    def get_named(self, name: str) -> Row:
+        rows = self._select("WHERE name = ?", (name,))
+        if not rows:
+            raise KeyError(f"no CMP named {name!r} in {self.path}")
+        return rows[0]
+
+    def put_named(self, item: Learned) -> int:
+        """Save a named CMP, replacing the row of that name if there is one, in one transaction; its id."""
+        if item.name is None:
+            raise ParameterError("put_named needs a name")
+        _check(item)
+        with transaction(self.con):
+            self.con.execute("DELETE FROM cmps WHERE name = ?", (item.name,))
+            return self._insert(item, time.time())
+
+    def delete_named(self, name: str) -> None:
+        with transaction(self.con):
+            if self.con.execute("DELETE FROM cmps WHERE name = ?", (name,)).rowcount == 0:
+                raise KeyError(f"no CMP named {name!r} in {self.path}")
 
     def get(self, row_id: int) -> Row:
         rows = self._select("WHERE id = ?", (row_id,))
@@ -233,15 +273,15 @@ class CMPDatabase:
 
     def compatible(self, robot: str, start: Sequence[float], period_s: float, gains: Gains | None = None) -> list[Row]:
         """The rows a prediction for this task may use: same robot, start, period (and gains)."""
-        start = list(start)
-        conds = ["robot = ?", "abs(period_s - ?) <= ?"]
-        args: list[Any] = [robot, period_s, TOLERANCE * max(1.0, period_s)]
-        for axis, x in zip("xyz", start):
-            conds.append(f"abs(start_{axis} - ?) <= ?")
-            args += [x, TOLERANCE]
-        conds.append("start_z IS NULL" if len(start) == 2 else "start_z IS NOT NULL")
-        rows = self._select("WHERE " + " AND ".join(conds), tuple(args))
+        where, args = _same_task(robot, start, period_s)
+        rows = self._select(where, args)
         return [r for r in rows if gains is None or r.task.gains == gains]
+
+    def compatible_ids(self, robot: str, start: Sequence[float], period_s: float) -> list[int]:
+        """The ids of :meth:`compatible`'s rows before the gains are compared: a cheap look (no
+        CMP is read) at whether the rows of a task changed."""
+        where, args = _same_task(robot, start, period_s)
+        return [int(r[0]) for r in self.con.execute(f"SELECT id FROM cmps {where} ORDER BY id", args)]
 
     def _select(self, where: str, args: tuple) -> list[Row]:
         return [_row(r) for r in self.con.execute(f"SELECT {COLUMNS} FROM cmps {where} ORDER BY id", args)]
@@ -264,6 +304,20 @@ class CMPDatabase:
             items.append(Learned(task, data, name=entry.name))
         return self.add_many(items)
 
+    def import_library_once(self, folder: Path | str, robot: str) -> list[int] | None:
+        """:meth:`import_library` unless this folder was imported before (None then): a row deleted
+        after the import stays deleted. The folder is recorded once its rows are committed."""
+        key = str(Path(folder).resolve())
+        if self.con.execute("SELECT 1 FROM library_imports WHERE folder = ?", (key,)).fetchone():
+            return None
+        ids = self.import_library(folder, robot)
+        with transaction(self.con):
+            self.con.execute(
+                "INSERT OR REPLACE INTO library_imports (folder, imported_at, files) VALUES (?, ?, ?)",
+                (key, time.time(), len(ids)),
+            )
+        return ids
+
     def export_file(self, row_id: int) -> dict[str, Any]:
         """A row as a file of the JSON library's format (what :mod:`app.store.library` reads)."""
         row = self.get(row_id)
@@ -281,11 +335,25 @@ class CMPDatabase:
         return out
 
 
+def _same_task(robot: str, start: Sequence[float], period_s: float) -> tuple[str, tuple]:
+    """The WHERE clause of the rows of one robot, start and period (:meth:`CMPDatabase.compatible`)."""
+    start = list(start)
+    conds = ["robot = ?", "abs(period_s - ?) <= ?"]
+    args: list[Any] = [robot, period_s, TOLERANCE * max(1.0, period_s)]
+    for axis, x in zip("xyz", start):
+        conds.append(f"abs(start_{axis} - ?) <= ?")
+        args += [x, TOLERANCE]
+    conds.append("start_z IS NULL" if len(start) == 2 else "start_z IS NOT NULL")
+    return "WHERE " + " AND ".join(conds), tuple(args)
+
+
 def _row(r: tuple) -> Row:
-    (rid, name, robot, tx, ty, tz, sx, sy, sz, period, payload, inertia, mass, gains, it, err, gain, lead, at, body) = r
+    (rid, name, robot, tx, ty, tz, sx, sy, sz, period, payload, inertia, mass, gains, it, err, gain, lead, at, body,
+     gravity, compensation) = r  # fmt: skip
     target = (tx, ty) if tz is None else (tx, ty, tz)
     start = (sx, sy) if sz is None else (sx, sy, sz)
-    task = Task(robot, target, start, period, payload, inertia, mass, Gains(**json.loads(gains)))
+    flags = [None if b is None else bool(b) for b in (gravity, compensation)]
+    task = Task(robot, target, start, period, payload, inertia, mass, Gains(**json.loads(gains)), *flags)
     return Row(task, json.loads(body), it, err, gain, lead, name, rid, at)
 
 

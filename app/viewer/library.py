@@ -1,5 +1,7 @@
 """The viewer's Library folder: save the active target's CMP by name, load it back, delete it.
 
+The library is the named rows of the CMP database (:mod:`app.store.lab_database`).
+
 The buttons (for a tab that may change the lab, see :mod:`app.viewer.actions`) run on viser's
 event loop and hand the blocking part to the viewer's worker thread: asking the engine for a CMP
 copy (or handing it a validated one) and the file I/O, so that neither the engine nor the loop
@@ -13,7 +15,8 @@ import viser
 
 from app.engine import commands as c
 from app.engine.cmp_io import build_cmp
-from app.store.library import NAME_RULE, Entry, Library, check_name
+from app.store.lab_database import LabDatabase
+from app.store.library import NAME_RULE, check_name
 from app.viewer.actions import Actions
 from cmp.errors import CMPError
 
@@ -23,16 +26,16 @@ NONE = "(none saved)"
 class LibraryPanel:
     """Widgets of the Library folder; ``refresh`` rereads the folder's list of names."""
 
-    def __init__(self, server: viser.ViserServer, actions: Actions, library: Library):
+    def __init__(self, server: viser.ViserServer, actions: Actions, library: LabDatabase):
         gui = server.gui
         self.actions, self.engine, self.library = actions, actions.engine, library
         with gui.add_folder("Library", expand_by_default=False):
-            self.name = gui.add_text("Name", "my-cmp", hint=f"file name in {library.folder}: {NAME_RULE}")
+            self.name = gui.add_text("Name", "my-cmp", hint=f"saved in {library.path}: {NAME_RULE}")
             self.save = gui.add_button("Save active CMP", icon=viser.Icon.DEVICE_FLOPPY)
             self.saved = gui.add_dropdown("Saved", (NONE,), initial_value=NONE)
             self.load = gui.add_button("Load into active target", icon=viser.Icon.UPLOAD)
             self.delete = gui.add_button("Delete", color="red", icon=viser.Icon.TRASH)
-            self.status = gui.add_markdown(f"Folder: `{library.folder}`")
+            self.status = gui.add_markdown(f"Database: `{library.path}`")
         self.name.on_update(actions.on_local(self.name, lambda e: None))
         self.saved.on_update(actions.on_local(self.saved, lambda e: None))
         self.save.on_click(actions.on_click(lambda: self.do_save(self.name.value)))
@@ -41,7 +44,7 @@ class LibraryPanel:
         self.show_names(self._names())
 
     def _names(self) -> tuple[str, ...]:
-        return tuple(e.name for e in self.library.list()) or (NONE,)
+        return tuple(name for name, *_ in self.library.library()) or (NONE,)
 
     def show_names(self, names: tuple[str, ...], select: str | None = None) -> None:
         self.saved.options = names
@@ -53,27 +56,35 @@ class LibraryPanel:
         self.actions.notify(f"{what} refused", str(exc))
 
     # --- the blocking parts, on the worker ---------------------------------------------------------
-    def _save(self, name: str) -> tuple[Entry, tuple[str, ...]]:
+    def _save(self, name: str) -> tuple[int, tuple[str, ...]]:
         check_name(name)
-        entry = self.library.save(name, self.engine.call(c.ExportCMP(None)))
-        return entry, self._names()
+        cmp_json = self.engine.call(c.ExportCMP(None))
+        snap = self.engine.snapshot()
+        j = cmp_json["target"]
+        target = snap.targets[j] if j < len(snap.targets) else tuple(cmp_json["dmp"]["g"])
+        row = self.library.library_put(name, snap.task, cmp_json, target)
+        return row.id, self._names()
 
     def _load(self, name: str) -> None:
-        self.engine.call(c.LoadCMP(None, build_cmp(self.library.load(name))))
+        try:
+            row = self.library.library_get(name)
+        except KeyError:
+            raise KeyError(f"no CMP named {name!r} in the library") from None
+        self.engine.call(c.LoadCMP(None, build_cmp(row.cmp)))
 
     def _delete(self, name: str) -> tuple[str, ...]:
-        self.library.delete(name)
+        self.library.library_delete(name)
         return self._names()
 
     # --- actions, on viser's loop (tests run them with ``viewer.loop.run``) -----------------------
     async def do_save(self, name: str) -> bool:
         try:
-            entry, names = await self.actions.loop.blocking(self._save, name)
-        except (CMPError, OSError, RuntimeError) as exc:
+            row_id, names = await self.actions.loop.blocking(self._save, name)
+        except (CMPError, OSError, RuntimeError, ValueError) as exc:
             self._refuse("Save", exc)
             return False
         self.show_names(names, select=name)
-        self.status.content = f"Saved **{entry.name}** ({entry.size_bytes} B)"
+        self.status.content = f"Saved **{name}** (database row {row_id})"
         return True
 
     async def do_load(self, name: str) -> bool:
@@ -94,7 +105,7 @@ class LibraryPanel:
             return False
         try:
             names = await self.actions.loop.blocking(self._delete, name)
-        except (CMPError, OSError) as exc:
+        except (CMPError, OSError, KeyError) as exc:
             self._refuse("Delete", exc)
             return False
         self.show_names(names)

@@ -34,7 +34,7 @@ from app.engine.engine import Engine
 from app.engine.snapshot import Playback, Snapshot
 from app.origins import Sites
 from app.settings import Settings, resolve_token
-from app.store.library import Library
+from app.store.lab_database import LabDatabase, default_path
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
 from app.viewer.arm_drawing import RobotView, as3, robot_key, view_of
@@ -66,8 +66,14 @@ class Viewer:
     tab may act). Left out, it is resolved from the settings as the REST API does.
     """
 
-    def __init__(self, engine: Engine, settings: Settings, token: str | None = None):
+    def __init__(
+        self, engine: Engine, settings: Settings, token: str | None = None, database: LabDatabase | None = None
+    ):
         self.engine, self.settings = engine, settings
+        # The app's database (the engine's predictor's: one lock, one count of writes); a viewer
+        # started alone (tests) opens the settings' own and closes it when it stops.
+        self._own_database = database is None
+        self.database = database if database is not None else LabDatabase(settings.database or default_path())
         self.token = token if token is not None else resolve_token(settings.host, settings.token)
         # Foreign Hosts and Origins are refused in the websocket handshake (app.viewer.handshake).
         self.guard = HandshakeGuard(Sites.of(settings.host, settings.allowed_hosts), settings.port)
@@ -109,7 +115,7 @@ class Viewer:
 
         self.panels = Panels(self.server, self.actions, after_learning=make_plots)
         self.panels.record.on_update(self.actions.on_local(self.panels.record, self._on_record))
-        self.library = LibraryPanel(self.server, self.actions, Library(settings.library))
+        self.library = LibraryPanel(self.server, self.actions, self.database)
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -124,6 +130,8 @@ class Viewer:
                 log.exception("viewer render loop did not stop cleanly")
         self.loop.close()
         self.server.stop()
+        if self._own_database:
+            self.database.close()
 
     def notify(self, title: str, body: str) -> None:
         """A short message in every connected browser (from any thread)."""

@@ -1,0 +1,153 @@
+"""Generalisation in the lab: a new or dragged target's CMP predicted from the CMP database.
+
+    engine thread:  Setup --task_of--> TaskKey --Predictor.predict(task, target)--> Predicted
+                    Predicted --predicted_cmp--> the target's CMP (predicted DMP and TP) + its TP band
+
+The engine holds a :class:`Predictor` (the database's, :mod:`app.store.lab_database`, handed to it
+at start) and never touches the database itself: a prediction from an already fitted model costs
+a fraction of a millisecond; the fit (0.1 s for tens of rows) is made when the task's rows change,
+in the background when the predictor can see it coming. :class:`TaskKey` is what makes stored
+CMPs comparable with the lab's (the conditions of :mod:`cmp.generalisation` plus the dynamics
+conditions and the TP's kernels and learning error): only rows of the same key are used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from app.engine.snapshot import frozen
+from cmp.controller import Gains
+from cmp.generalisation import Prediction
+from cmp.learning import CMPParams, CompliantMovementPrimitive
+
+if TYPE_CHECKING:
+    from app.engine.setup import Setup
+
+BAND_SIGMAS = 2.0  # [-], the TP plot's band: mean +- this many standard deviations
+
+
+@dataclass(frozen=True)
+class TaskKey:
+    """The lab's task as the database compares it: robot, start y0 [m], period [s], gains, the
+    dynamics conditions (scales, payload [kg], gravity and its compensation), and the TP's number
+    of kernels and learning error."""
+
+    robot: str
+    start: tuple[float, ...]
+    period_s: float
+    gains: Gains
+    inertia_scale: float
+    mass_scale: float
+    payload_kg: float
+    gravity: bool
+    gravity_compensation: bool
+    tp_kernels: int
+    learning_error: str
+
+
+@dataclass(frozen=True, eq=False)
+class Predicted:
+    """A prediction from the database: the library's :class:`~cmp.generalisation.Prediction`, the
+    database id of the nearest stored CMP, how many rows the model was fitted to, whether this
+    call fitted it (the rows had changed), and the parameters of the nearest row's CMP (gains, TP
+    and simulation parameters: a CMP of this task carries them)."""
+
+    prediction: Prediction
+    nearest_row: int
+    rows: int
+    refit: bool
+    params: CMPParams
+
+
+class Predictor(Protocol):
+    """What the engine asks of the database (:class:`app.store.lab_database.LabDatabase`); both
+    methods may be called from any thread."""
+
+    def prepare(self, task: TaskKey) -> None:
+        """Fit the task's model in the background if its rows changed (returns at once)."""
+
+    def predict(self, task: TaskKey, target: Sequence[float], payload_kg: float | None = None) -> Predicted:
+        """The CMP at target (and payload, default the task's); ParameterError with the library's
+        message when it cannot be predicted (too few rows, too far outside them, a bad query)."""
+
+
+@dataclass(frozen=True)
+class Generalised:
+    """What a generalised target shows: the prediction's uncertainty and where it came from
+    (published in the state), and its TP band along the period [N m], (K, n) each."""
+
+    distance: float  # [-], from the nearest stored target, in the stored targets' spread
+    method: str  # "gp" or "lwr"
+    nearest_row: int  # database id
+    rows: int  # [-], stored CMPs the model was fitted to
+    tp_std_mean_Nm: float  # [N m], mean predictive std of the TP weights
+    band_mean: np.ndarray  # [N m] (K, n): tau_f of the predicted TP
+    band_std: np.ndarray  # [N m] (K, n): its standard deviation
+
+
+def task_of(setup: Setup) -> TaskKey:
+    """The key of the lab's task now."""
+    p, tp = setup.arm.params, setup.tp_params
+    return TaskKey(
+        setup.robot.model,
+        tuple(map(float, setup.scenario.y0)),
+        float(setup.scenario.period),
+        setup.gains,
+        float(p.inertia_scale),
+        float(p.mass_scale),
+        float(p.payload_kg),
+        bool(p.gravity),
+        bool(p.gravity and p.gravity_compensation),
+        int(tp.basis.n),
+        str(tp.learning_error),
+    )
+
+
+def predicted_cmp(
+    predicted: Predicted, n_joints: int, params: CMPParams
+) -> tuple[CompliantMovementPrimitive, Generalised]:
+    """The predicted CMP with the lab's parameters (its learning state: the library's choice,
+    :meth:`cmp.generalisation.Prediction.primitive`), and what the target shows of it."""
+    p = predicted.prediction
+    c = p.primitive(n_joints, params)
+    psi = c.tp.params.basis.normalized_activations(c.phi)
+    mean, std = p.torque_band(psi)
+    info = Generalised(
+        float(p.distance),
+        p.method,
+        predicted.nearest_row,
+        predicted.rows,
+        float(np.mean(p.tp_w_std)),
+        frozen(mean),
+        frozen(std),
+    )
+    return c, info
+
+
+@dataclass(frozen=True)
+class TargetLearned:
+    """One target's CMP as the lab learned it, for the database: its index and position [m], the
+    CMP's JSON (``GET /api/cmp``), iterations learned on its present path, the RMS error [m] of its
+    last execution (None when it has not executed on this path) and its learning gain and lead [s]."""
+
+    index: int
+    target: tuple[float, ...]
+    cmp: dict
+    iterations: int
+    final_rms_error_m: float | None
+    learning_gain: float
+    lead_s: float
+    generalised: bool  # its CMP was predicted and has not learned since
+
+
+@dataclass(frozen=True)
+class LearnedExport:
+    """Every target's learned CMP and the task they share (:class:`app.engine.commands.ExportLearned`)."""
+
+    task: TaskKey
+    iteration: int
+    targets: tuple[TargetLearned, ...]
