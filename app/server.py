@@ -35,7 +35,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"live pace: real time x speed, in {speed.describe()} (default {Settings.speed:g})",
     )
     parser.add_argument(
-        "--library", type=Path, default=None, help="folder of saved CMPs (default $XDG_DATA_HOME/cmp-lab/library)"
+        "--database",
+        type=Path,
+        default=None,
+        help="the CMP database, an SQLite file of learned CMPs, the library and what Generalise predicts from "
+        "(default $XDG_DATA_HOME/cmp-lab/cmps.sqlite)",
+    )
+    parser.add_argument(
+        "--library",
+        type=Path,
+        default=None,
+        help="folder of CMPs saved as JSON by older labs, imported into the database once "
+        "(default $XDG_DATA_HOME/cmp-lab/library)",
     )
     parser.add_argument(
         "--state-file",
@@ -109,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         settings = settings_of(args)
         check_robot(settings)
+        check_database(settings)
     except ParameterError as exc:
         print(f"cmp-lab: {exc}", file=sys.stderr)
         return 2
@@ -135,6 +147,7 @@ def settings_of(args: argparse.Namespace) -> Settings:
         pace=args.pace,
         speed=args.speed,
         library=args.library,
+        database=args.database,
         state_file=args.state_file,
         history_details=args.history_details,
         token=args.token,
@@ -162,3 +175,15 @@ def check_robot(settings: Settings) -> None:
     finally:
         os.dup2(saved, 2)
         os.close(saved)
+
+
+def check_database(settings: Settings) -> None:
+    """Open the CMP database once before anything starts: ParameterError (one line) for a file that
+    is not SQLite or was written by a newer lab, which is left as it is."""
+    from app.store.database import DatabaseError
+    from app.store.lab_database import LabDatabase, default_path
+
+    try:
+        LabDatabase(settings.database or default_path()).close()
+    except DatabaseError as exc:
+        raise ParameterError(f"--database: {exc}") from None

@@ -125,3 +125,26 @@ def test_viewer_refuses_a_wall_through_the_base_with_a_notification():
     finally:
         viewer.stop()
         engine.stop()
+
+
+def test_the_json_library_of_an_older_lab_is_imported_once(tmp_path, capsys):
+    """A JSON library folder moves into the CMP database at the first start (said on stderr): its CMP
+    is listed and loads; deleted in the lab, it stays deleted at the next start; the files stay."""
+    from app.store.library import Library
+
+    folder = tmp_path / "lib"
+    with lab_client(create_app(fast())) as client:
+        client.post("/api/learning/step")
+        Library(folder).save("old-reach", client.get("/api/cmp").json())
+    settings = fast(library=folder)
+    with lab_client(create_app(settings)) as client:
+        assert [e["name"] for e in client.get("/api/library").json()["entries"]] == ["old-reach"]
+        assert client.post("/api/library/old-reach/load", json={"target": 1}).status_code == 200
+        rows = client.get("/api/database").json()["rows"]
+        assert [(r["name"], r["iterations"]) for r in rows] == [("old-reach", None)]
+        assert client.delete("/api/library/old-reach").status_code == 200
+    assert "imported 1 CMPs of the library" in capsys.readouterr().err
+    with lab_client(create_app(settings)) as client:
+        assert client.get("/api/library").json()["entries"] == []
+    assert "imported" not in capsys.readouterr().err
+    assert [e.name for e in Library(folder).list()] == ["old-reach"]

@@ -73,6 +73,7 @@ def test_a_locked_tab_changes_nothing_and_is_told_how_to_unlock(locked_lab, tmp_
     assert after.status == "idle" and after.iteration == 0 and after.demonstration is None
     assert after.gains == before.gains and after.robot == before.robot and after.targets == before.targets
     assert not (tmp_path / "lib").exists() or not list((tmp_path / "lib").iterdir())
+    assert viewer.database.library() == []
     assert viewer.panels.collision.last is None
     tab.wait(lambda: any("Locked" in n and "Unlock" in n for n in tab.notifications()))
     # The shared widgets it moved go back to the lab's values, for the server and in the tab.
@@ -149,7 +150,7 @@ def test_on_loopback_every_tab_acts_without_unlocking(tmp_path):
         tab.click("Step")
         tab.wait(lambda: engine.snapshot().iteration == 1)
         tab.click("Save active CMP")
-        tab.wait(lambda: (tmp_path / "lib" / "my-cmp.json").exists())
+        tab.wait(lambda: [name for name, *_ in viewer.database.library()] == ["my-cmp"])
         assert viewer.access.refusals == 0
     finally:
         tab.close()
