@@ -1,5 +1,6 @@
 """Live uPlot charts: tracking error per iteration (log), the active target's TP of each joint
-(now, in the last execution, and the RNEA ideal), and the contact force over time.
+(now, in the last execution, the RNEA ideal, and for a target whose CMP was predicted from the
+database the prediction with its band, mean +- 2 std), and the contact force over time.
 
 Created once; updated by assigning ``handle.data`` (at most a few times per second).
 """
@@ -10,6 +11,7 @@ import numpy as np
 import viser
 import viser.uplot as up
 
+from app.engine.generalise import BAND_SIGMAS
 from app.engine.history import EMPTY, MAX, MEAN, HistoryView, buckets
 from app.engine.snapshot import EVENT_KINDS, EventKind, LabEvent, Playback, Snapshot, TorqueCurves
 from cmp.execution import Execution
@@ -71,6 +73,8 @@ MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label
     "reset": ("#c0392b", 0.72, ("reset",)),
 }
 MARKER_POINTS = up.Series_Points(show=True, size=9)
+BAND_FILL = "#f5a62333"  # the predicted TP's band: mean +- BAND_SIGMAS std
+EMPTY_TP = (np.zeros(1), *(np.full(1, np.nan) for _ in range(6)))
 assert {k for *_, kinds in MARKERS.values() for k in kinds} == set(EVENT_KINDS)
 
 
@@ -96,6 +100,22 @@ def error_plot_data(
         at[(met - 1) // b.size] = True  # the bucket of iteration met
         cols.append(np.where(at, lane, np.nan))
     return tuple(cols)
+
+
+def tp_plot_data(tq: TorqueCurves, i: int) -> tuple[np.ndarray, ...]:
+    """Joint i's TP chart columns: t [s], TP now, previous, RNEA ideal, and the prediction's mean and
+    its band's edges (mean +- BAND_SIGMAS std) [N m], NaN where there is none."""
+    n = len(tq.t)
+    prev = tq.previous[:, i] if tq.previous is not None else _nan(n)
+    ideal = tq.ideal[:, i] if tq.ideal is not None else _nan(n)
+    if tq.predicted is not None and tq.predicted_std is not None:
+        mean, std = tq.predicted[:, i], tq.predicted_std[:, i]
+        pred = (mean, mean + BAND_SIGMAS * std, mean - BAND_SIGMAS * std)
+    else:
+        pred = (_nan(n), _nan(n), _nan(n))
+    cols = (tq.t, tq.current[:, i], prev, ideal, *pred)
+    k = min(len(col) for col in cols)
+    return tuple(col[:k] for col in cols)
 
 
 def _nan(n: int = 1) -> np.ndarray:
@@ -155,13 +175,17 @@ class Plots:
                 col = JOINT_COLORS[i % len(JOINT_COLORS)]
                 self.tp.append(
                     gui.add_uplot(
-                        (np.zeros(1), _nan(), _nan(), _nan()),
+                        EMPTY_TP,
                         (
                             up.Series(label="t [s]"),
                             up.Series(label="TP now", stroke=col, width=2),
                             up.Series(label="previous", stroke=col, width=1, dash=(4, 4)),
                             up.Series(label="RNEA ideal", stroke="#222222", width=1),
+                            up.Series(label="predicted", stroke="#e67e22", width=1, dash=(2, 3)),
+                            up.Series(label=f"+{BAND_SIGMAS:g}σ", stroke="#f5a623aa", width=1),
+                            up.Series(label=f"−{BAND_SIGMAS:g}σ", stroke="#f5a623aa", width=1),
                         ),
+                        bands=(up.Band(series=(5, 6), fill=BAND_FILL),),
                         title=f"TP of joint {i + 1} [N m], active target",
                         legend=LEGEND,
                         aspect=2.0,
@@ -191,12 +215,9 @@ class Plots:
             self._torques = tq = s.torques
             for i, h in enumerate(self.tp[: s.robot.joints]):
                 if tq is None:
-                    _show(h, (np.zeros(1), _nan(), _nan(), _nan()), LINEAR, EMPTY_LINEAR)
+                    _show(h, EMPTY_TP, LINEAR, EMPTY_LINEAR)
                     continue
-                prev = tq.previous[:, i] if tq.previous is not None else _nan(len(tq.t))
-                ideal = tq.ideal[:, i] if tq.ideal is not None else _nan(len(tq.t))
-                k = min(len(tq.t), len(prev), len(ideal))
-                _show(h, (tq.t[:k], tq.current[:k, i], prev[:k], ideal[:k]), LINEAR, EMPTY_LINEAR)
+                _show(h, tp_plot_data(tq, i), LINEAR, EMPTY_LINEAR)
         ex = playback.execution if playback is not None else None
         if ex is not self._force_ex:
             self._force_ex = ex

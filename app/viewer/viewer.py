@@ -38,6 +38,7 @@ from app.store.lab_database import LabDatabase, default_path
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
 from app.viewer.arm_drawing import RobotView, as3, robot_key, view_of
+from app.viewer.database import DatabasePanel
 from app.viewer.gui import Panels
 from app.viewer.handshake import HandshakeGuard, guarded_viser_server
 from app.viewer.library import LibraryPanel
@@ -108,9 +109,11 @@ class Viewer:
         self._switching: asyncio.Future | None = None  # loading another robot's drawing
         # A TP chart per joint, for the robot with the most joints (the others' extra charts hidden).
         n = max(snap.robot.joints, *(len(p.ready) for p in ROBOTS.values()))
-        self.plots: Plots  # created by Panels between its Learning and Gains folders
+        self.plots: Plots  # created by Panels between its Learning and Gains folders, after the Database
+        self.database_panel: DatabasePanel
 
         def make_plots() -> None:
+            self.database_panel = DatabasePanel(self.server, self.actions, self.database)
             self.plots = Plots(self.server, n)
 
         self.panels = Panels(self.server, self.actions, after_learning=make_plots)
@@ -186,6 +189,7 @@ class Viewer:
                     self.scene.ensure_targets(len(snap.targets))
                     self.scene.update_static(snap, self._dragging)
                 self.panels.follow(snap)
+                self.database_panel.follow(snap)
                 self._end_recording_on_reset(snap.resets)
             if now - self._last_plot > 0.25:
                 self._last_plot = now
