@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from support import fast
+from support import fast, poll
 from test_database_api import FAR, ITERATIONS, MID
 
 from app.engine import commands as c
@@ -117,3 +117,41 @@ def test_the_predicted_band_follows_the_target_until_it_is_moved_without_a_predi
     engine.call(c.MoveTarget(0, (MID[0] + 0.02, MID[1])))
     engine.call(c.Step())
     assert engine.snapshot().torques.predicted is None and engine.snapshot().generalised[0] is None
+
+
+def test_fits_queued_behind_a_later_write_are_skipped(lab):
+    """Writes in a row each queue a background fit; those a later write superseded are skipped (one
+    fit, of the latest rows), and a prediction made meanwhile gets the latest model."""
+    import threading
+
+    engine, db = lab
+    export = engine.call(c.ExportLearned())
+    db.predict(engine.snapshot().task, MID)  # the fill's own fit is done
+    hold = threading.Event()
+    db._pool.submit(hold.wait, 30)  # the worker is busy: the next fits queue behind it
+    fits = db.fits
+    for _ in range(3):
+        db.add_learned(export)
+    hold.set()
+    p = db.predict(engine.snapshot().task, MID)
+    assert p.rows == 32 and db.fits == fits + 1
+
+
+def test_the_engine_does_not_wait_for_a_slow_fit(lab):
+    """A fit that takes longer than ENGINE_WAIT (here: the worker held busy) does not hold the engine:
+    the drag moves with its TP kept and the notice says the model is still being fitted; once the
+    fit is done the next drag is predicted."""
+    import threading
+
+    engine, db = lab
+    engine.call(c.Configure(generalise=True))
+    db.predict(engine.snapshot().task, MID)
+    hold = threading.Event()
+    db._pool.submit(hold.wait, 30)
+    db.add_learned(engine.call(c.ExportLearned()))  # its fit queues behind the held worker
+    engine.call(c.MoveTarget(0, tuple(MID)))  # answered while the worker is still held: no prediction yet
+    s = engine.snapshot()
+    assert s.generalised[0] is None and "still being fitted" in s.notice
+    hold.set()
+    poll(lambda: engine.call(c.MoveTarget(1, (MID[0], MID[1] + 0.05))) or engine.snapshot().generalised[1])
+    assert engine.snapshot().generalised[1].rows == 16

@@ -5,10 +5,13 @@
 
 The engine holds a :class:`Predictor` (the database's, :mod:`app.store.lab_database`, handed to it
 at start) and never touches the database itself: a prediction from an already fitted model costs
-a fraction of a millisecond; the fit (0.1 s for tens of rows) is made when the task's rows change,
-in the background when the predictor can see it coming. :class:`TaskKey` is what makes stored
-CMPs comparable with the lab's (the conditions of :mod:`cmp.generalisation` plus the dynamics
-conditions and the TP's kernels and learning error): only rows of the same key are used.
+a fraction of a millisecond; the fit (0.1 s for tens of rows, seconds for hundreds) is made when
+the task's rows change, on the predictor's worker, and the engine waits for it at most
+:data:`ENGINE_WAIT`: a longer fit is a refusal that says so (the next target gets its prediction).
+
+:class:`TaskKey` is what makes stored CMPs comparable with the lab's (the conditions of
+:mod:`cmp.generalisation` plus the dynamics conditions and the TP's kernels and learning error):
+only rows of the same key are used.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ if TYPE_CHECKING:
     from app.engine.setup import Setup
 
 BAND_SIGMAS = 2.0  # [-], the TP plot's band: mean +- this many standard deviations
+ENGINE_WAIT = 1.0  # [s], the longest the engine waits for a model being fitted (tens of rows: 0.1 s)
 
 
 @dataclass(frozen=True)
@@ -70,9 +74,12 @@ class Predictor(Protocol):
     def prepare(self, task: TaskKey) -> None:
         """Fit the task's model in the background if its rows changed (returns at once)."""
 
-    def predict(self, task: TaskKey, target: Sequence[float], payload_kg: float | None = None) -> Predicted:
+    def predict(
+        self, task: TaskKey, target: Sequence[float], payload_kg: float | None = None, wait: float | None = None
+    ) -> Predicted:
         """The CMP at target (and payload, default the task's); ParameterError with the library's
-        message when it cannot be predicted (too few rows, too far outside them, a bad query)."""
+        message when it cannot be predicted (too few rows, too far outside them, a bad query), or
+        when the model is not fitted within ``wait`` [s] (None: as long as the fit takes)."""
 
 
 @dataclass(frozen=True)

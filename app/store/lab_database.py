@@ -29,6 +29,7 @@ import math
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -61,6 +62,10 @@ class _Fitted:
     generaliser: Generaliser
     row_ids: tuple[int, ...]  # database id of each sample, in the generaliser's order
     params: tuple[CMPParams, ...]  # each sample's gains, TP and simulation parameters
+
+
+class _Superseded(Exception):
+    """A queued fit whose rows changed again before it ran (its waiters ask for the newer one)."""
 
 
 @dataclass(eq=False)
@@ -183,23 +188,37 @@ class LabDatabase:
         """Fit the task's model on the worker if its rows changed (returns at once)."""
         self._model(task, background=True)
 
-    def predict(self, task: TaskKey, target: Sequence[float], payload_kg: float | None = None) -> Predicted:
+    def predict(
+        self, task: TaskKey, target: Sequence[float], payload_kg: float | None = None, wait: float | None = None
+    ) -> Predicted:
         """The CMP at ``target`` for the lab's task (and ``payload_kg``, default the task's), from
-        the task's rows; ParameterError with the library's message when there is none to give."""
+        the task's rows; ParameterError with the library's message when there is none to give.
+        ``wait``: fit on the worker and wait at most this long [s] (the engine's bound;
+        ParameterError saying so, the fit goes on); None: fit on the calling thread if need be."""
         d = len(task.start)
         t = np.asarray(target, float).ravel()
         if t.shape != (d,):
             raise ParameterError(f"a target of {task.robot} has {d} numbers, got {t.size}")
         if not np.all(np.isfinite(t)) or (payload_kg is not None and not math.isfinite(payload_kg)):
             raise ParameterError(f"a query must be finite, got {t.tolist()}")
-        fut, refit = self._model(task, background=False)
-        refit = refit or not fut.done()  # fitted for this call, or a fit under way waited for
-        try:
-            model: _Fitted = fut.result()
-        except CMPError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - a failing file is said, not a traceback
-            raise ParameterError(f"the CMP database {self.path} failed: {type(exc).__name__}: {exc}") from None
+        refit = False
+        while True:  # a background fit that a newer write superseded is skipped: then ask again
+            fut, fitted = self._model(task, background=wait is not None)
+            refit = refit or fitted or not fut.done()  # fitted for this call, or a fit under way waited for
+            try:
+                model: _Fitted = fut.result(wait)
+                break
+            except _Superseded:
+                continue
+            except FutureTimeout:
+                raise ParameterError(
+                    f"the model of this task's stored CMPs is still being fitted (longer than {wait:g} s); "
+                    "a target added or dragged once it is done gets its prediction"
+                ) from None
+            except CMPError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - a failing file is said, not a traceback
+                raise ParameterError(f"the CMP database {self.path} failed: {type(exc).__name__}: {exc}") from None
         q = query_of(t, task.payload_kg if payload_kg is None else payload_kg)
         p = model.generaliser.predict(q)
         return Predicted(p, model.row_ids[p.nearest], len(model.row_ids), refit, model.params[p.nearest])
@@ -219,12 +238,18 @@ class LabDatabase:
             fut: Future = Future()
             self._models[task] = _Model(version, ids, fut)
         if background:
-            self._pool.submit(self._fit, task, fut)
+            self._pool.submit(self._fit, task, fut, True)
         else:
             self._fit(task, fut)
         return fut, True
 
-    def _fit(self, task: TaskKey, fut: Future) -> None:
+    def _fit(self, task: TaskKey, fut: Future, background: bool = False) -> None:
+        if background:
+            with self._models_lock:
+                m = self._models.get(task)
+                if m is None or m.future is not fut:  # a later write queued another fit: this one is moot
+                    fut.set_exception(_Superseded())
+                    return
         try:
             candidates = self.read(lambda db: db.compatible(task.robot, task.start, task.period_s))
             rows = [r for r in candidates if _same_conditions(r, task)]
