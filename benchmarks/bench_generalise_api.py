@@ -8,7 +8,7 @@ further each time), and:
 
 - *fitted*: ``--repeats`` predictions of the target halfway between the paper's targets 0 and 1,
   the model fitted (the first request after the last fill is left out);
-- *refit*: ``--refits`` times a row deleted (``DELETE /api/database/{id}``: the task's rows
+- *refit*: ``--refits`` times a row deleted (``DELETE /api/database/rows/{id}``: the task's rows
   changed), then one prediction, which fits the model again within the request (N-1, N-2, ... rows).
 
 Client-side wall time per request (httpx, keep-alive) and the lab's own ``Server-Timing``; median,
@@ -74,7 +74,7 @@ def main() -> int:
                 refit = []
                 for _ in range(args.refits):
                     last = c.get("/api/database").json()["rows"][-1]["id"]
-                    c.delete(f"/api/database/{last}").raise_for_status()
+                    c.delete(f"/api/database/rows/{last}").raise_for_status()
                     refit.append(timed(c))
                     assert refit[-1][2], "a prediction after a delete refits"
                 print(

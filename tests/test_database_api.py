@@ -85,10 +85,10 @@ def test_add_learned_stores_every_target_then_lists_them_by_robot_and_region(tmp
         for params in ({"box": "1,2,3"}, {"box": "a,b,c,d"}, {"center": "1,2"}, {"box": "nan,0,1,1"}):
             r = client.get("/api/database", params=params)
             assert r.status_code == 422, params
-        exported = client.get(f"/api/database/{row['id']}").json()
+        exported = client.get(f"/api/database/rows/{row['id']}").json()
         assert exported["format"] == "cmp-lab/cmp" and exported["cmp"]["dmp"]["y0"] == [1.0, 1.5]
-        assert client.delete(f"/api/database/{row['id']}").json() == {"deleted": row["id"]}
-        assert client.get(f"/api/database/{row['id']}").status_code == 404
+        assert client.delete(f"/api/database/rows/{row['id']}").json() == {"deleted": row["id"]}
+        assert client.get(f"/api/database/rows/{row['id']}").status_code == 404
         assert client.get("/api/database").json()["count"] == 3
 
 

@@ -36,8 +36,17 @@ CHECKS = REGISTERED_CHECKS.get_all()
 # /api/config), targets inside the base's singular region or beyond the reach annulus (PUT
 # /api/targets), a path that does not move or lasts under 0.4 s (POST /api/demonstrations), DMP and
 # TP parameters the library refuses (PUT /api/cmp, until the schema reads the cmp dataclasses'
-# ranges). There, and only there, "schema-valid data is accepted" is not checked.
-VALUE_RULES = {"PATCH /api/config", "PUT /api/targets", "POST /api/demonstrations", "PUT /api/cmp"}
+# ranges), a center without its radius (GET /api/database), a target the database cannot predict
+# (POST /api/generalise: too far outside the stored ones, or none stored). There, and only there,
+# "schema-valid data is accepted" is not checked.
+VALUE_RULES = {
+    "PATCH /api/config",
+    "PUT /api/targets",
+    "POST /api/demonstrations",
+    "PUT /api/cmp",
+    "GET /api/database",
+    "POST /api/generalise",
+}
 POSITIVE = next(c for c in CHECKS if getattr(c, "__name__", "") == "positive_data_acceptance")
 
 app = create_app(FUZZ)

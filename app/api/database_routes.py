@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import APIRouter, HTTPException, Path, Query, Request
 
 from app.api.database_schemas import AddLearnedOut, DatabaseList, GeneraliseIn, GeneraliseOut, RowOut, Skipped
 from app.api.database_schemas import Uncertainty as UncertaintyOut
@@ -22,6 +22,10 @@ from app.store.cmp_database import Row
 from app.store.lab_database import LabDatabase
 
 router = APIRouter(prefix="/api", tags=["database"], responses=ERROR_RESPONSES)
+_NUMBER = r"[-+]?(\d{1,15}(\.\d{0,15})?|\.\d{1,15})([eE][-+]?\d{1,2})?"  # finite, as float() reads it
+BOX = rf"^{_NUMBER}(,{_NUMBER}){{3}}((,{_NUMBER}){{2}})?$"  # 4 or 6 numbers
+CENTER = rf"^{_NUMBER},{_NUMBER}(,{_NUMBER})?$"  # 2 or 3 numbers
+RowId = Path(..., ge=1, le=2**63 - 1, description="a row's id (GET /api/database lists them)")
 
 
 def database(request: Request) -> LabDatabase:
@@ -92,9 +96,9 @@ def list_rows(
     request: Request,
     robot: str | None = Query(None, max_length=1000, description="only this robot's rows"),
     box: str | None = Query(
-        None, max_length=400, description="targets inside the box 'x0,y0,x1,y1' (or 'x0,y0,z0,x1,y1,z1') [m]"
+        None, pattern=BOX, description="targets inside the box 'x0,y0,x1,y1' (or 'x0,y0,z0,x1,y1,z1') [m]"
     ),
-    center: str | None = Query(None, max_length=300, description="with radius: targets near 'x,y' or 'x,y,z' [m]"),
+    center: str | None = Query(None, pattern=CENTER, description="with radius: targets near 'x,y' or 'x,y,z' [m]"),
     radius: float | None = Query(None, ge=0, le=1e3, allow_inf_nan=False, description="with center [m]"),
 ) -> DatabaseList:
     """Rows (without their CMPs) by id, filtered by robot and by a region of their target: a box, or
@@ -109,8 +113,8 @@ def list_rows(
     return DatabaseList(database=str(db.path), count=count, rows=[row_out(r) for r in rows])
 
 
-@router.get("/database/{row_id}")
-def export_row(request: Request, row_id: int) -> dict:
+@router.get("/database/rows/{row_id}")
+def export_row(request: Request, row_id: int = RowId) -> dict:
     """One row's CMP as a file of the JSON library's format (``cmp`` is what ``PUT /api/cmp`` loads)."""
     try:
         return database(request).read(lambda d: d.export_file(row_id))
@@ -118,8 +122,8 @@ def export_row(request: Request, row_id: int) -> dict:
         raise HTTPException(404, str(exc.args[0])) from None
 
 
-@router.delete("/database/{row_id}")
-def delete_row(request: Request, row_id: int) -> dict:
+@router.delete("/database/rows/{row_id}")
+def delete_row(request: Request, row_id: int = RowId) -> dict:
     """Delete one row (404 if there is none); the models of its task are refitted when next used."""
     try:
         database(request).write(lambda d: d.delete(row_id))

@@ -9,7 +9,7 @@ from cmp.arm import ArmParams
 
 
 class RowOut(BaseModel):
-    """One stored CMP without its JSON (``GET /api/database/{id}`` gives that): its task and how it was learned."""
+    """One stored CMP without its JSON (``GET /api/database/rows/{id}`` gives that): its task and how it was learned."""
 
     id: int
     name: str | None = Field(..., description="a library entry's name (not generalised from); null: a learned CMP")

@@ -1,7 +1,7 @@
 """REST routes of the CMP library: save the lab's CMP by name, list, read, load into the lab, delete.
 
 The library is the named rows of the CMP database (:mod:`app.store.lab_database`; the JSON folder
-of older labs is imported into it once, and ``GET /api/database/{id}`` exports a row as such a
+of older labs is imported into it once, and ``GET /api/database/rows/{id}`` exports a row as such a
 file). The file is read and written here, on the request's thread; the engine only exports a CMP
 (a copy) or loads one that was already validated, so a slow disk never stalls learning.
 """

@@ -4,21 +4,17 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.schema_types import MAX_TARGETS, Count
+from app.api.schema_types import TargetIndex
 
 
 class LibrarySave(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: Count | None = Field(
-        None, ge=0, le=MAX_TARGETS - 1, description="target whose CMP is saved; default the active one"
-    )
+    target: TargetIndex | None = Field(None, description="target whose CMP is saved; default the active one")
 
 
 class LibraryLoad(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    target: Count | None = Field(
-        None, ge=0, le=MAX_TARGETS - 1, description="target that receives the CMP; default the active one"
-    )
+    target: TargetIndex | None = Field(None, description="target that receives the CMP; default the active one")
 
 
 class LibraryEntry(BaseModel):

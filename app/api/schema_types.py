@@ -36,6 +36,11 @@ def _json_integer(v: Any) -> Any:
 
 
 Count = Annotated[int, BeforeValidator(_json_integer)]  # then pydantic's int: 3.0 is 3, 3.5 is refused
+TargetIndex = Annotated[int, Field(ge=0, le=MAX_TARGETS - 1), BeforeValidator(_json_integer)]
+AnyIndex = Annotated[int, Field(ge=0), BeforeValidator(_json_integer)]  # an index the engine checks (404 beyond)
+"""A target's index, 0 to MAX_TARGETS - 1. Optional (``TargetIndex | None``) its bounds stay in the
+OpenAPI schema's ``minimum``/``maximum``, which ``Count | None = Field(ge=..., le=...)`` would put
+outside JSON Schema (as ``ge``/``le``: a fuzzer then sends 405 as valid)."""
 
 
 def param(cls: Any, name: str, default: Any = None, description: str = "") -> Any:

@@ -13,7 +13,19 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, Field, StrictBool
 from pydantic import Strict as StrictType
 
-from app.api.schema_types import MAX_ARRAY, MAX_KERNELS, MAX_TARGETS, Count, Finite, Point, Strict, param, within
+from app.api.schema_types import (
+    MAX_ARRAY,
+    MAX_KERNELS,
+    MAX_TARGETS,
+    AnyIndex,
+    Count,
+    Finite,
+    Point,
+    Strict,
+    TargetIndex,
+    param,
+    within,
+)
 from app.engine.changes import TP_KERNELS
 from app.engine.checkpoint import MAX_WEIGHT
 from app.engine.cmp_io import OLD_ERROR
@@ -184,7 +196,7 @@ class DemonstrationOut(BaseModel):
 
 
 class WallExperimentIn(Strict):
-    target: Count | None = Field(None, ge=0, le=MAX_TARGETS - 1, description="target index; default the active one")
+    target: TargetIndex | None = Field(None, description="target index; default the active one")
     fraction: Finite = param(WallTest, "fraction", default_of(WallTest, "fraction"))
     stiffness: Finite = within(WALL_STIFFNESS, default_of(WallTest, "stiffness"))
     damping: Finite = param(Wall, "damping", default_of(WallTest, "damping"))
@@ -269,7 +281,9 @@ class CMPModel(Strict):
     format_version: Count | None = Field(
         None, description="format of this CMP (GET /api/cmp says it); another one is refused, none means the current"
     )
-    target: Count | None = Field(None, ge=0, description="target the CMP belongs to; default the active one")
+    target: AnyIndex | None = Field(
+        None, description="target the CMP belongs to; default the active one (one the lab lacks: 404)"
+    )
     dmp: DMPModel
     tp: TPModel
     gains: GainsModel
