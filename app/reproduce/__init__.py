@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,13 +15,13 @@ import numpy as np
 
 from app.reproduce.generalisation import fig4, generalisation_metrics
 from app.reproduce.metrics import _finite, metrics
+from app.reproduce.pipeline import Pipeline, Run
 from app.reproduce.table import table
 from cmp.errors import ParameterError
-from cmp.experiments import LAWS, ReachingResult, ReachingScenario, run_reaching
+from cmp.experiments import LAWS, ReachingResult, ReachingScenario
 from cmp.generalisation_experiment import STARTS, GeneralisationResult, database_from_reaching, run_generalisation
 from cmp.robots import ROBOTS, RobotParams
 from cmp.stability import SampledLoop
-from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -78,9 +79,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="3 targets, 12 iterations, bump at 9 (for tests)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument(
-        "--no-generalisation",
+        "--workers",
+        type=int,
+        default=2,
+        help="processes to compute in (default 2: the reaching run in two halves, the figures beside "
+        "the wall tests; 1: all in this one, in order; the numbers are the same)",
+    )
+    p.add_argument(
+        "--generalisation",
         action="store_true",
-        help="skip the generalisation experiment (a database of the learned CMPs, held-out targets; README)",
+        help="also the generalisation experiment: a database of the learned CMPs, held-out targets, fig4.png "
+        "(README, Generalisation; about 2.5 s more)",
     )
 
 
@@ -129,7 +138,7 @@ GENERALISATION_ITERATIONS = 10
 
 
 def _generalisation_executions(args: argparse.Namespace) -> int:
-    return 0 if args.no_generalisation else GENERALISATION_ITERATIONS * len(STARTS) * 2 * args.n_targets
+    return 0 if not args.generalisation else GENERALISATION_ITERATIONS * len(STARTS) * 2 * args.n_targets
 
 
 def _generalise(scenario: ReachingScenario, reaching: ReachingResult, bar) -> tuple[dict, GeneralisationResult | None]:
@@ -150,37 +159,27 @@ def _generalise(scenario: ReachingScenario, reaching: ReachingResult, bar) -> tu
 
 
 def _one_law(
-    args: argparse.Namespace, law: str, bar
-) -> tuple[dict, ReachingScenario, ReachingResult, WallResult | str, GeneralisationResult | None]:
+    args: argparse.Namespace, law: str, bar, pipeline: Pipeline, figures: Path | None
+) -> tuple[dict, Callable[[], None]]:
+    """One law's experiments and metrics; the figures into ``figures`` (None: none). Returns the
+    metrics and a function that waits until the figures are written."""
     scenario = scenario_from_args(args, law)
     _warn_if_unstable(scenario)
     t0 = time.perf_counter()
-    start = bar.n
-
-    def progress(done: int, total: int) -> None:
-        bar.update(start + done - bar.n)
-
     bump = None if args.no_bump else (args.bump_at or None)
-    reaching = run_reaching(
-        scenario, args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg, progress=progress
-    )
-    bar.set_description("wall test")
-    weights = reaching.tp_weights_pre_bump[0]
-    wall: WallResult | str
-    try:
-        wall, wall_1khz = run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
-    except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
-        wall, wall_1khz = str(exc), None
-    bar.update(2)
-    seconds = time.perf_counter() - t0  # the paper's experiments, as before the generalisation
-    m = metrics(reaching, wall, scenario, seconds, law, wall_1khz)
-    g = None
-    if not args.no_generalisation:
+    run = Run(args.iterations, bump, args.inertia_scale, args.mass_scale, args.payload_kg)
+    outcome, drawn = pipeline.run(scenario, run, bar.update, figures)
+    bar.update(2)  # the wall tests
+    seconds = time.perf_counter() - t0  # the paper's experiments, without the generalisation
+    m = metrics(outcome.reaching, outcome.wall, scenario, seconds, law, outcome.wall_1khz)
+    if args.generalisation and law == args.law:  # the main law's CMPs: the others are for comparison
         t1 = time.perf_counter()
-        m["generalisation"], g = _generalise(scenario, reaching, bar)
+        m["generalisation"], g = _generalise(scenario, outcome.reaching, bar)
         m["generalisation"]["seconds"] = time.perf_counter() - t1
-    bar.set_description("learning")
-    return m, scenario, reaching, wall, g
+        if figures is not None and g is not None:
+            drawn = pipeline.also(drawn, fig4, g, figures / "fig4.png")
+        bar.set_description("learning")
+    return m, drawn
 
 
 def run(args: argparse.Namespace) -> int:
@@ -188,28 +187,32 @@ def run(args: argparse.Namespace) -> int:
 
     if args.quick:
         args.n_targets, args.iterations, args.bump_at = min(args.n_targets, 3), min(args.iterations, 12), 9
+    if args.workers < 1:
+        raise ParameterError(f"--workers must be at least 1, got {args.workers}")
     laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
     columns: dict[str, dict] = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    per_law = args.n_targets * args.iterations + 2 + _generalisation_executions(args)
-    with tqdm(total=len(laws) * per_law, desc="learning", unit="exec") as bar:
-        for law in laws:
-            m, scenario, reaching, wall, g = _one_law(args, law, bar)
-            columns[law] = m
-            if law == args.law:
-                (args.out / "metrics.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
-                if not args.no_figures:
-                    from app.reproduce.figures import save_all
-
-                    save_all(args.out, scenario, reaching, wall)
-                    if g is not None:
-                        fig4(g, args.out / "fig4.png")
-            else:
-                (args.out / f"metrics_{law}.json").write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+    pipeline = Pipeline(args.workers)  # forks its worker now, before any physics
+    try:
+        total = len(laws) * (args.n_targets * args.iterations + 2) + _generalisation_executions(args)
+        with tqdm(total=total, desc="learning", unit="exec") as bar:
+            waits = []
+            for law in laws:
+                figures = args.out if law == args.law and not args.no_figures else None
+                m, drawn = _one_law(args, law, bar, pipeline, figures)
+                waits.append(drawn)
+                columns[law] = m
+                name = "metrics.json" if law == args.law else f"metrics_{law}.json"
+                (args.out / name).write_text(json.dumps(m, indent=2, default=_finite) + "\n")
+            for drawn in waits:
+                drawn()
+    finally:
+        pipeline.close()
     print(table(columns, args.inertia_scale, args.mass_scale, args.payload_kg))
     seconds = columns[args.law]["seconds"]
+    generalised = "error" not in columns[args.law].get("generalisation", {"error": "not run"})
     print(
         f"\n{seconds:.1f} s ({args.law} law); wrote {args.out / 'metrics.json'}"
-        + ("" if args.no_figures else f" and fig1-{3 if args.no_generalisation else 4}.png")
+        + ("" if args.no_figures else f" and fig1-{4 if generalised else 3}.png")
     )
     return 0
