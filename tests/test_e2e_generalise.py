@@ -69,12 +69,23 @@ def test_a_target_dragged_with_generalise_on_is_within_5_mm_at_its_first_executi
         poll(lambda: "starts from the CMP predicted" in page.inner_text("body"), timeout=20)
         band = poll(lambda: band_drawn(lab), timeout=20)
         assert band > 0
-        page.get_by_text("TP of joint 1 [N m], active target").first.scroll_into_view_if_needed(timeout=TIMEOUT_MS)
+        poll(lambda: scrolled_to(page, "TP of joint 1 [N m], active target"), timeout=20)  # rebuilt with its band
         page.screenshot(path=SHOT)
     finally:
         page.close()
         api.close()
     assert lab["app"].state.viewer.last_error is None
+
+
+def scrolled_to(page, text: str) -> bool:
+    """Scroll the panel to the element with this text; False while it is being rebuilt."""
+    from playwright.sync_api import Error
+
+    try:
+        page.get_by_text(text).first.scroll_into_view_if_needed(timeout=2000)
+    except Error:
+        return False
+    return True
 
 
 def band_drawn(lab) -> float:

@@ -38,9 +38,12 @@ def test_fill_database_and_generalise_from_a_tab(tmp_path):
         tab.wait(lambda: engine.snapshot().generalise)
         tab.drag("/targets/t0", [(MID[0], MID[1], 0.0)])
         tab.wait(lambda: engine.snapshot().generalised[0] is not None)
-        poll(lambda: np.isfinite(viewer.plots.tp[0].data[5]).all(), timeout=10)
-        width = np.asarray(viewer.plots.tp[0].data[5]) - np.asarray(viewer.plots.tp[0].data[6])
-        assert width.min() > 0
+        chart = viewer.plots.tp[0]
+        poll(lambda: chart.bands is not None, timeout=10)
+        width = np.asarray(chart.data[5]) - np.asarray(chart.data[6])
+        assert width.min() > 0 and all(np.isfinite(col).all() for col in chart.data)  # uPlot draws no NaN chart
+        # before its first execution: the prediction drawn, no previous execution nor its ideal yet
+        assert [s.get("show", True) for s in chart.series[2:]] == [False, False, True, True, True]
         engine.call(c.Configure(generalise=False))
         poll(lambda: panel.generalise.value is False, timeout=10)
     finally:

@@ -33,7 +33,8 @@ class DatabasePanel:
             self.fill = gui.add_button(
                 "Fill database", icon=viser.Icon.DATABASE, hint="store every target's learned CMP with its task"
             )
-            self.status = gui.add_markdown(self._count_text().capitalize())
+            text = self._count_text()
+            self.status = gui.add_markdown(text[0].upper() + text[1:])
         self.generalise.on_update(actions.on_change(lambda v: c.Configure(generalise=bool(v))))
         self.fill.on_click(actions.on_click(self.do_fill))
 

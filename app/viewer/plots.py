@@ -74,7 +74,9 @@ MARKERS: dict[str, tuple[str, float, tuple[EventKind, ...]]] = {  # legend label
 }
 MARKER_POINTS = up.Series_Points(show=True, size=9)
 BAND_FILL = "#f5a62333"  # the predicted TP's band: mean +- BAND_SIGMAS std
-EMPTY_TP = (np.zeros(1), *(np.full(1, np.nan) for _ in range(6)))
+BAND = (up.Band(series=(5, 6), fill=BAND_FILL),)
+EMPTY_TP = (np.zeros(1), *(np.full(1, np.nan) for _ in range(6)))  # in its fixed empty frame
+NOT_SHOWN = (True, True, False)  # previous and ideal drawn, no prediction
 assert {k for *_, kinds in MARKERS.values() for k in kinds} == set(EVENT_KINDS)
 
 
@@ -102,20 +104,39 @@ def error_plot_data(
     return tuple(cols)
 
 
-def tp_plot_data(tq: TorqueCurves, i: int) -> tuple[np.ndarray, ...]:
-    """Joint i's TP chart columns: t [s], TP now, previous, RNEA ideal, and the prediction's mean and
-    its band's edges (mean +- BAND_SIGMAS std) [N m], NaN where there is none."""
-    n = len(tq.t)
-    prev = tq.previous[:, i] if tq.previous is not None else _nan(n)
-    ideal = tq.ideal[:, i] if tq.ideal is not None else _nan(n)
+def tp_series(col: str, shown: tuple[bool, ...]) -> tuple[up.Series, ...]:
+    """A TP chart's series; ``shown``: whether previous, RNEA ideal and the prediction (mean and its
+    band's edges) are drawn."""
+    prev, ideal, pred = shown
+    band = "#f5a623aa"
+    return (
+        up.Series(label="t [s]"),
+        up.Series(label="TP now", stroke=col, width=2),
+        up.Series(label="previous", stroke=col, width=1, dash=(4, 4), show=prev),
+        up.Series(label="RNEA ideal", stroke="#222222", width=1, show=ideal),
+        up.Series(label="predicted", stroke="#e67e22", width=1, dash=(2, 3), show=pred),
+        up.Series(label=f"+{BAND_SIGMAS:g}σ", stroke=band, width=1, show=pred),
+        up.Series(label=f"−{BAND_SIGMAS:g}σ", stroke=band, width=1, show=pred),
+    )
+
+
+def tp_plot_data(tq: TorqueCurves, i: int) -> tuple[tuple[np.ndarray, ...], tuple[bool, ...]]:
+    """Joint i's TP chart columns, t [s], TP now, previous, RNEA ideal, and the prediction's mean and
+    its band's edges (mean +- BAND_SIGMAS std) [N m], and which of the optional ones there are
+    (previous, ideal, prediction). A column there is not repeats TP now, hidden: uPlot ranges its
+    axis over every value, and one NaN leaves the whole chart undrawn."""
+    now = tq.current[:, i]
+    prev = tq.previous[:, i] if tq.previous is not None else now
+    ideal = tq.ideal[:, i] if tq.ideal is not None else now
     if tq.predicted is not None and tq.predicted_std is not None:
         mean, std = tq.predicted[:, i], tq.predicted_std[:, i]
         pred = (mean, mean + BAND_SIGMAS * std, mean - BAND_SIGMAS * std)
     else:
-        pred = (_nan(n), _nan(n), _nan(n))
-    cols = (tq.t, tq.current[:, i], prev, ideal, *pred)
+        pred = (now, now, now)
+    cols = (tq.t, now, prev, ideal, *pred)
     k = min(len(col) for col in cols)
-    return tuple(col[:k] for col in cols)
+    shown = (tq.previous is not None, tq.ideal is not None, tq.predicted is not None)
+    return tuple(col[:k] for col in cols), shown
 
 
 def _nan(n: int = 1) -> np.ndarray:
@@ -171,21 +192,14 @@ class Plots:
                 padding=TOP_ROOM,
             )
             self.tp = []
+            self._tp_shown: list[tuple[bool, ...]] = []  # each TP chart's optional series shown now
             for i in range(n_joints):
                 col = JOINT_COLORS[i % len(JOINT_COLORS)]
                 self.tp.append(
                     gui.add_uplot(
                         EMPTY_TP,
-                        (
-                            up.Series(label="t [s]"),
-                            up.Series(label="TP now", stroke=col, width=2),
-                            up.Series(label="previous", stroke=col, width=1, dash=(4, 4)),
-                            up.Series(label="RNEA ideal", stroke="#222222", width=1),
-                            up.Series(label="predicted", stroke="#e67e22", width=1, dash=(2, 3)),
-                            up.Series(label=f"+{BAND_SIGMAS:g}σ", stroke="#f5a623aa", width=1),
-                            up.Series(label=f"−{BAND_SIGMAS:g}σ", stroke="#f5a623aa", width=1),
-                        ),
-                        bands=(up.Band(series=(5, 6), fill=BAND_FILL),),
+                        tp_series(col, NOT_SHOWN),
+                        bands=None,  # the band only while there is a prediction (update)
                         title=f"TP of joint {i + 1} [N m], active target",
                         legend=LEGEND,
                         aspect=2.0,
@@ -194,6 +208,7 @@ class Plots:
                         padding=TOP_ROOM,
                     )
                 )
+                self._tp_shown.append(NOT_SHOWN)
         self.forget()
 
     def forget(self) -> None:
@@ -214,10 +229,12 @@ class Plots:
         if s.torques is not self._torques:
             self._torques = tq = s.torques
             for i, h in enumerate(self.tp[: s.robot.joints]):
-                if tq is None:
-                    _show(h, EMPTY_TP, LINEAR, EMPTY_LINEAR)
-                    continue
-                _show(h, tp_plot_data(tq, i), LINEAR, EMPTY_LINEAR)
+                data, shown = (EMPTY_TP, NOT_SHOWN) if tq is None else tp_plot_data(tq, i)
+                if self._tp_shown[i] != shown:  # rare: a prediction comes or goes
+                    self._tp_shown[i] = shown
+                    h.series = tp_series(JOINT_COLORS[i % len(JOINT_COLORS)], shown)
+                    h.bands = BAND if shown[2] else None
+                _show(h, data, LINEAR, EMPTY_LINEAR)
         ex = playback.execution if playback is not None else None
         if ex is not self._force_ex:
             self._force_ex = ex
