@@ -6,7 +6,6 @@ from __future__ import annotations
 from types import MappingProxyType
 from typing import TYPE_CHECKING
 
-from app.engine.generalise import task_of
 from app.engine.snapshot import GainsState, RobotState, TPState, WallState, frozen
 
 if TYPE_CHECKING:
@@ -63,5 +62,5 @@ def snapshot_parts(lab: Lab) -> dict:
         rest_q=frozen(s.q0(j)),
         generalise=lab.generalise,
         generalised=tuple(lab.generalised),
-        task=task_of(s),
+        task=s.task(),
     )

@@ -34,7 +34,7 @@ from app.engine import lab_commands, serialize
 from app.engine.batch import BatchInFlight
 from app.engine.describe import snapshot_parts
 from app.engine.errors import VALIDATION_ERRORS, EngineFault, EngineStopped
-from app.engine.generalise import Predictor, task_of
+from app.engine.generalise import Predictor
 from app.engine.lab import Lab
 from app.engine.published import Published
 from app.engine.snapshot import Playback, Snapshot
@@ -231,7 +231,7 @@ class Engine:
                 if cmd.generalise is not None:
                     lab.generalise = cmd.generalise
                 if lab.generalise and lab.predictor is not None:  # the task's model, fitted before a drag needs it
-                    lab.predictor.prepare(task_of(lab.setup))
+                    lab.predictor.prepare(lab.setup.task())
             case _:
                 try:
                     result = lab_commands.apply(lab, cmd)

@@ -1,6 +1,6 @@
 """Generalisation in the lab: a new or dragged target's CMP predicted from the CMP database.
 
-    engine thread:  Setup --task_of--> TaskKey --Predictor.predict(task, target)--> Predicted
+    engine thread:  Setup.task() --> TaskKey --Predictor.predict(task, target)--> Predicted
                     Predicted --predicted_cmp--> the target's CMP (predicted DMP and TP) + its TP band
 
 The engine holds a :class:`Predictor` (the database's, :mod:`app.store.lab_database`, handed to it
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -26,9 +26,6 @@ from app.engine.snapshot import frozen
 from cmp.controller import Gains
 from cmp.generalisation import Prediction
 from cmp.learning import CMPParams, CompliantMovementPrimitive
-
-if TYPE_CHECKING:
-    from app.engine.setup import Setup
 
 BAND_SIGMAS = 2.0  # [-], the TP plot's band: mean +- this many standard deviations
 ENGINE_WAIT = 1.0  # [s], the longest the engine waits for a model being fitted (tens of rows: 0.1 s)
@@ -94,24 +91,6 @@ class Generalised:
     tp_std_mean_Nm: float  # [N m], mean predictive std of the TP weights
     band_mean: np.ndarray  # [N m] (K, n): tau_f of the predicted TP
     band_std: np.ndarray  # [N m] (K, n): its standard deviation
-
-
-def task_of(setup: Setup) -> TaskKey:
-    """The key of the lab's task now."""
-    p, tp = setup.arm.params, setup.tp_params
-    return TaskKey(
-        setup.robot.model,
-        tuple(map(float, setup.scenario.y0)),
-        float(setup.scenario.period),
-        setup.gains,
-        float(p.inertia_scale),
-        float(p.mass_scale),
-        float(p.payload_kg),
-        bool(p.gravity),
-        bool(p.gravity and p.gravity_compensation),
-        int(tp.basis.n),
-        str(tp.learning_error),
-    )
 
 
 def predicted_cmp(

@@ -21,7 +21,7 @@ from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.checkpoint import Checkpoint, learning_diverged
 from app.engine.demonstration import Taught
 from app.engine.errors import check_target
-from app.engine.generalise import ENGINE_WAIT, Generalised, Predicted, Predictor, task_of
+from app.engine.generalise import ENGINE_WAIT, Generalised, Predicted, Predictor
 from app.engine.history import HistoryLog, entry_of
 from app.engine.progress import Progress, check_progress, restore_learning
 from app.engine.setup import Setup
@@ -130,7 +130,7 @@ class Lab:
     def _predict(self, target: tuple[float, ...]) -> Predicted:
         if self.predictor is None:
             raise ParameterError("generalise: this lab has no CMP database")
-        return self.predictor.predict(task_of(self.setup), target, wait=ENGINE_WAIT)
+        return self.predictor.predict(self.setup.task(), target, wait=ENGINE_WAIT)
 
     def _predict_new(self, targets, before: list[tuple[float, ...]]) -> dict[int, Predicted]:
         out = {}

@@ -14,7 +14,7 @@ from app.engine.changes import GainsChange, TPChange
 from app.engine.cmp_io import export_cmp
 from app.engine.describe import gains_state, tp_state
 from app.engine.errors import check_target
-from app.engine.generalise import LearnedExport, TargetLearned, task_of
+from app.engine.generalise import LearnedExport, TargetLearned
 from app.engine.lab import Lab
 
 READS = (c.ExportCMP, c.ExportState, c.ExportLearned, c.PrepareWallExperiment)  # commands that only read the lab
@@ -76,4 +76,4 @@ def export_learned(lab: Lab) -> LearnedExport:
         lead = cm.lead if st.lead is None else st.lead
         predicted = lab.generalised[j] is not None and n == 0
         out.append(TargetLearned(j, s.targets[j], export_cmp(cm, j), n, err, st.gain, lead, predicted))
-    return LearnedExport(task_of(s), lab.iteration, tuple(out))
+    return LearnedExport(s.task(), lab.iteration, tuple(out))

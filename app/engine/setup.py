@@ -19,7 +19,7 @@ from app.engine.changes import GainsChange, RobotChange, TPChange, WallChange
 from app.engine.demonstration import MAX_UNDO, Taught, Undo, demonstration_trajectory
 from app.engine.errors import Conflict, check_target
 from app.engine.feasibility import Limits, limits_along, reference_motion
-from app.engine.generalise import Generalised, Predicted, predicted_cmp
+from app.engine.generalise import Generalised, Predicted, TaskKey, predicted_cmp
 from app.engine.snapshot import RobotState, frozen
 from app.engine.wall_experiment import WallSetup
 from app.engine.workspace import (
@@ -130,6 +130,23 @@ class Setup:
             joints=a.n,
             task_dim=a.d,
             joint_names=tuple(a.joint_names),
+        )
+
+    def task(self) -> TaskKey:
+        """The key of the lab's task now: what the CMP database compares (:mod:`app.engine.generalise`)."""
+        p, tp = self.arm.params, self.tp_params
+        return TaskKey(
+            self.robot.model,
+            tuple(map(float, self.scenario.y0)),
+            float(self.scenario.period),
+            self.gains,
+            float(p.inertia_scale),
+            float(p.mass_scale),
+            float(p.payload_kg),
+            bool(p.gravity),
+            bool(p.gravity and p.gravity_compensation),
+            int(tp.basis.n),
+            str(tp.learning_error),
         )
 
     @property
