@@ -34,10 +34,11 @@ from app.engine.engine import Engine
 from app.engine.snapshot import Playback, Snapshot
 from app.origins import Sites
 from app.settings import Settings, resolve_token
-from app.store.library import Library
+from app.store.lab_database import LabDatabase, default_path
 from app.viewer.access import ViewerAccess
 from app.viewer.actions import Actions
 from app.viewer.arm_drawing import RobotView, as3, robot_key, view_of
+from app.viewer.database import DatabasePanel
 from app.viewer.gui import Panels
 from app.viewer.handshake import HandshakeGuard, guarded_viser_server
 from app.viewer.library import LibraryPanel
@@ -66,8 +67,14 @@ class Viewer:
     tab may act). Left out, it is resolved from the settings as the REST API does.
     """
 
-    def __init__(self, engine: Engine, settings: Settings, token: str | None = None):
+    def __init__(
+        self, engine: Engine, settings: Settings, token: str | None = None, database: LabDatabase | None = None
+    ):
         self.engine, self.settings = engine, settings
+        # The app's database (the engine's predictor's: one lock, one count of writes); a viewer
+        # started alone (tests) opens the settings' own and closes it when it stops.
+        self._own_database = database is None
+        self.database = database if database is not None else LabDatabase(settings.database or default_path())
         self.token = token if token is not None else resolve_token(settings.host, settings.token)
         # Foreign Hosts and Origins are refused in the websocket handshake (app.viewer.handshake).
         self.guard = HandshakeGuard(Sites.of(settings.host, settings.allowed_hosts), settings.port)
@@ -102,14 +109,16 @@ class Viewer:
         self._switching: asyncio.Future | None = None  # loading another robot's drawing
         # A TP chart per joint, for the robot with the most joints (the others' extra charts hidden).
         n = max(snap.robot.joints, *(len(p.ready) for p in ROBOTS.values()))
-        self.plots: Plots  # created by Panels between its Learning and Gains folders
+        self.plots: Plots  # created by Panels between its Learning and Gains folders, after the Database
+        self.database_panel: DatabasePanel
 
         def make_plots() -> None:
+            self.database_panel = DatabasePanel(self.server, self.actions, self.database)
             self.plots = Plots(self.server, n)
 
         self.panels = Panels(self.server, self.actions, after_learning=make_plots)
         self.panels.record.on_update(self.actions.on_local(self.panels.record, self._on_record))
-        self.library = LibraryPanel(self.server, self.actions, Library(settings.library))
+        self.library = LibraryPanel(self.server, self.actions, self.database)
 
     # --- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -124,6 +133,8 @@ class Viewer:
                 log.exception("viewer render loop did not stop cleanly")
         self.loop.close()
         self.server.stop()
+        if self._own_database:
+            self.database.close()
 
     def notify(self, title: str, body: str) -> None:
         """A short message in every connected browser (from any thread)."""
@@ -178,6 +189,7 @@ class Viewer:
                     self.scene.ensure_targets(len(snap.targets))
                     self.scene.update_static(snap, self._dragging)
                 self.panels.follow(snap)
+                self.database_panel.follow(snap)
                 self._end_recording_on_reset(snap.resets)
             if now - self._last_plot > 0.25:
                 self._last_plot = now
