@@ -113,7 +113,7 @@ def test_generalise_returns_a_cmp_of_the_lab_s_schema_with_its_uncertainty(clien
     assert r.status_code == 200, r.text
     out = r.json()
     u = out["uncertainty"]
-    assert u["method"] == "gp" and u["rows"] == 8 and u["nearest_row"] in (1, 2) and u["refit"] is True
+    assert u["method"] == "gp+model" and u["rows"] == 8 and u["nearest_row"] in (1, 2) and u["refit"] is True
     assert 0 < u["distance"] < 1 and 0 < u["tp_w_std_mean_Nm"] and np.isfinite(u["tp_w_std"]).all()
     assert np.shape(u["tp_w_std"]) == np.shape(out["cmp"]["tp"]["w"]) == (50, 3)
     assert out["cmp"]["target"] is None and out["cmp"]["dmp"]["y0"] == [1.0, 1.5]
@@ -162,7 +162,7 @@ def test_put_targets_with_generalise_gives_new_targets_their_predicted_cmps(clie
     r = client.put("/api/targets", json={"targets": new, "generalise": True})
     assert r.status_code == 200
     state = r.json()
-    assert state["generalised"][:7] == [None] * 7 and state["generalised"][7]["method"] == "gp"
+    assert state["generalised"][:7] == [None] * 7 and state["generalised"][7]["method"] == "gp+model"
     assert state["generalised"][7]["rows"] == 8 and "generalise: targets [7]" in state["notice"]
     assert client.get("/api/cmp", params={"target": 7}).json()["tp"]["w"] == predicted
     assert np.abs(client.get("/api/cmp", params={"target": 0}).json()["tp"]["w"]).max() == 0.0

@@ -38,7 +38,8 @@ def first_error(engine: Engine, j: int) -> float:
 
 def test_a_dragged_target_starts_from_the_prediction_far_below_zero_tp(lab):
     """Generalise on, target 0 dragged between two stored targets: its first execution tracks within
-    5 mm, more than 20x better than the same target from zero TPs, and learning goes on from there."""
+    5 mm, more than 20x better than the same target from zero TPs, and learning goes on from there
+    below 1 mm, where learning from zero TPs needs more than 4 iterations."""
     engine, db = lab
     engine.call(c.Configure(generalise=True))
     engine.call(c.MoveTarget(0, tuple(MID)))
@@ -47,12 +48,15 @@ def test_a_dragged_target_starts_from_the_prediction_far_below_zero_tp(lab):
     assert "generalise: target 0 starts from the CMP predicted from 8 stored CMPs" in s.notice
     assert s.torques is not None and s.torques.predicted is not None  # the plot shows the prediction at once
     predicted = first_error(engine, 0)
-    learned = [first_error(engine, 0) for _ in range(3)]
+    learned = [first_error(engine, 0) for _ in range(4)]
     engine.call(c.Configure(generalise=False))
     engine.call(c.Reset("tp"))
-    zero = first_error(engine, 0)
+    from_zero = [first_error(engine, 0) for _ in range(4)]
+    zero = from_zero[0]
     assert predicted < 5e-3 and predicted < zero / 20, (predicted, zero)
-    assert learned[-1] < predicted, (predicted, learned)
+    # learning goes on from there without losing it: below 1 mm (the issue's level) from the first
+    # try on, where the same target from zero TPs is not there after 4 iterations
+    assert max([predicted, *learned]) < 1e-3 < min(from_zero), (predicted, learned, from_zero)
     print(f"\nfirst try at {MID}: predicted {predicted * 1e3:.2f} mm, zero TP {zero * 1e3:.1f} mm, then {learned}")
 
 

@@ -57,7 +57,9 @@ class Uncertainty(BaseModel):
     tp_w_std_mean_Nm: float = Field(..., description="their mean [N m]")
     dmp_g_std: list[float] = Field(..., description="predictive std of the DMP's anchor g [m]")
     distance: float = Field(..., description="from the nearest stored target, in the stored targets' spread [-]")
-    method: str = Field(..., description="gp (Gaussian process) or lwr (locally weighted regression)")
+    method: str = Field(
+        ..., description="gp (Gaussian process) or lwr (locally weighted regression); +model: about the robot's model"
+    )
     nearest_row: int = Field(..., description="database id of the nearest stored CMP")
     rows: int = Field(..., description="stored CMPs the model is fitted to")
     refit: bool = Field(..., description="the model was fitted for this request (the task's rows had changed)")

@@ -5,7 +5,8 @@
 
 The engine holds a :class:`Predictor` (the database's, :mod:`app.store.lab_database`, handed to it
 at start) and never touches the database itself: a prediction from an already fitted model costs
-a fraction of a millisecond; the fit (0.1 s for tens of rows, seconds for hundreds) is made when
+a joint path (~0.05 s: the model's TP for the predicted motion, :class:`cmp.generalisation.ModelPrior`);
+the fit (0.1 s for tens of rows plus a joint path each, seconds for hundreds) is made when
 the task's rows change, on the predictor's worker, and the engine waits for it at most
 :data:`ENGINE_WAIT`: a longer fit is a refusal that says so (the next target gets its prediction).
 
@@ -16,15 +17,15 @@ only rows of the same key are used.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from app.engine.snapshot import frozen
 from cmp.controller import Gains
-from cmp.generalisation import Prediction
+from cmp.generalisation import Prediction, TorquePrior
 from cmp.learning import CMPParams, CompliantMovementPrimitive
 
 BAND_SIGMAS = 2.0  # [-], the TP plot's band: mean +- this many standard deviations
@@ -48,6 +49,10 @@ class TaskKey:
     gravity_compensation: bool
     tp_kernels: int
     learning_error: str
+    prior: Callable[[], TorquePrior] | None = field(default=None, compare=False, hash=False, repr=False)
+    """The robot's model of this task as the prior mean of the generalisation
+    (:class:`cmp.generalisation.ModelPrior`), made anew on each call for the thread that fits;
+    not part of the key (the task's other fields determine it)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,7 +90,7 @@ class Generalised:
     (published in the state), and its TP band along the period [N m], (K, n) each."""
 
     distance: float  # [-], from the nearest stored target, in the stored targets' spread
-    method: str  # "gp" or "lwr"
+    method: str  # "gp" or "lwr", with "+model" about the robot's model (cmp.generalisation.ModelPrior)
     nearest_row: int  # database id
     rows: int  # [-], stored CMPs the model was fitted to
     tp_std_mean_Nm: float  # [N m], mean predictive std of the TP weights

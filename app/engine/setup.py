@@ -10,6 +10,7 @@ Owned by the engine thread, like the Lab.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 import numpy as np
@@ -30,9 +31,11 @@ from app.engine.workspace import (
 )
 from app.settings import Settings
 from cmp.errors import ParameterError
+from cmp.generalisation import ModelPrior
 from cmp.learning import CMPParams, CompliantMovementPrimitive, LearningState
 from cmp.params import bounds_of
 from cmp.periodic_dmp import PeriodicDMP
+from cmp.robot import Robot
 from cmp.robots import RobotParams
 from cmp.torque_primitive import TorquePrimitive, TPParams
 from cmp.trajectory import Trajectory, reach_and_return
@@ -59,6 +62,7 @@ class Setup:
         self.demonstration: np.ndarray | None = None  # the active target's taught path, for the viewer
         self.undo: list[Undo] = []  # what each demonstration replaced, the latest last
         self._reference: tuple[float, float, float] | None = None  # see reference_motion
+        self._prior_robot: tuple[Robot, Robot] | None = None  # (the arm, its copy for the prior): see task
 
     # --- building primitives -----------------------------------------------------------------
     def _reach_dmp(self, target) -> PeriodicDMP:
@@ -133,8 +137,13 @@ class Setup:
         )
 
     def task(self) -> TaskKey:
-        """The key of the lab's task now: what the CMP database compares (:mod:`app.engine.generalise`)."""
+        """The key of the lab's task now: what the CMP database compares (:mod:`app.engine.generalise`),
+        with the lab's robot model as the generalisation's prior (its own copy of the arm for the
+        thread that fits: the engine's arm is the engine's)."""
         p, tp = self.arm.params, self.tp_params
+        if self._prior_robot is None or self._prior_robot[0] is not self.arm:
+            self._prior_robot = (self.arm, copy.deepcopy(self.arm))
+        robot, q0, params = self._prior_robot[1], self.q0(0).copy(), self.params()
         return TaskKey(
             self.robot.model,
             tuple(map(float, self.scenario.y0)),
@@ -147,6 +156,7 @@ class Setup:
             bool(p.gravity and p.gravity_compensation),
             int(tp.basis.n),
             str(tp.learning_error),
+            lambda: ModelPrior(copy.deepcopy(robot), q0, params),
         )
 
     @property

@@ -30,7 +30,7 @@ import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -62,6 +62,7 @@ class _Fitted:
     generaliser: Generaliser
     row_ids: tuple[int, ...]  # database id of each sample, in the generaliser's order
     params: tuple[CMPParams, ...]  # each sample's gains, TP and simulation parameters
+    lock: threading.Lock = field(default_factory=threading.Lock)  # its prior's robot: one prediction at a time
 
 
 class _Superseded(Exception):
@@ -220,7 +221,8 @@ class LabDatabase:
             except Exception as exc:  # noqa: BLE001 - a failing file is said, not a traceback
                 raise ParameterError(f"the CMP database {self.path} failed: {type(exc).__name__}: {exc}") from None
         q = query_of(t, task.payload_kg if payload_kg is None else payload_kg)
-        p = model.generaliser.predict(q)
+        with model.lock:  # the engine and a request may predict at once; the prior's robot is one
+            p = model.generaliser.predict(q)
         return Predicted(p, model.row_ids[p.nearest], len(model.row_ids), refit, model.params[p.nearest])
 
     def _model(self, task: TaskKey, background: bool) -> tuple[Future, bool]:
@@ -259,7 +261,8 @@ class LabDatabase:
                     "learned with the lab's gains, dynamics conditions, TP kernels and learning error (or all are "
                     "named library entries): nothing to generalise from"
                 )
-            gen = Generaliser(CMPDatabase.stored_cmps(rows, with_payload=True), self.params)
+            prior = task.prior() if task.prior is not None else None  # the robot's model, identified from the rows
+            gen = Generaliser(CMPDatabase.stored_cmps(rows, with_payload=True), self.params, prior)
             self.fits += 1
             fut.set_result(_Fitted(gen, tuple(r.id for r in rows), tuple(_params_of(r) for r in rows)))
         except Exception as exc:  # noqa: BLE001 - whoever waits for the model gets the reason
