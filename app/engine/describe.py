@@ -60,4 +60,7 @@ def snapshot_parts(lab: Lab) -> dict:
         events=tuple(lab.events),
         drawing=s.arm.drawing,
         rest_q=frozen(s.q0(j)),
+        generalise=lab.generalise,
+        generalised=tuple(lab.generalised),
+        task=s.task(),
     )
