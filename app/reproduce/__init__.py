@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from app.reproduce.generalisation import fig4, generalisation_metrics
+from app.reproduce.learning_options import add_learning_arguments, with_learning
 from app.reproduce.metrics import _finite, metrics
 from app.reproduce.pipeline import Pipeline, Run
 from app.reproduce.table import table
@@ -91,6 +92,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also the generalisation experiment: a database of the learned CMPs, held-out targets, fig4.png "
         "(README, Generalisation; about 2.5 s more)",
     )
+    add_learning_arguments(p)
 
 
 def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> ReachingScenario:
@@ -113,7 +115,12 @@ def scenario_from_args(args: argparse.Namespace, law: str | None = None) -> Reac
     compensation = arm.gravity_compensation if args.gravity_compensation is None else args.gravity_compensation
     arm = replace(arm, gravity_compensation=arm.gravity and compensation)
     return replace(
-        base, radius=radius, n_targets=args.n_targets, angle_offset_deg=offset, arm=arm, cmp=LAWS[law or args.law]
+        base,
+        radius=radius,
+        n_targets=args.n_targets,
+        angle_offset_deg=offset,
+        arm=arm,
+        cmp=with_learning(LAWS[law or args.law], args),
     )
 
 
