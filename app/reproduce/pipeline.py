@@ -3,13 +3,15 @@ figures, spread over this process and one forked worker.
 
 The work and what it waits for (seconds of compute on the planar arm, 2-core VM):
 
-    this process:  reach targets 0..T/2 (0.7) -> wall test at 10 ms (0.25) -> wall test at 1 kHz (0.6)
-    the worker:    import matplotlib (0.4) -> reach the other targets (0.7) -> the figures (0.4)
+    this process:  reach targets 0..T/2 (0.9) -> wall test at 10 ms (0.3) -> wall test at 1 kHz (0.55)
+    the worker:    import matplotlib (0.3) -> reach the other targets (0.9) -> the figures (0.6)
 
-The figures need both halves and the 10 ms wall test; the wall tests need target 0's CMP before the
-change, which this process learns. Every target learns on its own (a batch's arms do not
-interact), so the halves joined (:meth:`cmp.experiments.ReachingResult.joined`) are the whole run
-bit for bit, and so are the numbers: ``--workers 1`` runs everything here, in order, as before.
+The figures need both halves and the 10 ms wall test (the worker keeps its own half for them); the
+wall tests need target 0's CMP before the change, which this process learns. A half costs 0.65 of
+the whole batch (1.37 s alone), not 0.5: most of a control step is its Python overhead, the same
+for 4 arms as for 8. Every target learns on its own (a batch's arms do not interact), so the halves
+joined (:meth:`cmp.experiments.ReachingResult.joined`) are the whole run bit for bit, and so are
+the numbers: ``--workers 1`` runs everything here, in order, as before.
 
 The worker is forked (Linux), before this process has run any physics, and only from a process
 with no other thread (the command line's): a thread's locks would stay locked in the child. Where
@@ -34,6 +36,7 @@ from cmp.experiments import ReachingResult, ReachingScenario, run_reaching
 from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
 
 _progress: Any = None  # the worker's queue of executions done (set by _start_worker)
+_far: ReachingResult | None = None  # the worker's half of the reaching run, kept for its figures
 
 
 @dataclass(frozen=True)
@@ -80,7 +83,15 @@ def _ticker(tick: Callable[[int], None]) -> Callable[[int, int], None]:
 
 
 def _reach(scenario: ReachingScenario, run: Run, targets: list[int]) -> ReachingResult:
-    return _reach_here(scenario, run, targets, _ticker(_progress.put))
+    global _far
+    _far = _reach_here(scenario, run, targets, _ticker(_progress.put))
+    return _far
+
+
+def _figures_with_far(out: Path, scenario: ReachingScenario, near: ReachingResult, wall: WallResult | str) -> None:
+    """The figures in the worker, of this process's half and the worker's own (queued after it)."""
+    assert _far is not None
+    _figures(out, scenario, ReachingResult.joined([near, _far]), wall)
 
 
 def _reach_here(
@@ -118,7 +129,9 @@ class Pipeline:
             ctx = multiprocessing.get_context("fork")
             self.progress = ctx.Queue()
             self.pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_start_worker, initargs=(self.progress,))
-            self.pool.submit(int).result()  # fork now, before any physics here
+            # a fork context launches the worker in submit: now, before any physics here; its
+            # initializer (matplotlib) runs beside this process, which does not wait for it
+            self.pool.submit(int)
 
     def close(self) -> None:
         if self.pool is not None:
@@ -165,11 +178,11 @@ class Pipeline:
             wall = _wall(scenario, weights, None)
         except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
             wall = str(exc)
-        reaching = ReachingResult.joined([near, self._wait(far, tick)])
         drawn: Future | None = None
-        if figures is not None:
-            drawn = pool.submit(_figures, figures, scenario, reaching, wall)
+        if figures is not None:  # queued behind the worker's half, drawn while the 1 kHz test runs here
+            drawn = pool.submit(_figures_with_far, figures, scenario, near, wall)
         wall_1khz = None if isinstance(wall, str) else _wall(scenario, weights, HIGH_GAIN_1KHZ)
+        reaching = ReachingResult.joined([near, self._wait(far, tick)])
 
         def wait() -> None:
             if drawn is not None:
