@@ -35,9 +35,9 @@ def saved(path) -> tuple[dict, progress.Progress, int] | None:
 
 
 def test_state_survives_a_restart(tmp_path):
-    """Config, targets, learned CMPs, iteration and history (a diverged iteration's marks included)
-    are there after a restart; learning goes on at the next iteration, and the time series of an
-    iteration from before the restart is a 404 that says why."""
+    """Config (the Generalise switch too), targets, learned CMPs, iteration and history (a diverged
+    iteration's marks included) are there after a restart; learning goes on at the next iteration,
+    and the time series of an iteration from before the restart is a 404 that says why."""
     path = tmp_path / "state.sqlite"
     settings = fast(state_file=path, library=tmp_path / "lib")
     targets = [[1.8, 1.2], [0.5, 2.0], [1.2, 0.8]]
@@ -46,7 +46,8 @@ def test_state_survives_a_restart(tmp_path):
         client.patch("/api/config", json={"gains": {"kp": 1e7, "kd": 0.0}})  # iteration 1 diverges
         client.post("/api/learning/step")
         client.patch(
-            "/api/config", json={"gains": {"kp": 130.0, "kd": 20.0, "alpha_t": 15.0}, "wall": {"enabled": True}}
+            "/api/config",
+            json={"gains": {"kp": 130.0, "kd": 20.0, "alpha_t": 15.0}, "wall": {"enabled": True}, "generalise": True},
         )
         for _ in range(3):
             client.post("/api/learning/step")
@@ -57,7 +58,8 @@ def test_state_survives_a_restart(tmp_path):
     assert len(history[0]["targets"]) == 1 and history[0]["targets"][0]["diverged"]  # stopped at target 0
     with lab_client(create_app(settings)) as client:
         after = client.get("/api/state").json()
-        for key in ("gains", "robot", "wall", "pace", "speed", "active_target", "preset", "iteration"):
+        assert before["generalise"] is True
+        for key in ("gains", "robot", "wall", "pace", "speed", "active_target", "preset", "iteration", "generalise"):
             assert after[key] == before[key], key
         assert after["last_rms_error_m"] == before["last_rms_error_m"] and after["status"] == "paused"
         assert np.allclose(after["targets"], targets, atol=0.01)
@@ -299,6 +301,7 @@ TAMPERED = {
     "errors not finite": (_set("learning.1.last_error.0.0", float("inf")), "last_error must be a finite"),
     "lead out of range": (_set("learning.0.lead", 2.0), "lead must be finite and in [0, 1] s"),
     "a history that is not a list": (_set("history", {"0": 1}), "must be lists"),
+    "a switch that is not one": (_set("generalise", "yes"), "generalise must be true or false"),
 }
 
 

@@ -55,6 +55,7 @@ def config_of(s: Snapshot) -> dict[str, Any]:
         "gains": {**asdict(s.gains), **asdict(s.tp)},  # as GET /api/state says them
         "robot": serialize.robot(s.robot),
         "wall": {**asdict(s.wall), "point": list(s.wall.point), "normal": list(s.wall.normal)},
+        "generalise": bool(s.generalise),
     }
 
 
@@ -102,6 +103,7 @@ class Plan:
     configure: c.Configure
     cmps: tuple[LoadedCMP, ...]
     progress: progress.Progress | None  # None in a version-1 file
+    generalise: bool = False  # the Generalise switch (a state saved before it: off)
 
 
 def plan(state: dict[str, Any], prog: progress.Progress | None = None) -> Plan:
@@ -125,7 +127,11 @@ def plan(state: dict[str, Any], prog: progress.Progress | None = None) -> Plan:
             progress.check_progress(prog, len(targets))
         elif state.get("format_version", 1) >= 2:
             prog = progress.from_json(state, len(targets))
-        return Plan(str(state["preset"]), robot, targets, int(state["active_target"]), configure, cmps, prog)
+        generalise = state.get("generalise", False)
+        if not isinstance(generalise, bool):
+            raise TypeError(f"generalise must be true or false, got {generalise!r}")
+        active = int(state["active_target"])
+        return Plan(str(state["preset"]), robot, targets, active, configure, cmps, prog, generalise)
     except (KeyError, TypeError, ValueError) as exc:
         raise StateFileError(f"the state file does not describe a lab: {type(exc).__name__}: {exc}") from exc
 
@@ -148,7 +154,9 @@ def restore(engine: Engine, state: dict[str, Any], prog: progress.Progress | Non
             engine.call(c.LoadCMP(j, loaded))
         engine.call(c.SetTargets(None, p.active_target))  # LoadCMP moved each target to its DMP
         if p.progress is not None:
-            engine.call(c.RestoreProgress(p.progress))  # last: the commands above reset the history
+            engine.call(c.RestoreProgress(p.progress))  # the commands above reset the history
+        if p.generalise:  # last: the targets and CMPs above are the saved ones, not predictions
+            engine.call(c.Configure(generalise=True))
     except (TypeError, ValueError, CMPError) as exc:
         r = before.robot
         engine.call(c.Configure(robot=RobotChange(model=r.model, ee_frame=r.ee_frame, package_dir=r.package_dir)))
