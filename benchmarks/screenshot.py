@@ -13,6 +13,7 @@ picture is renewed when the page changes.
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,8 +37,11 @@ def take(out: Path, targets: int, iterations: int, chromium: str, robot: str = "
     from playwright.sync_api import sync_playwright
 
     port = free_port()
-    app = create_app(Settings(port=port, viewer_port=0, pace="fast", n_targets=targets, robot=robot))
-    with BackgroundServer(app, port=port) as url, sync_playwright() as p:
+    folder = tempfile.TemporaryDirectory()  # a CMP database of its own, not the user's
+    database = Path(folder.name) / "cmps.sqlite"
+    settings = Settings(port=port, viewer_port=0, pace="fast", n_targets=targets, robot=robot, database=database)
+    app = create_app(settings)
+    with folder, BackgroundServer(app, port=port) as url, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 720})

@@ -40,7 +40,7 @@ class DatabasePanel:
 
     def _count_text(self) -> str:
         n = self.database.read(lambda db: db.count())
-        return f"the database holds {n} CMPs (`{self.database.path.name}`)"
+        return f"the database holds {n} CMPs, in {self.database.path.name}"
 
     def follow(self, s: Snapshot) -> None:
         if self.generalise.value != s.generalise:
