@@ -255,6 +255,11 @@ def browser_lab(n_targets: int, **settings) -> Iterator[dict]:
         yield {"api": f"http://127.0.0.1:{port}", "viewer": f"http://127.0.0.1:{app.state.viewer.port}/", "app": app}
 
 
+def wait_connected(page, timeout_ms: int = 30_000) -> None:
+    """Until a viewer page (or frame) has its websocket: viser shows 'Connecting...' before."""
+    page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=timeout_ms)
+
+
 @contextlib.contextmanager
 def html_site(page_for) -> Iterator[str]:
     """A site of another origin served by a thread of this process: ``page_for(path, port)`` gives

@@ -12,7 +12,7 @@ import threading
 
 import httpx
 import pytest
-from support import SCRIPT, browser_lab, poll
+from support import SCRIPT, browser_lab, poll, wait_connected
 
 from app.viewer.gui import GAIN_SLIDERS
 
@@ -33,7 +33,7 @@ def page(browser, lab):
     """One viewer page for the module, connected."""
     pg = browser.new_page(viewport={"width": 1000, "height": 640})
     pg.goto(lab["viewer"])
-    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+    wait_connected(pg, TIMEOUT_MS)
     yield pg
     pg.close()
 
@@ -162,7 +162,7 @@ def open_tab(browser, lab):
     """A connected viewer tab with its Gains folder open."""
     pg = browser.new_page(viewport={"width": 800, "height": 600})
     pg.goto(lab["viewer"])
-    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+    wait_connected(pg, TIMEOUT_MS)
     open_folder(pg, "Gains")
     return pg
 

@@ -9,7 +9,7 @@ by a thread of this process; ``http://localhost:<that port>`` is a third origin,
 from __future__ import annotations
 
 import pytest
-from support import browser_lab, html_site, poll
+from support import browser_lab, html_site, poll, wait_connected
 
 TIMEOUT_MS = 30_000
 pytestmark = pytest.mark.browser
@@ -86,7 +86,7 @@ def test_the_labs_own_page_still_shows_the_viewer_inside(browser, lab):
         frame.get_by_role("button", name="Start").wait_for(timeout=TIMEOUT_MS)
         viewer = pg.query_selector("#viewer").content_frame()
         assert viewer is not None and viewer.url == lab["viewer"]
-        viewer.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+        wait_connected(viewer, TIMEOUT_MS)
         assert blocked == []
     finally:
         pg.close()

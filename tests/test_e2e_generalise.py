@@ -12,7 +12,7 @@ import math
 import httpx
 import numpy as np
 import pytest
-from support import SCRIPT, browser_lab, poll
+from support import SCRIPT, browser_lab, poll, wait_connected
 from test_database_api import ITERATIONS, MID
 from test_e2e_browser import TIMEOUT_MS
 
@@ -37,7 +37,7 @@ def test_a_target_dragged_with_generalise_on_is_within_5_mm_at_its_first_executi
         for _ in range(ITERATIONS):
             assert api.post("/api/learning/step").status_code == 200
         page.goto(lab["viewer"])
-        page.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+        wait_connected(page, TIMEOUT_MS)
         page.get_by_role("button", name="Fill database").click(timeout=TIMEOUT_MS)
         poll(lambda: api.get("/api/database").json()["count"] == 8, timeout=20)
         poll(lambda: "Stored 8 CMPs" in page.inner_text("body"), timeout=20)

@@ -15,7 +15,7 @@ import re
 
 import httpx
 import pytest
-from support import SCRIPT, browser_lab, poll, running_lab
+from support import SCRIPT, browser_lab, poll, running_lab, wait_connected
 
 from app.viewer.plots import DECADES, MARKERS
 
@@ -70,7 +70,7 @@ def page(browser, lab):
     pg = browser.new_page(viewport={"width": 1000, "height": 1400})
     pg.add_init_script(RECORDER)
     pg.goto(lab["viewer"])
-    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+    wait_connected(pg, TIMEOUT_MS)
     yield pg
     pg.close()
 

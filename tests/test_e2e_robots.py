@@ -13,7 +13,7 @@ import io
 
 import httpx
 import pytest
-from support import browser_lab, poll
+from support import browser_lab, poll, wait_connected
 from test_e2e_browser import TIMEOUT_MS, scene_node, state
 
 from cmp.robots import available
@@ -36,7 +36,7 @@ def lab():
 def page(browser, lab):
     pg = browser.new_page(viewport={"width": 800, "height": 450})
     pg.goto(lab["viewer"])
-    pg.wait_for_function("() => !document.body.innerText.includes('Connecting...')", timeout=TIMEOUT_MS)
+    wait_connected(pg, TIMEOUT_MS)
     yield pg
     pg.close()
 
