@@ -124,7 +124,8 @@ def main() -> None:
             ("Ray start-up (ray.init, once)", f"{ray_start:.1f} s", "", ""),
         ]
     same = one["rows"] == two["rows"] and (ray is None or ray["rows"] == one["rows"])
-    rows.append(("rows identical (1 worker, 2 workers, Ray)", "yes" if same else "NO", "", ""))
+    compared = "1 worker, 2 workers" + ("" if ray is None else ", Ray")  # what was run
+    rows.append((f"rows identical ({compared})", "yes" if same else "NO", "", ""))
     print(table(rows, "cmp-lab sweep, kp x link_mass (4 x 4), the whole reproduction each"))
     print(
         "\nhow loaded the machine was (busy: share of its cores' time during the sweep, all processes; others: "
