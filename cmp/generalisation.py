@@ -195,6 +195,10 @@ class Generaliser:
     """A model fitted to stored CMPs of one task (same kernels, period, start, robot); predicts the CMP
     of a new query. ``params.method``: "gp" (the default) or "lwr" (:mod:`cmp.task_regression`).
 
+    ``prior``: the TP's prior mean (module docstring); a :class:`ModelPrior` without parameters is
+    identified from the samples first (:meth:`ModelPrior.fit`), any other is used as it is; None:
+    the TPs alone.
+
     Raises ParameterError for fewer than :data:`~cmp.task_regression.MIN_ROWS` samples (none: no
     CMP to generalise from; one or two: too few to learn how the CMP varies, use the nearest one)
     and for samples that are not comparable.
@@ -214,8 +218,9 @@ class Generaliser:
         _check_compatible(samples)
         self.samples = samples
         self.X = np.array([s.query for s in samples], float)
-        self.prior = prior.fit(samples) if isinstance(prior, ModelPrior) else prior
-        prior = self.prior
+        if isinstance(prior, ModelPrior) and prior.parameters is None:  # given parameters: as they are
+            prior = prior.fit(samples)
+        self.prior = prior
         self.model: Regressor = fit_regressor(self.X, np.array([s.outputs(prior) for s in samples]), params)
         self.method = self.model.params.method + ("" if prior is None else "+model")
 

@@ -105,12 +105,10 @@ def run_generalisation(
         raise ParameterError("iterations must be at least 2 (the first try and one update)")
     arm = scenario.make_robot()
     q0 = scenario.initial_configuration(arm)
-    prior = ModelPrior(arm, q0, scenario.cmp)
-    gp = Generaliser(database, RegressorParams(method="gp"), prior)
-    lwr = Generaliser(database, RegressorParams(method="lwr"), prior)
+    model = ModelPrior(arm, q0, scenario.cmp).fit(database)  # the model identified from the database's TPs, once
+    gp = Generaliser(database, RegressorParams(method="gp"), model)
+    lwr = Generaliser(database, RegressorParams(method="lwr"), model)
     data_only = Generaliser(database, RegressorParams(method="gp"))
-    model = gp.prior  # the model identified from the database's TPs
-    assert model is not None
     out = []
     sets = held_out(scenario) if sets is None else sets
     total, done = iterations * len(STARTS) * sum(s.n_targets for s in sets.values()), 0
