@@ -68,3 +68,17 @@ def test_every_viewer_update_is_pushed_from_viser_event_loop(tmp_path, monkeypat
         viewer.stop()
         engine.stop()
     assert pushers["viser loop"] > 0 and set(pushers) == {"viser loop"}, dict(pushers)
+
+
+def test_a_contact_between_two_frames_is_shown_by_the_next():
+    """A frame draws one playback step in several: an impact of 2 steps between two frames is the
+    force the next frame shows, also across the loop's end; with nothing passed, the step itself."""
+    from app.viewer.scene import _strongest_since
+
+    force = np.zeros((200, 2))
+    force[51:53] = [[-300.0, 0.0], [-120.0, 5.0]]
+    assert _strongest_since(force, 48, 55) == 51
+    assert _strongest_since(force, 53, 57) == 57  # passed no contact: the step itself (no force)
+    force[1] = [-40.0, 0.0]
+    assert _strongest_since(force, 197, 2) == 1  # across the loop's end
+    assert _strongest_since(force, None, 52) == 52

@@ -254,7 +254,8 @@ class Scene:
         self.ee.position = as3(points[-1])
 
     def update_motion(self, pb: Playback | None, k: int, rest: np.ndarray, rest_q: np.ndarray | None = None) -> None:
-        """The arm at step k of the playback, the actual path so far and the contact force; nothing
+        """The arm at step k of the playback, the actual path so far and the contact force (the strongest
+        of the steps the playback passed since the last frame, :func:`_strongest_since`); nothing
         is sent while that does not change (a finished live playback, the rest posture), so a
         still arm costs the browsers no frames (each update makes viser's page render for 250 ms).
         ``rest``: the arm's points at rest, ``rest_q`` its posture (what a URDF drawing needs)."""
@@ -271,13 +272,27 @@ class Scene:
         self.update_arm(ex.q[k], pb.points[k])
         self.actual.points = polyline(np.vstack([ex.y[:k:ACTUAL_STRIDE], ex.y[k : k + 1]]), 0.005)
         self.actual.visible = True
-        f = ex.force[k]
+        j = _strongest_since(ex.force, last[1] if last is not None and last[0] is pb else None, k)
+        f = ex.force[j]
         mag = float(np.linalg.norm(f))
         if mag > 1e-6:
-            tip = ex.y[k]
+            tip = ex.y[j]
             end = tip + f * FORCE_SCALE * self.view.size
             self.force.points = polyline(np.array([tip, end]), 0.05)
             x, y, z = as3(end)
             self.force_label.position = (x, y, z if len(end) == 3 else 0.1)
             self.force_label.text = f"{mag:.0f} N"
         self.force.visible = self.force_label.visible = mag > 1e-6
+
+
+def _strongest_since(force: np.ndarray, shown: int | None, k: int) -> int:
+    """The step with the largest contact force among those the playback passed since step
+    ``shown`` was drawn (up to k, across the loop's end; None: k alone). A frame shows one step
+    in several (30 Hz against 100 steps per second of playback), and an impact can be shorter
+    than that: a wall touched for 2 steps went unseen for good when the frames fell in step
+    with the loop, which repeats every 2 s."""
+    if shown is None or shown == k:
+        return k
+    passed = np.arange(shown + 1, k + 1) if k > shown else np.r_[np.arange(shown + 1, len(force)), np.arange(k + 1)]
+    sq = np.einsum("ij,ij->i", force[passed], force[passed])
+    return int(passed[np.argmax(sq)]) if sq.max() > 0 else k  # no contact passed: the step itself
