@@ -97,35 +97,119 @@ def control_and_learning_errors(
     gains scalars or (B, 1). Without a joint path pass dq = 0 and dv = -q'.
     Returns tau (B, n) [N m] and e_learn (B, n), or None with ``eq10=False`` (a learning error of
     its own follows; tau is the same number either way, each column of the solve being its own).
+    This is :class:`BatchController` made for one call.
     """
-    x = gains.kq * dq + gains.kn * dv
-    Jt = J.swapaxes(-1, -2)
-    rhs = np.empty(e.shape + (2,)) if eq10 else np.zeros(e.shape + (2,))  # (B, 2, 2): both right-hand sides
-    rhs[..., 0] = gains.kp * e + gains.kd * e_d - _mv(J, x)
-    if _has_ki(gains):
-        rhs[..., 0] += gains.ki * e_dd
-    if eq10:
-        rhs[..., 1] = alpha_t * e + beta_t * e_d
-    if eq10 and null_learning is not None:
-        x_t = null_learning[0] * dq + null_learning[1] * dv
-        rhs[..., 1] -= _mv(J, x_t)
-    A = J @ Jt
-    if A.shape[-1] == 2:
-        # (J J^T)^-1 = adj(A) / det(A), with the adjugate of the symmetric 2x2 as [[d, -b], [-b, a]]
-        adj = A[..., ::-1, ::-1] * _ADJ_SIGN
-        det = np.maximum(A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] ** 2, 1e-12)  # never divide by 0
-        out = Jt @ (adj @ rhs / det[..., None, None])  # J# [task, learning], (B, n, 2)
-    else:
-        out = Jt @ np.linalg.solve(A, rhs)
-    tau = out[..., 0] + x + tau_f  # Eq. (8)
-    if not eq10:
-        return tau, None
-    return tau, out[..., 1] + x_t if null_learning is not None else out[..., 1]  # Eq. (10)
+    B, d, n = J.shape
+    control = BatchController(gains, B, d, n, alpha_t, beta_t, null_learning, eq10)
+    control.J[:] = J
+    control.errors[0], control.errors[1], control.joint_errors[0], control.joint_errors[1] = e, e_d, dq, dv
+    tau, e_learn = control(e_dd, tau_f)
+    return tau.copy(), None if e_learn is None else e_learn.copy()
 
 
-def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Matrix-vector product over leading batch axes: (..., i, j) x (..., j) -> (..., i)."""
-    return (M @ x[..., None])[..., 0]
+class BatchController:
+    """:func:`control_and_learning_errors` for a batch of B arms, step after step, with the gains
+    broadcast and every intermediate array made once: each operation writes into its own buffer,
+    and the two terms of each gain pair are one operation on stacked arrays. The operations are the
+    same, on the same numbers, so the torques are the same to the last bit; a step costs a third
+    of the function's time, most of which was numpy's overhead per call on these small arrays.
+
+    A step writes the task Jacobians into :attr:`J` (B, d, n), the task errors (e, e') into
+    :attr:`errors` (2, B, d) and the joint errors (q_d - q, q_d' - q') into :attr:`joint_errors`
+    (2, B, n), then calls the controller. The torques and learning errors it returns are its own
+    buffers, valid until the next call.
+    """
+
+    def __init__(
+        self,
+        gains: Gains | BatchGains,
+        B: int,
+        d: int,
+        n: int,
+        alpha_t: float,
+        beta_t: float,
+        null_learning: tuple[np.ndarray | float, np.ndarray | float] | None,
+        eq10: bool = True,
+    ):
+        def pair(shape: tuple[int, int], a: float | np.ndarray, b: float | np.ndarray) -> np.ndarray:
+            return np.stack([np.broadcast_to(np.asarray(x, float), shape) for x in (a, b)])
+
+        self._args = (gains, alpha_t, beta_t, null_learning, eq10)
+        self.kp_kd = pair((B, d), gains.kp, gains.kd)
+        self.kq_kn = pair((B, n), gains.kq, gains.kn)
+        self.ki = np.array(np.broadcast_to(np.asarray(gains.ki, float), (B, d)))
+        self.has_ki, self.eq10 = _has_ki(gains), eq10
+        self.rates = pair((B, d), alpha_t, beta_t)
+        self.null = None if null_learning is None or not eq10 else pair((B, n), *null_learning)
+        self.J = np.zeros((B, d, n))
+        self.errors, self.joint_errors = np.zeros((2, B, d)), np.zeros((2, B, n))
+        self._Jt = self.J.swapaxes(-1, -2)
+        self._terms, self._joint_terms = np.zeros((2, B, d)), np.zeros((2, B, n))
+        self._term_pair, self._joint_term_pair = tuple(self._terms), tuple(self._joint_terms)  # views of each
+        self._x, self._x_t, self._r = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, d))
+        self._Jx = np.zeros((B, d, 1))
+        self._rhs = np.zeros((B, d, 2))  # both right-hand sides; the second stays 0 without Eq. (10)
+        self._A = np.zeros((B, d, d))
+        self._adj, self._A_rev = np.zeros((B, d, d)), self._A[..., ::-1, ::-1]
+        self._det, self._sq = np.zeros(B), np.zeros(B)
+        self._w, self._out = np.zeros((B, d, 2)), np.zeros((B, n, 2))
+        self._tau, self._e_learn = np.zeros((B, n)), np.zeros((B, n))
+
+    def keep(self, keep: np.ndarray) -> BatchController:
+        """The controller of the arms where ``keep`` is True."""
+        gains, alpha_t, beta_t, null_learning, eq10 = self._args
+        if isinstance(gains, BatchGains):
+            gains = BatchGains(*(x[keep] for x in gains[:5]), gains.has_ki)
+        if null_learning is not None:
+            null_learning = tuple(r[keep] if np.ndim(r) else r for r in null_learning)  # type: ignore[assignment]
+        B = int(np.count_nonzero(keep))
+        return BatchController(gains, B, self.J.shape[1], self.J.shape[2], alpha_t, beta_t, null_learning, eq10)
+
+    def __call__(self, e_dd: np.ndarray, tau_f: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Eqs. (8) and (10) at the Jacobians and errors written: tau (B, n) and e_learn (B, n) or None.
+        e_dd (B, d) is read only with Ki > 0; tau_f (B, n) is the TP's torque."""
+        mul, add, matmul = np.multiply, np.add, np.matmul
+        J, rhs, terms, joint_terms, errors, joint_errors = (
+            self.J,
+            self._rhs,
+            self._terms,
+            self._joint_terms,
+            self.errors,
+            self.joint_errors,
+        )
+        (t0, t1), (j0, j1) = self._term_pair, self._joint_term_pair
+        mul(self.kq_kn, joint_errors, out=joint_terms)
+        x = add(j0, j1, out=self._x)  # Kq (q_d - q) + Kn (q_d' - q')
+        mul(self.kp_kd, errors, out=terms)
+        r = add(t0, t1, out=self._r)  # Kp e + Kd e'
+        np.subtract(r, matmul(J, x[..., None], out=self._Jx)[..., 0], out=rhs[..., 0])
+        if self.has_ki:
+            rhs[..., 0] += mul(self.ki, e_dd, out=t0)
+        if self.eq10:
+            mul(self.rates, errors, out=terms)
+            add(t0, t1, out=rhs[..., 1])  # alpha_t e + beta_t e'
+            if self.null is not None:
+                mul(self.null, joint_errors, out=joint_terms)
+                x_t = add(j0, j1, out=self._x_t)
+                rhs[..., 1] -= matmul(J, x_t[..., None], out=self._Jx)[..., 0]
+        A = matmul(J, self._Jt, out=self._A)
+        if A.shape[-1] == 2:
+            # (J J^T)^-1 = adj(A) / det(A), with the adjugate of the symmetric 2x2 as [[d, -b], [-b, a]]
+            mul(self._A_rev, _ADJ_SIGN, out=self._adj)
+            det = mul(A[..., 0, 0], A[..., 1, 1], out=self._det)
+            np.subtract(det, np.square(A[..., 0, 1], out=self._sq), out=det)
+            np.maximum(det, 1e-12, out=det)  # never divide by 0
+            w = np.divide(matmul(self._adj, rhs, out=self._w), det[..., None, None], out=self._w)
+        else:
+            w = np.linalg.solve(A, rhs)
+        out = matmul(self._Jt, w, out=self._out)  # J# [task, learning], (B, n, 2)
+        tau = add(add(out[..., 0], x, out=self._tau), tau_f, out=self._tau)  # Eq. (8)
+        if not self.eq10:
+            return tau, None
+        if self.null is not None:
+            return tau, add(out[..., 1], self._x_t, out=self._e_learn)  # Eq. (10)
+        self._e_learn[:] = out[..., 1]
+        return tau, self._e_learn
 
 
 _ADJ_SIGN = np.array([[1.0, -1.0], [-1.0, 1.0]])

@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from cmp.contact import Wall
-from cmp.controller import BatchGains, Gains, control_and_learning_errors
+from cmp.controller import BatchController, BatchGains, Gains
 from cmp.errors import ParameterError
 from cmp.execution import Execution
 from cmp.joint_path import JointPath
@@ -198,83 +198,86 @@ def execute_batch_stepwise(
         # the null space learns at the rate the task space does relative to its feedback (departure);
         # without task feedback (Kp or Kd = 0) that ratio is undefined and the task's own rate applies
         null_learning = (_rate(alpha_t, g.kq, g.kp), _rate(beta_t, g.kn, g.kd))
-    q_path = np.stack([p.q for p in paths]) if paths else None
-    v_path = np.stack([p.v for p in paths]) if paths else None
     inverse = None  # for the default learning error (cmp.torque_primitive, 1): M(q_d) and q_d'(t + dt) - q_d'(t)
     if paths and tp.learning_error == "inverse":
         M_path = np.stack([_inertia(p, arm) for p in paths])
         v_next = np.stack([np.vstack([p.v[1:], p.v[-1:] + sim.dt * p.a[-1:]]) for p in paths])
         inverse = list(zip(M_path, v_next - np.stack([p.v for p in paths])))
-    y_ref = np.stack([r.y for r in references])
-    yd_ref = np.stack([r.yd for r in references])
-    ydd_ref = np.stack([r.ydd for r in references])
-    rec = {k: np.zeros((B, K, n)) for k in ("q", "v", "a", "tau", "e_learn")}
-    rec.update({k: np.zeros((B, K, d)) for k in ("y", "yd", "force")})
-    rec["tau_g"] = np.zeros((B, K, n)) if arm.compensates_gravity else np.zeros((B, 0, n))
+    # time-major references and records, each value with its rate in one (2, ...) pair: a control
+    # step reads and writes whole blocks, and each pair is one numpy operation
+    task_ref = np.stack([np.stack([r.y, r.yd], axis=1) for r in references], axis=2)  # (K, 2, B, d)
+    YDD = np.stack([r.ydd for r in references], axis=1)
+    TF = np.ascontiguousarray(tau_f.swapaxes(0, 1))
+    joint_ref = np.stack([np.stack([p.q, p.v], axis=1) for p in paths], axis=2) if paths else None  # (K, 2, B, n)
+    compensate, gravity = arm.compensates_gravity, arm.gravity_torques
+    rec = {k: np.zeros((K, B, n)) for k in ("a", "tau", "e_learn", "tau_g")}
+    rec["force"] = np.zeros((K, B, d))
+    task_rec, joint_rec = np.zeros((K, 2, B, d)), np.zeros((K, 2, B, n))  # (y, y'), (q, q')
     q0 = np.asarray(q0, float)
     q0 = np.tile(q0, (B, 1)) if q0.ndim == 1 else q0  # one start for all, or one each: (B, n)
     if q0.shape != (B, n):
         raise ParameterError(f"q0 must have shape {(n,)} or {(B, n)}, got {q0.shape}")
     if rms_limit is not None and not (np.isfinite(rms_limit) and rms_limit >= 0):
         raise ParameterError(f"rms_limit must be finite and >= 0 m, got {rms_limit!r}")
-    # (n, B) in column-major order: Pinocchio's batch layout, and every column contiguous
-    q = np.asfortranarray(q0.T)
-    v, a, dv = (np.zeros((n, B), order="F") for _ in range(3))
-    v[:] = start_velocities(arm, q0, yd_ref[:, 0], v_path[:, 0] if v_path is not None else None).T
-    y_rec, yd_rec, q_rec, v_rec, a_rec = rec["y"], rec["yd"], rec["q"], rec["v"], rec["a"]
-    tau_rec, e_rec, f_rec = rec["tau"], rec["e_learn"], rec["force"]
+    # the state (q, q') as (2, B, n): q = state[0].T is (n, B) in column-major order, Pinocchio's
+    # batch layout with every column contiguous, and so is v
+    state = np.zeros((2, B, n))
+    state[0] = q0
+    state[1] = start_velocities(arm, q0, task_ref[0, 1], joint_ref[0, 1] if joint_ref is not None else None)
+    q, v = state[0].T, state[1].T
+    a = np.zeros((n, B), order="F")
+    a_rec, tau_rec, e_rec, f_rec, g_rec = rec["a"], rec["tau"], rec["e_learn"], rec["force"], rec["tau_g"]
     v_max, tau_max = sim.max_joint_speed, sim.max_torque
     # a squared-error sum above this is sure to give an RMS above rms_limit (rounding is ~1e-13 of it)
     sq_limit = np.inf if rms_limit is None else K * rms_limit**2 * (1 + 1e-9)
     sq_error = np.zeros(B)  # of the running arms
-    v_end = np.zeros((B, n))  # joint speeds after each execution's last step
-    tau_f_all = tau_f
-    J, y, y_dd, zero_q = np.zeros((B, d, n)), np.zeros((B, d)), np.zeros((B, d)), np.zeros((B, n))
-    compensate, gravity = arm.compensates_gravity, arm.gravity_torques
+    q_end, v_end = q0.copy(), np.zeros((B, n))  # the state after each execution's last step
+    control = BatchController(g, B, d, n, alpha_t, beta_t, null_learning, inverse is None)  # Eqs. (8), (10)
+    task, y_dd, tau_g = np.zeros((2, B, d)), np.zeros((B, d)), np.zeros((B, n))  # task: (y, y')
     limit = arm.effort_limit
     limited = bool(np.any(np.isfinite(limit)))
     clipped = np.zeros(B, int)  # control steps at which a torque was clipped to its limit
-    tau_g = np.zeros((B, n))
     model, data, pool, ee = arm.model, arm.data, arm.model_pool(B), arm.ee
     frame_jacobian, frame_placement, aba = pin.computeFrameJacobian, pin.updateFramePlacement, pin.abaInParallel
+    add, mul, sub, matmul = np.add, np.multiply, np.subtract, np.matmul
     step = np.zeros((n, B), order="F")  # h a, then h v, of a physics step
     v_abs, tau_abs = np.zeros((n, B), order="F"), np.zeros((B, n))
     k_end = np.full(B, K)
     reasons: list[str | None] = [None] * B
     impulse = np.zeros(B)
-    with_ki, with_walls = bool(np.any(g.ki)), any(w is not None for w in walls)
+    with_ki, with_walls, substeps = bool(np.any(g.ki)), any(w is not None for w in walls), sim.substeps
     wall_groups = _wall_groups(walls)
     # the arms still running: columns of q, v, a and rows of every per-arm array below. An arm that
     # stops (diverged, or sure to miss rms_limit) is dropped from them, so it costs nothing more
     arms = np.arange(B)
-    rows: slice | np.ndarray = slice(None)  # the running arms' rows in the records
-    columns = [q[:, c] for c in range(B)]  # views, valid while q is updated in place
+    rows: slice | np.ndarray = slice(None)  # the running arms' columns in the records
+    columns = list(state[0])  # views, valid while q is updated in place
+    y, yd3 = task[0], task[1][..., None]
     for k in range(K):
+        J, errors, joint_errors = control.J, control.errors, control.joint_errors
         for c, q_c in enumerate(columns):
             J[c] = frame_jacobian(model, data, q_c, ee, _LWA)[:d]
             y[c] = frame_placement(model, data, ee).translation[:d]
             if compensate:
                 tau_g[c] = gravity(q_c)
-        vb = v.T
-        yd = (J @ vb[..., None])[..., 0]
-        e, e_d = y_ref[:, k] - y, yd_ref[:, k] - yd
-        e_dd = ydd_ref[:, k]  # unused without Ki
+        vb = state[1]
+        matmul(J, vb[..., None], out=yd3)  # y' = J q'
+        sub(task_ref[k], task, out=errors)  # (e, e')
+        e_dd = YDD[k]  # unused without Ki
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
-            y_dd = np.array([arm.task_acceleration(q[:, c], v[:, c], a[:, c]) for c in range(len(arms))])
+            y_dd[:] = [arm.task_acceleration(q[:, c], v[:, c], a[:, c]) for c in range(len(arms))]
             e_dd = e_dd - y_dd
-        if q_path is not None and v_path is not None:
-            dq, dv = q_path[:, k] - q.T, v_path[:, k] - vb
-        else:
-            dq, dv = zero_q, -vb
-        tau, e_learn = control_and_learning_errors(  # Eqs. (8) and (10)
-            J, e, e_d, e_dd, dq, dv, tau_f[:, k], g, alpha_t, beta_t, null_learning, inverse is None
-        )
+        if joint_ref is not None:
+            sub(joint_ref[k], state, out=joint_errors)  # (q_d - q, q_d' - q')
+        else:  # q_d - q stays 0
+            np.negative(vb, out=joint_errors[1])
+        tau, e_learn = control(e_dd, TF[k])
         if e_learn is not None:
-            e_rec[rows, k] = e_learn
-        y_rec[rows, k], yd_rec[rows, k], q_rec[rows, k], v_rec[rows, k], tau_rec[rows, k] = y, yd, q.T, vb, tau
+            e_rec[k, rows] = e_learn
+        task_rec[k][:, rows], joint_rec[k][:, rows], tau_rec[k, rows] = task, state, tau
         applied = tau
         if compensate:
-            rec["tau_g"][rows, k] = tau_g
+            g_rec[k, rows] = tau_g
             applied = tau + tau_g
         if limited:  # the URDF's effort limits: what the motors cannot give is clipped, and counted
             over = np.any(np.abs(applied) > limit, axis=1)
@@ -283,32 +286,34 @@ def execute_batch_stepwise(
                 applied = np.clip(applied, -limit, limit)
         tau_cols = np.asfortranarray(applied.T)
         if with_walls:
-            for sub in range(sim.substeps):
+            for sub_step in range(substeps):
                 total = tau_cols.copy(order="F")
                 for wall, members in wall_groups:
-                    tips = arm.link_tips(q.T[members])  # (m, points, d), one wall's arms at once
+                    tips = arm.link_tips(state[0][members])  # (m, points, d), one wall's arms at once
                     distance = wall.signed_distance(tips)  # (m, points): most are far from their wall
                     for c, t, dist in zip(members, tips, distance):
                         if not np.all(dist > 0):
                             tau_c, F = _contact(arm, wall, t, dist, q[:, c], v[:, c])
                             total[:, c] += tau_c
-                            f_rec[arms[c], k] += F / sim.substeps
+                            f_rec[k, arms[c]] += F / substeps
                             impulse[arms[c]] += _magnitude(F) * h
                 aba(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
-                if sub == 0:
-                    a_rec[rows, k] = a.T
-                v += np.multiply(a, h, out=step)  # semi-implicit Euler, in place
-                q += np.multiply(v, h, out=step)
+                if sub_step == 0:
+                    a_rec[k, rows] = a.T
+                add(v, mul(a, h, out=step), out=v)  # semi-implicit Euler, in place
+                add(q, mul(v, h, out=step), out=q)
         else:
             aba(1, pool, q, v, tau_cols, a)
-            a_rec[rows, k] = a.T
-            for sub in range(sim.substeps):
-                if sub:
-                    aba(1, pool, q, v, tau_cols, a)
-                v += np.multiply(a, h, out=step)  # semi-implicit Euler, in place
-                q += np.multiply(v, h, out=step)
+            a_rec[k, rows] = a.T
+            add(v, mul(a, h, out=step), out=v)  # semi-implicit Euler, in place
+            add(q, mul(v, h, out=step), out=q)
+            for _ in range(substeps - 1):
+                aba(1, pool, q, v, tau_cols, a)
+                add(v, mul(a, h, out=step), out=v)
+                add(q, mul(v, h, out=step), out=q)
         missing = False
         if rms_limit is not None:
+            e = errors[0]
             sq_error += e[:, 0] ** 2 + e[:, 1] ** 2 if d == 2 else np.einsum("bi,bi->b", e, e)
             missing = bool(sq_error.max() > sq_limit)
         # NaN fails every comparison, so non-finite states are caught here too
@@ -319,54 +324,56 @@ def execute_batch_stepwise(
                 reason = (_divergence(v[:, c], tau[c], sim) or "non-finite state") if not ok[c] else None
                 reason = reason or f"RMS error over the movement sure to exceed {rms_limit:.3g} m"
                 reasons[arms[c]], k_end[arms[c]] = f"{reason} at t = {k * sim.dt:.2f} s", k + 1
-                v_end[arms[c]] = v[:, c]
+                q_end[arms[c]], v_end[arms[c]] = q[:, c], v[:, c]
             keep = ok & ~missed
             arms = arms[keep]
             if not arms.size:
                 break
             rows = arms
             sq_error = sq_error[keep]
-            q, v, a = (np.asfortranarray(x[:, keep]) for x in (q, v, a))
+            state, a = state[:, keep], np.asfortranarray(a[:, keep])
+            q, v = state[0].T, state[1].T
             step, v_abs, tau_abs = step[:, keep], v_abs[:, keep], tau_abs[keep]
-            columns = [q[:, c] for c in range(len(arms))]
-            J, y, y_dd, zero_q, tau_g = J[keep], y[keep], y_dd[keep], zero_q[keep], tau_g[keep]
-            y_ref, yd_ref, ydd_ref, tau_f = y_ref[keep], yd_ref[keep], ydd_ref[keep], tau_f[keep]
-            g = BatchGains(g.kp[keep], g.kd[keep], g.ki[keep], g.kn[keep], g.kq[keep], g.has_ki)
+            columns = list(state[0])
+            control = control.keep(keep)
+            task, y_dd, tau_g = task[:, keep], y_dd[keep], tau_g[keep]
+            y, yd3 = task[0], task[1][..., None]
+            task_ref, YDD, TF = task_ref[:, :, keep], YDD[:, keep], TF[:, keep]
             walls = [w for w, kept in zip(walls, keep) if kept]
             wall_groups = _wall_groups(walls)
-            if null_learning is not None:
-                null_learning = (null_learning[0][keep], null_learning[1][keep])
-            if q_path is not None and v_path is not None:
-                q_path, v_path = q_path[keep], v_path[keep]
+            if joint_ref is not None:
+                joint_ref = joint_ref[:, :, keep]
         yield k + 1
-    q_end = q0.copy()  # a stopped execution's is its start, never read
+    rec["y"], rec["yd"] = task_rec[:, 0], task_rec[:, 1]
+    rec["q"], rec["v"] = joint_rec[:, 0], joint_rec[:, 1]
     if arms.size:
         q_end[arms] = q.T
         v_end[arms] = v.T
     if inverse is not None:
         for b in range(B):  # the torque each step lacked, from the records, all steps at once
-            _lacked(e_rec[b, : k_end[b]], rec["tau"][b], tau_f_all[b], rec["v"][b], v_end[b], *inverse[b], sim.dt)
+            _lacked(e_rec[: k_end[b], b], tau_rec[:, b], tau_f[b], rec["v"][:, b], v_end[b], *inverse[b], sim.dt)
     out = []
     for b, r in enumerate(references):
         s = slice(0, int(k_end[b]))
+        of = {name: np.ascontiguousarray(x[s, b]) for name, x in rec.items()}
         out.append(
             Execution(
                 t=r.t[s].copy(),
                 y_d=r.y[s].copy(),
-                y=rec["y"][b, s],
+                y=of["y"],
                 yd_d=r.yd[s].copy(),
-                yd=rec["yd"][b, s],
-                q=rec["q"][b, s],
-                v=rec["v"][b, s],
-                a=rec["a"][b, s],
-                tau=rec["tau"][b, s],
-                tau_f=np.array(tau_f_all[b, s]),
-                e_learn=rec["e_learn"][b, s],
-                force=rec["force"][b, s],
+                yd=of["yd"],
+                q=of["q"],
+                v=of["v"],
+                a=of["a"],
+                tau=of["tau"],
+                tau_f=np.array(tau_f[b, s]),
+                e_learn=of["e_learn"],
+                force=of["force"],
                 impulse=float(impulse[b]),
                 diverged=reasons[b],
                 q_end=q_end[b].copy(),
-                tau_g=rec["tau_g"][b, s] if compensate else None,
+                tau_g=of["tau_g"] if compensate else None,
                 clipped=int(clipped[b]),
             )
         )

@@ -308,3 +308,24 @@ def test_rms_limit_stops_exactly_the_executions_that_miss_it_and_leaves_the_rest
         np.testing.assert_array_equal(ex.tau, alone.tau[: len(ex.t)])
     assert sum(ex.diverged is not None for ex in limited) == 2
     assert all("RMS error" in ex.diverged for ex in limited if ex.diverged is not None)
+
+
+def test_a_stopped_execution_ends_where_it_stopped_and_the_callers_start_is_left_alone(arm, q0):
+    """q_end of an execution that stops early is the state after its last step: the posture the
+    full run records next. The batch never writes into the caller's start postures (B, n)."""
+    from cmp.learning import drain
+    from cmp.simulation import execute_batch, execute_batch_stepwise
+
+    ref = reach_and_return([1.0, 1.5], [1.8, 1.5], 1.0, 0.01)
+    gains = [Gains(kp=kp, kd=20.0) for kp in (50.0, 400.0, 6400.0)]
+    zeros = np.zeros((len(gains), ref.n_samples, 3))
+    starts = np.tile(q0, (len(gains), 1))
+    given = starts.copy()
+    full = execute_batch(arm, starts, [ref] * len(gains), zeros, gains, SIM)
+    limit = float(np.median([ex.rms_error for ex in full]))
+    limited = drain(execute_batch_stepwise(arm, starts, [ref] * len(gains), zeros, gains, SIM, rms_limit=limit))
+    np.testing.assert_array_equal(starts, given)
+    stopped = [(ex, alone) for ex, alone in zip(limited, full) if ex.diverged is not None]
+    assert stopped
+    for ex, alone in stopped:
+        np.testing.assert_array_equal(ex.q_end, alone.q[len(ex.t)])
