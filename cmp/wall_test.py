@@ -7,14 +7,15 @@ feedback, the same law (Eq. 8) without TP and with stiffer task gains.
 - :func:`run_wall`: learn (or load) one target's CMP of a :class:`~cmp.experiments.ReachingScenario`,
   then run the collision test.
 - :func:`collision_tests`, :func:`run_walls`: the same against baselines at several control
-  steps (``cmp-lab reproduce``'s 10 ms and 1 kHz), the CMP's own runs made once for all.
+  steps (``cmp-lab reproduce``'s 10 ms and 1 kHz), the CMP's own runs made once for all;
+  :func:`iter_collision_tests`, :func:`iter_walls` give each result as soon as it is computed.
 
 The baseline and its gain search are :mod:`cmp.high_gain` (its names are re-exported here).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,6 +113,22 @@ def run_walls(
 ) -> list[WallResult]:
     """:func:`run_wall` for one CMP against baselines at several control steps
     (:func:`collision_tests`; by default ``wall`` and ``wall_1khz`` of ``cmp-lab reproduce``)."""
+    return list(iter_walls(scenario, target, iterations, tp_weights, fraction, stiffness, damping, baseline_sims))
+
+
+def iter_walls(
+    scenario: ReachingScenario | None = None,
+    target: int = 0,
+    iterations: int = 25,
+    tp_weights: np.ndarray | None = None,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+    baseline_sims: Sequence[SimParams | None] = (None, HIGH_GAIN_1KHZ),
+) -> Iterator[WallResult]:
+    """:func:`run_walls` one baseline at a time: each result as soon as it is computed (the
+    reproduction draws the 10 ms test while the 1 kHz one runs). The CMP is learned (or loaded)
+    and checked against the wall at once, so a bad wall raises at the first ``next``."""
     sc = scenario or ReachingScenario()
     arm = sc.make_robot()
     q0 = sc.initial_configuration(arm)
@@ -122,7 +139,7 @@ def run_walls(
     else:
         for _ in range(iterations):
             cmp_.iterate(arm, q0)
-    return collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims)
+    return iter_collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims)
 
 
 def collision_test(
@@ -160,25 +177,42 @@ def collision_tests(
 ) -> list[WallResult]:
     """:func:`collision_test` against one baseline per entry of ``baseline_sims``, the CMP's own
     runs (free and against the wall) made once for all of them."""
+    return list(iter_collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims))
+
+
+def iter_collision_tests(
+    cmp_: CompliantMovementPrimitive,
+    arm: Robot,
+    q0: np.ndarray,
+    goal: ArrayLike,
+    fraction: float = 0.6,
+    stiffness: float = 1e5,
+    damping: float = 200.0,
+    baseline_sims: Sequence[SimParams | None] = (None,),
+) -> Iterator[WallResult]:
+    """:func:`collision_tests` one baseline at a time. The wall is checked (ParameterError) and
+    the CMP's runs made before the first result is asked for, so the error comes at the call."""
     wall = wall_across_path(cmp_.dmp.y0, goal, fraction, stiffness=stiffness, damping=damping)
     check_clear_at_start(wall, arm, q0)
     cmp_free, cmp_wall = drain(batch_steps([cmp_, cmp_], arm, q0, [None, wall]))  # free and walled, one batch
-    out = []
-    for baseline_sim in baseline_sims:
-        sim = baseline_sim or cmp_.params.sim
-        margin = GAIN_MARGIN if baseline_sim is None else None
-        baseline = cmp_.feedback_only(cmp_.params.gains, sim)
-        found = _search(baseline, arm, q0, cmp_free.rms_error, cmp_.params.gains, 16, 8, 2, margin, wall)
-        # the search ran the chosen gains in free space or against the wall or both: run only what it did not
-        missing = [w for w, ex in ((None, found.free), (wall, found.walled)) if ex is None]
-        gains = [found.gains] * len(missing)
-        ran = iter(drain(batch_steps([baseline] * len(missing), arm, q0, missing, gains)) if missing else [])
-        hg_free = found.free if found.free is not None else next(ran)
-        hg_wall = found.walled if found.walled is not None else next(ran)
-        out.append(
-            WallResult(wall, cmp_wall, hg_wall, cmp_free, hg_free, found.gains, sim.dt, found.matched, found.margin)
-        )
-    return out
+
+    def results() -> Iterator[WallResult]:
+        for baseline_sim in baseline_sims:
+            sim = baseline_sim or cmp_.params.sim
+            margin = GAIN_MARGIN if baseline_sim is None else None
+            baseline = cmp_.feedback_only(cmp_.params.gains, sim)
+            found = _search(baseline, arm, q0, cmp_free.rms_error, cmp_.params.gains, 16, 8, 2, margin, wall)
+            # the search ran the chosen gains in free space or against the wall or both: run only what it did not
+            missing = [w for w, ex in ((None, found.free), (wall, found.walled)) if ex is None]
+            gains = [found.gains] * len(missing)
+            ran = iter(drain(batch_steps([baseline] * len(missing), arm, q0, missing, gains)) if missing else [])
+            hg_free = found.free if found.free is not None else next(ran)
+            hg_wall = found.walled if found.walled is not None else next(ran)
+            yield WallResult(
+                wall, cmp_wall, hg_wall, cmp_free, hg_free, found.gains, sim.dt, found.matched, found.margin
+            )
+
+    return results()
 
 
 __all__ = [
@@ -190,6 +224,8 @@ __all__ = [
     "check_clear_at_start",
     "collision_test",
     "collision_tests",
+    "iter_collision_tests",
+    "iter_walls",
     "run_wall",
     "run_walls",
     "stiffest_with_margin",

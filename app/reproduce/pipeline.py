@@ -29,11 +29,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingResult, ReachingScenario, run_reaching
-from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, run_walls
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, iter_walls, run_walls
 
 _progress: Any = None  # the worker's queue of executions done (set by _start_worker)
 _far: ReachingResult | None = None  # the worker's half of the reaching run, kept for its figures
@@ -115,10 +113,6 @@ def _figures(out: Path, scenario: ReachingScenario, reaching: ReachingResult, wa
     save_all(out, scenario, reaching, wall)
 
 
-def _wall(scenario: ReachingScenario, weights: np.ndarray, sim) -> WallResult:
-    return run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(sim,))[0]
-
-
 class Pipeline:
     """The worker process, kept for every law of one ``cmp-lab reproduce`` (None: serial)."""
 
@@ -174,14 +168,16 @@ class Pipeline:
         near = _reach_here(scenario, run, mine, progress)
         weights = near.tp_weights_pre_bump[0]  # target 0's CMP before the change
         wall: WallResult | str
-        try:
-            wall = _wall(scenario, weights, None)
+        tests = None
+        try:  # both wall tests, the CMP's own runs made once; the 10 ms result first
+            tests = iter_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
+            wall = next(tests)
         except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
             wall = str(exc)
         drawn: Future | None = None
         if figures is not None:  # queued behind the worker's half, drawn while the 1 kHz test runs here
             drawn = pool.submit(_figures_with_far, figures, scenario, near, wall)
-        wall_1khz = None if isinstance(wall, str) else _wall(scenario, weights, HIGH_GAIN_1KHZ)
+        wall_1khz = None if tests is None else next(tests)
         reaching = ReachingResult.joined([near, self._wait(far, tick)])
 
         def wait() -> None:
