@@ -287,16 +287,18 @@ def execute_batch_stepwise(
         tau_cols = np.asfortranarray(applied.T)
         if with_walls:
             for sub_step in range(substeps):
-                total = tau_cols.copy(order="F")
+                total = tau_cols  # copied when a wall pushes
                 for wall, members in wall_groups:
                     tips = arm.link_tips(state[0][members])  # (m, points, d), one wall's arms at once
                     distance = wall.signed_distance(tips)  # (m, points): most are far from their wall
-                    for c, t, dist in zip(members, tips, distance):
-                        if not np.all(dist > 0):
-                            tau_c, F = _contact(arm, wall, t, dist, q[:, c], v[:, c])
-                            total[:, c] += tau_c
-                            f_rec[k, arms[c]] += F / substeps
-                            impulse[arms[c]] += _magnitude(F) * h
+                    for i in np.flatnonzero(~(distance > 0).all(axis=1)).tolist():  # the arms touching it
+                        c = members[i]
+                        if total is tau_cols:
+                            total = tau_cols.copy(order="F")
+                        tau_c, F = _contact(arm, wall, tips[i], distance[i], q[:, c], v[:, c])
+                        total[:, c] += tau_c
+                        f_rec[k, arms[c]] += F / substeps
+                        impulse[arms[c]] += _magnitude(F) * h
                 aba(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
                 if sub_step == 0:
                     a_rec[k, rows] = a.T
