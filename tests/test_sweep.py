@@ -5,6 +5,7 @@ diverge or kill their worker recorded as rows; the database hook fed."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -265,3 +266,26 @@ def test_a_row_is_the_metrics_of_cmp_lab_reproduce_with_its_arguments(tmp_path, 
         want = deterministic(flatten(json.loads((out / "metrics.json").read_text())))
         got = serial[spec.run_id]
         assert {k: got[k] for k in want} == want
+
+
+def test_rows_of_other_code_are_run_again_and_said_so(tmp_path, capsys):
+    """A resume after an upgrade: a row whose code fingerprint is not this installation's is not
+    done; the sweep runs it again, says how many, and its new row carries today's fingerprint."""
+    from app.sweep.version import code_version
+
+    def stub(spec, with_cmps):
+        return {"law": "stub", "iterations": [], "seconds": 0.0, "kp": spec.params["kp"]}, None
+
+    argv = ["--param", "kp=60,100", "--workers", "1"]
+    assert run_sweep(tmp_path, *argv, experiment=stub) == 0
+    first = read_journal(tmp_path / JOURNAL)
+    assert [r["code"] for r in first] == [code_version()] * 2
+    lines = (tmp_path / JOURNAL).read_text().splitlines()
+    old = {**first[0], "code": "0ld0ld0ld0ld", "kp_seen": "old"}
+    (tmp_path / JOURNAL).write_text("\n".join([json.dumps(old), lines[1]]) + "\n")
+    capsys.readouterr()
+    assert run_sweep(tmp_path, *argv, experiment=stub) == 0
+    assert "(1 more by other code, run again); running 1" in capsys.readouterr().err
+    latest = {r["run_id"]: r for r in read_journal(tmp_path / JOURNAL)}
+    assert all(r["code"] == code_version() for r in latest.values()) and len(latest) == 2
+    assert [r["code"] for r in table(tmp_path)] == [code_version()] * 2

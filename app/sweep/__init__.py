@@ -55,6 +55,7 @@ def run(args: argparse.Namespace, experiment=None) -> int:
     from app.sweep.plan import plan
     from app.sweep.results import JOURNAL, TABLE, Results
     from app.sweep.summary import save
+    from app.sweep.version import code_version
 
     workers = args.workers or os.cpu_count() or 1
     if args.workers is not None and args.workers < 1:
@@ -74,17 +75,19 @@ def run(args: argparse.Namespace, experiment=None) -> int:
             except (OSError, ValueError) as exc:  # not SQLite, a newer schema (DatabaseError), unwritable
                 raise SweepError(f"--database {args.database}: {exc}") from None
             stack.callback(sink.close)
-        results = Results(args.out, [s.run_id for s in p.specs])
+        results = Results(args.out, [s.run_id for s in p.specs], code=code_version())
         stack.callback(results.close)
         todo = [s for s in p.specs if not results.done(s.run_id)]
+        stale = sum(results.stale(s.run_id) for s in p.specs)
         where = (
             f"Ray ({args.address or 'local'}, {ray.cluster_resources().get('CPU', 0):g} CPUs)"
             if ray
             else f"{workers} processes"
         )
         print(
-            f"cmp-lab sweep: {len(p.specs)} runs, {len(p.specs) - len(todo)} already in {args.out / TABLE}; "
-            f"running {len(todo)} on {where}",
+            f"cmp-lab sweep: {len(p.specs)} runs, {len(p.specs) - len(todo)} already in {args.out / TABLE}"
+            + (f" ({stale} more by other code, run again)" if stale else "")
+            + f"; running {len(todo)} on {where}",
             file=sys.stderr,
         )
         failed = 0

@@ -23,6 +23,7 @@ from app.sweep.experiment import Experiment, reproduce, run_row
 from app.sweep.grid import RunSpec, SweepError
 from app.sweep.hook import LearnedCMPs
 from app.sweep.threads import THREAD_ENV, one_thread
+from app.sweep.version import code_version
 
 OnDone = Callable[[dict[str, Any], LearnedCMPs | None], None]
 
@@ -37,6 +38,7 @@ def failed_row(spec: RunSpec, status: str, error: str) -> dict[str, Any]:
         "warning": "",
         "seconds": None,
         "host": "",
+        "code": code_version(),
     }
 
 

@@ -23,11 +23,12 @@ from typing import Any
 
 from app.sweep.grid import RunSpec, reproduce_parser
 from app.sweep.hook import LearnedCMPs
+from app.sweep.version import code_version
 
 Experiment = Callable[[RunSpec, bool], tuple[dict, "LearnedCMPs | None"]]
 """(spec, with_cmps) -> (metrics.json dict, the learned CMPs if asked): what a worker runs."""
 
-META = ("run_id", "status", "error", "warning", "seconds", "host")
+META = ("run_id", "status", "error", "warning", "seconds", "host", "code")
 """The columns of every row besides its parameters and metrics."""
 
 
@@ -71,7 +72,8 @@ def run_row(
     spec: RunSpec, experiment: Experiment = reproduce, with_cmps: bool = False
 ) -> tuple[dict[str, Any], LearnedCMPs | None]:
     """Run ``spec`` and make its row: id, parameters, status, error, warnings (what the run printed
-    on stderr), seconds, host, then every numeric figure of its metrics, flattened."""
+    on stderr), seconds, host, the code's fingerprint, then every numeric figure of its metrics,
+    flattened."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {"run_id": spec.run_id, **dict(spec.params)}
     err = io.StringIO()
@@ -91,6 +93,7 @@ def run_row(
         "warning": " | ".join(line.strip() for line in err.getvalue().splitlines() if line.strip()),
         "seconds": time.perf_counter() - t0,
         "host": socket.gethostname(),
+        "code": code_version(),  # what computed it (app.sweep.version)
     }
     return row | {k: v for k, v in figures.items() if k not in row}, learned
 

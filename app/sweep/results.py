@@ -7,7 +7,8 @@
 A kill at any moment leaves results.csv whole (the last version, :func:`app.store.atomic.atomic_write`)
 and runs.jsonl with every finished row but at most a torn last line, which reading skips. The next
 sweep into OUT reads both (the journal wins), skips the runs they hold and rewrites results.csv.
-Rows of status ``crashed`` (a worker died) are run again; every other row is final.
+Rows of status ``crashed`` (a worker died) are run again, and so are rows computed by other code
+(their ``code`` is not this installation's, :mod:`app.sweep.version`); every other row is final.
 """
 
 from __future__ import annotations
@@ -30,10 +31,12 @@ RETRIED = {"crashed"}
 
 
 class Results:
-    """Every row of the sweep in ``out``, by run id, in the order of ``order`` (then the others)."""
+    """Every row of the sweep in ``out``, by run id, in the order of ``order`` (then the others).
+    ``code``: the fingerprint a row must have to be done (None: any)."""
 
-    def __init__(self, out: Path, order: list[str] | None = None, min_interval: float = 1.0):
+    def __init__(self, out: Path, order: list[str] | None = None, min_interval: float = 1.0, code: str | None = None):
         self.out = Path(out)
+        self.code = code
         self.out.mkdir(parents=True, exist_ok=True)
         self.rows: dict[str, dict[str, Any]] = {}
         self.order = order or []
@@ -51,7 +54,12 @@ class Results:
 
     def done(self, run_id: str) -> bool:
         row = self.rows.get(run_id)
-        return row is not None and row["status"] not in RETRIED
+        return row is not None and row["status"] not in RETRIED and not self.stale(run_id)
+
+    def stale(self, run_id: str) -> bool:
+        """Whether the run has a row computed by other code (rows from before fingerprints count so)."""
+        row = self.rows.get(run_id)
+        return row is not None and self.code is not None and row.get("code") != self.code
 
     def add(self, row: dict[str, Any]) -> None:
         """Record one finished run: in the journal at once, in the table soon."""
