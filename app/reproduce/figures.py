@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from cmp.experiments import ReachingResult, ReachingScenario  # noqa: E402
 from cmp.wall_test import WallResult  # noqa: E402
@@ -25,6 +26,14 @@ def _margins(fig, left=0.75, right=0.15, bottom=0.5, top=0.4, wspace=0.3, hspace
     fig.subplots_adjust(
         left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, wspace=wspace, hspace=hspace
     )
+
+
+def plain_log_labels(axis) -> None:
+    """Tick labels of a log or symlog axis as plain numbers (0.1, 1, 10, 100) rather than the
+    default powers of ten, which are typeset as mathtext: plainer to read for errors in mm and
+    forces in N, and the figures need no mathtext parser (its first use costs a tenth of a second)."""
+    axis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+    axis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
 
 
 def _save(fig, path: Path) -> None:
@@ -137,6 +146,7 @@ def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
         a.axvline(r.bump_at - 0.5, color=RED, ls="--", lw=1, label=f"dynamics change (iteration {r.bump_at})")
     a.axhline(10, color="gray", ls=":", lw=1)
     a.set_yscale("log")
+    plain_log_labels(a.yaxis)
     a.set_xlabel("iteration")
     a.set_ylabel("RMS tracking error [mm]")
     a.set_title("Learning and re-adaptation")
@@ -153,6 +163,7 @@ def fig3(r: ReachingResult, w: WallResult | str, path: Path) -> None:
     b.set_xlabel("t [s]")
     b.set_ylabel("contact force |F| [N]")
     b.set_yscale("symlog", linthresh=10)
+    plain_log_labels(b.yaxis)
     hg = w.high_gain_gains
     b.set_title(
         f"Unforeseen wall, both at {w.control_period * 1e3:g} ms control: impulse ratio {w.ratio:.1f}\n"

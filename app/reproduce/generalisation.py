@@ -85,6 +85,8 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
     """First try per held-out target from every start and the mean learning curves."""
     import matplotlib.pyplot as plt
 
+    from app.reproduce.figures import plain_log_labels
+
     colors = {
         "predicted": "#1f5fbf",
         "predicted_lwr": "#9467bd",
@@ -109,6 +111,7 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
     for i, s in enumerate(STARTS):
         ax.bar(x + (i - (len(STARTS) - 1) / 2) * width, 1e3 * g.rms(s)[0], width, color=colors[s], label=labels[s])
     ax.set_yscale("log")
+    plain_log_labels(ax.yaxis)
     ax.axhline(5.0, color="k", ls=":", lw=1)
     ax.set_xticks(x, names, rotation=90, fontsize=7)
     ax.set_ylabel("first-try RMS error [mm]")
@@ -117,6 +120,7 @@ def fig4(g: GeneralisationResult, path: Path) -> None:
         it = np.arange(1, held.rms["zero"].shape[0] + 1)
         for k in STARTS:
             ax.semilogy(it, 1e3 * held.rms[k].mean(axis=1), "-o", ms=3, color=colors[k], label=labels[k])
+        plain_log_labels(ax.yaxis)
         ax.axhline(1.0, color="k", ls=":", lw=1)
         ax.set_xlabel("iteration (1 = first try)")
         ax.set_ylabel("mean RMS error [mm]")
