@@ -235,3 +235,23 @@ def test_the_generalisation_is_asked_for(quick):
     """The paper's reproduction alone by default (issue 12's time): no block, no fig4."""
     out, m = quick
     assert "generalisation" not in m and not (out / "fig4.png").exists()
+
+
+@pytest.mark.parametrize("low, high", [(0.02, 500.0), (0.42, 0.61)])
+def test_log_axes_label_their_ticks_as_plain_numbers(low, high):
+    """A log axis of the figures labels its ticks 0.1, 1, 10 (not 10^-1 in mathtext, nor 1e-01),
+    and one spanning less than a decade still labels some (its minor ticks)."""
+    import matplotlib.pyplot as plt
+
+    from app.reproduce.figures import plain_log_labels
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [low, high])
+    ax.set_yscale("log")
+    plain_log_labels(ax.yaxis)
+    fig.canvas.draw()
+    labels = [t.get_text() for minor in (False, True) for t in ax.yaxis.get_ticklabels(minor=minor) if t.get_text()]
+    plt.close(fig)
+    assert labels and all(float(s) > 0 and "$" not in s and "e" not in s for s in labels)
+    if high / low > 10:
+        assert {"0.1", "1", "10", "100"} <= set(labels)

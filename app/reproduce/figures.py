@@ -28,12 +28,20 @@ def _margins(fig, left=0.75, right=0.15, bottom=0.5, top=0.4, wspace=0.3, hspace
     )
 
 
+class PlainLogFormatter(LogFormatter):
+    """matplotlib's choice of which log-axis ticks to label, each label a plain number (0.1, 1,
+    10, 100), not a typeset power of ten (``10^{-1}``) nor ``1e-01``."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return f"{x:g}" if super().__call__(x, pos) else ""
+
+
 def plain_log_labels(axis) -> None:
-    """Tick labels of a log or symlog axis as plain numbers (0.1, 1, 10, 100) rather than the
-    default powers of ten, which are typeset as mathtext: plainer to read for errors in mm and
-    forces in N, and the figures need no mathtext parser (its first use costs a tenth of a second)."""
-    axis.set_major_formatter(LogFormatter(labelOnlyBase=False))
-    axis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
+    """Tick labels of a log or symlog axis as plain numbers (:class:`PlainLogFormatter`): plainer
+    to read for errors in mm and forces in N, and the figures need no mathtext parser (its first
+    use costs a tenth of a second)."""
+    axis.set_major_formatter(PlainLogFormatter(labelOnlyBase=False))
+    axis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
 
 
 def _save(fig, path: Path) -> None:
