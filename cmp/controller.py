@@ -159,9 +159,11 @@ class BatchController:
         """The controller of the arms where ``keep`` is True."""
         gains, alpha_t, beta_t, null_learning, eq10 = self._args
         if isinstance(gains, BatchGains):
-            gains = BatchGains(*(x[keep] for x in gains[:5]), gains.has_ki)
+            g = gains
+            gains = BatchGains(g.kp[keep], g.kd[keep], g.ki[keep], g.kn[keep], g.kq[keep], g.has_ki)
         if null_learning is not None:
-            null_learning = tuple(r[keep] if np.ndim(r) else r for r in null_learning)  # type: ignore[assignment]
+            rate, null_rate = (np.asarray(r)[keep] if np.ndim(r) else r for r in null_learning)
+            null_learning = (rate, null_rate)
         B = int(np.count_nonzero(keep))
         return BatchController(gains, B, self.J.shape[1], self.J.shape[2], alpha_t, beta_t, null_learning, eq10)
 

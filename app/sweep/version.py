@@ -30,7 +30,7 @@ def code_version() -> str:
 
     h = hashlib.sha256()
     for package in (cmp, app.reproduce):
-        root = Path(package.__file__).parent
+        root = Path(str(package.__file__)).parent
         for path in sorted(root.rglob("*.py")):
             h.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\0".encode())
             h.update(path.read_bytes())
