@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.ticker import LogFormatter  # noqa: E402
 
 from cmp.experiments import ReachingResult, ReachingScenario  # noqa: E402
@@ -123,9 +124,12 @@ def fig2(r: ReachingResult, path: Path) -> None:
     _margins(fig, bottom=0.5, top=0.35, hspace=0.12)
     axes = list(grid[:, 0])
     cmap = plt.get_cmap("Blues")
+    shades = [cmap(0.25 + 0.6 * i / n_pre) for i in range(1, n_pre)]
     for k, ax in enumerate(axes):
-        for i in range(1, n_pre):
-            ax.plot(t, hist[i, :, k], color=cmap(0.25 + 0.6 * i / n_pre), lw=0.7)
+        # the iterations in between as one collection of lines (one artist, not one each: a third
+        # of the figure's drawing time), under the lines drawn after it
+        tps = np.stack([np.broadcast_to(t, hist[1:, :, k].shape), hist[1:, :, k]], axis=-1)
+        ax.add_collection(LineCollection(tps, colors=shades, linewidths=0.7, zorder=2), autolim=True)
         ax.plot(t, hist[0, :, k], color=RED, lw=1.5, label="initial TP")
         final = r.pre_bump[j].tau_f[:, k]
         ax.plot(t, final, color=BLUE, lw=2.5, label=f"TP after {n_pre} iterations")
