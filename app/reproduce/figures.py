@@ -129,7 +129,7 @@ def fig2(r: ReachingResult, path: Path) -> None:
         # the iterations in between as one collection of lines (one artist, not one each: a third
         # of the figure's drawing time), under the lines drawn after it
         tps = np.stack([np.broadcast_to(t, hist[1:, :, k].shape), hist[1:, :, k]], axis=-1)
-        ax.add_collection(LineCollection(tps, colors=shades, linewidths=0.7, zorder=2), autolim=True)
+        ax.add_collection(LineCollection(list(tps), colors=shades, linewidths=0.7, zorder=2), autolim=True)
         ax.plot(t, hist[0, :, k], color=RED, lw=1.5, label="initial TP")
         final = r.pre_bump[j].tau_f[:, k]
         ax.plot(t, final, color=BLUE, lw=2.5, label=f"TP after {n_pre} iterations")
