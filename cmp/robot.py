@@ -38,6 +38,10 @@ class Drawing:
     locked: tuple[tuple[str, float], ...] = ()  # joints fixed for reaching, at these positions
 
 
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+"""Pinocchio's 1-DoF revolute joints (a continuous joint has nq 2, which :class:`Robot` refuses)."""
+
+
 def frame_id(model: pin.Model, name: str) -> int:
     """The id of the frame called ``name``; where a URDF gives a body and a joint the same name
     (Unitree's Z1 does), the body's (then an operational frame's, a fixed joint's, any)."""
@@ -88,6 +92,7 @@ class Robot:
         self.ee = frame_id(model, ee_frame)
         self.ee_frame = ee_frame
         self.tips = self._contact_frames()
+        self._reach: np.ndarray | None = None
         self.gravity_model = gravity_model
         self._gravity_data = gravity_model.createData() if gravity_model is not None else None
         self.drawing = drawing or Drawing()
@@ -154,6 +159,28 @@ class Robot:
     def points_along(self, qs: np.ndarray) -> np.ndarray:
         """:meth:`points` at each of K postures [m], shape (K, len(tips) + 1, d)."""
         return np.array([self.points(q) for q in np.asarray(qs, float)])
+
+    @property
+    def contact_reach(self) -> np.ndarray:
+        """R (n,) [m]: no contact point is farther than R_j from joint j's axis, in any posture, so
+        no contact point moves faster than sum_j R_j |q'_j| (the wall's conservative advancement,
+        :func:`cmp.simulation.execute_batch_stepwise`). R_j is the longest chain of placement
+        offsets from joint j to a contact point it moves (rotations keep lengths). With a joint
+        that is not revolute (a prismatic one lengthens the chain with its position) R is inf: no
+        bound, every physics step checks every point."""
+        if self._reach is None:
+            m = self.model
+            reach = np.zeros(self.n)
+            if any(m.joints[j].shortname() not in _REVOLUTE for j in range(1, m.njoints)):
+                reach[:] = np.inf
+            for f in self.tips:
+                length, j = float(np.linalg.norm(m.frames[f].placement.translation)), m.frames[f].parentJoint
+                while j > 0:
+                    reach[m.joints[j].idx_v] = max(reach[m.joints[j].idx_v], length)
+                    length += float(np.linalg.norm(m.jointPlacements[j].translation))
+                    j = m.parents[j]
+            self._reach = reach
+        return self._reach
 
     def link_tips(self, qs: np.ndarray) -> np.ndarray:
         """The contact points at each of B postures qs (B, n) [m], (B, len(tips), d); the last is

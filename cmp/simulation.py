@@ -247,6 +247,12 @@ def execute_batch_stepwise(
     impulse = np.zeros(B)
     with_ki, with_walls, substeps = bool(np.any(g.ki)), any(w is not None for w in walls), sim.substeps
     wall_groups = _wall_groups(walls)
+    # conservative advancement (Mirtich 1996): a lower bound on each arm's distance to its wall,
+    # lowered every physics step by how far its contact points can have moved; only an arm whose
+    # bound reaches 0 is checked (and the bound made exact), so an arm far from its wall costs
+    # nothing there, and every contact happens where checking every step would find it
+    clearance = np.array([-np.inf if w is not None else np.inf for w in walls])
+    reach_step = h * (1 + 1e-9) * arm.contact_reach  # [m per rad/s], rounding inflated away
     # the arms still running: columns of q, v, a and rows of every per-arm array below. An arm that
     # stops (diverged, or sure to miss rms_limit) is dropped from them, so it costs nothing more
     arms = np.arange(B)
@@ -288,22 +294,30 @@ def execute_batch_stepwise(
         if with_walls:
             for sub_step in range(substeps):
                 total = tau_cols  # copied when a wall pushes
-                for wall, members in wall_groups:
-                    tips = arm.link_tips(state[0][members])  # (m, points, d), one wall's arms at once
-                    distance = wall.signed_distance(tips)  # (m, points): most are far from their wall
-                    for i in np.flatnonzero(~(distance > 0).all(axis=1)).tolist():  # the arms touching it
-                        c = members[i]
-                        if total is tau_cols:
-                            total = tau_cols.copy(order="F")
-                        tau_c, F = _contact(arm, wall, tips[i], distance[i], q[:, c], v[:, c])
-                        total[:, c] += tau_c
-                        f_rec[k, arms[c]] += F / substeps
-                        impulse[arms[c]] += _magnitude(F) * h
+                near = ~(clearance > 0)  # the arms that may touch their wall now (NaN: may)
+                if near.any():
+                    for wall, members in wall_groups:
+                        check = members[near[members]]
+                        if not check.size:
+                            continue
+                        tips = arm.link_tips(state[0][check])  # (m, points, d), one wall's arms at once
+                        distance = wall.signed_distance(tips)  # (m, points)
+                        clearance[check] = distance.min(axis=1) - _CLEARANCE_SLACK
+                        for i in np.flatnonzero(~(distance > 0).all(axis=1)).tolist():  # the arms touching it
+                            c = check[i]
+                            if total is tau_cols:
+                                total = tau_cols.copy(order="F")
+                            tau_c, F = _contact(arm, wall, tips[i], distance[i], q[:, c], v[:, c])
+                            total[:, c] += tau_c
+                            f_rec[k, arms[c]] += F / substeps
+                            impulse[arms[c]] += _magnitude(F) * h
                 aba(1, pool, q, v, total, a)  # a pool larger than the batch uses its first datas
                 if sub_step == 0:
                     a_rec[k, rows] = a.T
                 add(v, mul(a, h, out=step), out=v)  # semi-implicit Euler, in place
                 add(q, mul(v, h, out=step), out=q)
+                # q moved by h q' along a line in joint space: no contact point by more than h R.|q'|
+                clearance -= matmul(reach_step, np.abs(v, out=v_abs))
         else:
             aba(1, pool, q, v, tau_cols, a)
             a_rec[k, rows] = a.T
@@ -343,6 +357,7 @@ def execute_batch_stepwise(
             task_ref, YDD, TF = task_ref[:, :, keep], YDD[:, keep], TF[:, keep]
             walls = [w for w, kept in zip(walls, keep) if kept]
             wall_groups = _wall_groups(walls)
+            clearance = clearance[keep]
             if joint_ref is not None:
                 joint_ref = joint_ref[:, :, keep]
         yield k + 1
@@ -380,6 +395,11 @@ def execute_batch_stepwise(
             )
         )
     return out
+
+
+_CLEARANCE_SLACK = 1e-9
+"""[m] taken off every computed distance of the conservative advancement: a bound above 0 then
+holds however the distances of later steps round (their rounding is ~1e-16 m)."""
 
 
 def _magnitude(F: np.ndarray) -> float:

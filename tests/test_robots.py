@@ -281,3 +281,47 @@ def test_a_robot_pickles_after_its_batched_physics_ran():
     q = sc.initial_configuration(arm)
     np.testing.assert_array_equal(copy.mass_matrix(q), arm.mass_matrix(q))
     assert copy.model_pool(4) is not None
+
+
+@pytest.mark.parametrize(
+    "name", ["planar3", pytest.param("panda", marks=needs_robots), pytest.param("ur5", marks=needs_robots)]
+)
+def test_no_contact_point_moves_faster_than_the_reach_bound(name):
+    """contact_reach bounds every contact point's speed: |J_i q'| <= sum_j R_j |q'_j| in random
+    postures and speeds, and the bound is not loose by orders (the end effector at the planar arm's
+    stretched posture moving one joint reaches it)."""
+    robot = make_robot(RobotParams(name))
+    R = robot.contact_reach
+    assert R.shape == (robot.n,) and np.all(np.isfinite(R)) and np.all(R > 0)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.uniform(-np.pi, np.pi, robot.n)
+        v = rng.normal(size=robot.n) * rng.uniform(0.1, 10.0)
+        speeds = np.linalg.norm(robot.tip_jacobians_at(robot.link_tips(q[None])[0], q) @ v, axis=1)
+        assert speeds.max() <= R @ np.abs(v) * (1 + 1e-12)
+    if name == "planar3":
+        np.testing.assert_allclose(R, [3.0, 2.0, 1.0])
+        J_ee = robot.tip_jacobians_at(robot.link_tips(np.zeros((1, 3)))[0], np.zeros(3))[-1]
+        np.testing.assert_allclose(np.linalg.norm(J_ee[:, 0]), R[0])
+
+
+def test_skipping_the_far_arms_wall_checks_changes_no_number(arm, q0):
+    """Conservative advancement: a walled batch whose arms are checked only when their clearance
+    bound reaches 0 gives every array a batch checked at every physics step gives, to the last bit
+    (checking every step: a robot whose contact_reach is inf, no bound)."""
+    from cmp.learning import batch_steps, drain
+    from cmp.wall_test import wall_across_path
+
+    sc = ReachingScenario()
+    cmps = [sc.primitive(t, arm.n) for t in sc.targets()]
+    wall = wall_across_path(cmps[0].dmp.y0, sc.targets()[0], 0.6)
+    walls = [wall, None, wall, wall, None, wall, wall, wall]
+    bounded = drain(batch_steps(cmps, arm, q0, walls))
+    unbounded_arm = PlanarArm(ArmParams())
+    unbounded_arm._reach = np.full(arm.n, np.inf)
+    every_step = drain(batch_steps(cmps, unbounded_arm, q0, walls))
+    assert sum(ex.impulse > 0 for ex in bounded) >= 2  # some touch, some do not
+    for a, b in zip(bounded, every_step):
+        for f in ("y", "q", "v", "a", "tau", "force"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+        assert a.impulse == b.impulse
