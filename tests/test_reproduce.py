@@ -160,9 +160,11 @@ def test_a_reproduction_whose_wall_cuts_the_arm_says_so_instead_of_a_ratio(tmp_p
     assert m["converged_mean_rms_error_m"] < 1e-3  # the learning itself is unaffected
 
 
-def test_two_processes_give_the_numbers_of_one(tmp_path):
+@pytest.mark.parametrize("figures", [True, False])
+def test_two_processes_give_the_numbers_of_one(tmp_path, figures):
     """The command line as a user runs it (a fresh process, which forks its worker): the reaching
-    run in two halves and the figures beside the wall tests give metrics.json bit for bit."""
+    run in two halves and the figures beside the wall tests, or without figures the 1 kHz wall
+    test in the worker, give metrics.json bit for bit."""
     import subprocess
     import sys
 
@@ -170,11 +172,12 @@ def test_two_processes_give_the_numbers_of_one(tmp_path):
     for workers in (1, 2):
         out = tmp_path / f"w{workers}"
         cmd = [sys.executable, "-m", "app.cli", "reproduce", "--quick", "--workers", str(workers), "--out", str(out)]
-        subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+        subprocess.run(cmd + ([] if figures else ["--no-figures"]), check=True, capture_output=True, timeout=300)
         runs[workers] = json.loads((out / "metrics.json").read_text())
         runs[workers].pop("seconds")
-        assert all((out / f"fig{i}.png").stat().st_size > 10_000 for i in (1, 2, 3))
-    assert runs[1] == runs[2]
+        drawn = [(out / f"fig{i}.png") for i in (1, 2, 3)]
+        assert all(f.stat().st_size > 10_000 for f in drawn) if figures else not any(f.exists() for f in drawn)
+    assert runs[1] == runs[2] and runs[1]["wall_1khz"]["ratio"] > 1
 
 
 def test_a_bad_worker_count_is_one_line(tmp_path):

@@ -199,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
     laws = sorted(LAWS, key=lambda law: law != args.law) if args.compare_laws else [args.law]
     columns: dict[str, dict] = {}
     args.out.mkdir(parents=True, exist_ok=True)
-    pipeline = Pipeline(args.workers)  # forks its worker now, before any physics
+    pipeline = Pipeline(args.workers, not args.no_figures)  # forks its worker now, before any physics
     try:
         total = len(laws) * (args.n_targets * args.iterations + 2) + _generalisation_executions(args)
         with tqdm(total=total, desc="learning", unit="exec") as bar:

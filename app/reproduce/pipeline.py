@@ -3,13 +3,14 @@ figures, spread over this process and one forked worker.
 
 The work and what it waits for (seconds of compute on the planar arm, 2-core VM):
 
-    this process:  reach targets 0..T/2 (0.9) -> wall test at 10 ms (0.3) -> wall test at 1 kHz (0.55)
-    the worker:    import matplotlib (0.3) -> reach the other targets (0.9) -> the figures (0.6)
+    this process:  reach targets 0..T/2 (0.77) -> wall test at 10 ms (0.25) -> wall test at 1 kHz (0.41)
+    the worker:    import matplotlib (0.3) -> reach the other targets (0.75) -> the figures (0.5)
 
-The figures need both halves and the 10 ms wall test (the worker keeps its own half for them); the
-wall tests need target 0's CMP before the change, which this process learns. A half costs 0.65 of
-the whole batch (1.37 s alone), not 0.5: most of a control step is its Python overhead, the same
-for 4 arms as for 8. Every target learns on its own (a batch's arms do not interact), so the halves
+and without figures the worker runs the 1 kHz wall test instead, after its half. The figures need
+both halves and the 10 ms wall test (the worker keeps its own half for them); the wall tests need
+target 0's CMP before the change, which this process learns. A half costs 0.6 of the whole batch,
+not 0.5: most of a control step is the physics' and numpy's per-call overhead, the same for 4 arms
+as for 8. Every target learns on its own (a batch's arms do not interact), so the halves
 joined (:meth:`cmp.experiments.ReachingResult.joined`) are the whole run bit for bit, and so are
 the numbers: ``--workers 1`` runs everything here, in order, as before.
 
@@ -28,6 +29,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingResult, ReachingScenario, run_reaching
@@ -63,10 +66,11 @@ def can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
 
-def _start_worker(progress: Any) -> None:
+def _start_worker(progress: Any, figures: bool) -> None:
     global _progress
     _progress = progress
-    import app.reproduce.figures  # noqa: F401  (matplotlib, while the other process computes)
+    if figures:
+        import app.reproduce.figures  # noqa: F401  (matplotlib, while the other process computes)
 
 
 def _ticker(tick: Callable[[int], None]) -> Callable[[int, int], None]:
@@ -107,6 +111,11 @@ def _reach_here(
     )
 
 
+def _wall_1khz(scenario: ReachingScenario, weights: np.ndarray) -> WallResult:
+    """The 1 kHz wall test of target 0's CMP (``weights``), in the worker."""
+    return run_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(HIGH_GAIN_1KHZ,))[0]
+
+
 def _figures(out: Path, scenario: ReachingScenario, reaching: ReachingResult, wall: WallResult | str) -> None:
     from app.reproduce.figures import save_all
 
@@ -116,13 +125,17 @@ def _figures(out: Path, scenario: ReachingScenario, reaching: ReachingResult, wa
 class Pipeline:
     """The worker process, kept for every law of one ``cmp-lab reproduce`` (None: serial)."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, figures: bool = True):
+        """``workers`` >= 2: fork the worker (where that is safe); ``figures``: whether it will draw
+        figures, and so imports matplotlib at once."""
         self.pool: ProcessPoolExecutor | None = None
         self.progress: Any = None
         if workers >= 2 and can_fork():
             ctx = multiprocessing.get_context("fork")
             self.progress = ctx.Queue()
-            self.pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_start_worker, initargs=(self.progress,))
+            self.pool = ProcessPoolExecutor(
+                1, mp_context=ctx, initializer=_start_worker, initargs=(self.progress, figures)
+            )
             # a fork context launches the worker in submit: now, before any physics here; its
             # initializer (matplotlib) runs beside this process, which does not wait for it
             self.pool.submit(int)
@@ -169,16 +182,23 @@ class Pipeline:
         weights = near.tp_weights_pre_bump[0]  # target 0's CMP before the change
         wall: WallResult | str
         tests = None
-        try:  # both wall tests, the CMP's own runs made once; the 10 ms result first
-            tests = iter_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=(None, HIGH_GAIN_1KHZ))
-            wall = next(tests)
+        # with figures both wall tests run here (the CMP's own runs made once), the 10 ms one first;
+        # without, the worker, which has no figures to draw, runs the 1 kHz one after its half
+        sims = (None, HIGH_GAIN_1KHZ) if figures is not None else (None,)
+        try:
+            tests = iter_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=sims)
         except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
             wall = str(exc)
+        there: Future | None = None
+        if tests is not None and figures is None:
+            there = pool.submit(_wall_1khz, scenario, weights)
+        if tests is not None:
+            wall = next(tests)
         drawn: Future | None = None
         if figures is not None:  # queued behind the worker's half, drawn while the 1 kHz test runs here
             drawn = pool.submit(_figures_with_far, figures, scenario, near, wall)
-        wall_1khz = None if tests is None else next(tests)
         reaching = ReachingResult.joined([near, self._wait(far, tick)])
+        wall_1khz = None if tests is None else next(tests) if there is None else self._wait(there, tick)
 
         def wait() -> None:
             if drawn is not None:
