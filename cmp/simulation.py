@@ -206,8 +206,8 @@ def execute_batch_stepwise(
     # time-major references and records, each value with its rate in one (2, ...) pair: a control
     # step reads and writes whole blocks, and each pair is one numpy operation
     task_ref = np.stack([np.stack([r.y, r.yd], axis=1) for r in references], axis=2)  # (K, 2, B, d)
-    YDD = np.stack([r.ydd for r in references], axis=1)
-    TF = np.ascontiguousarray(tau_f.swapaxes(0, 1))
+    ydd_ref = np.stack([r.ydd for r in references], axis=1)
+    tau_f_ref = np.ascontiguousarray(tau_f.swapaxes(0, 1))
     joint_ref = np.stack([np.stack([p.q, p.v], axis=1) for p in paths], axis=2) if paths else None  # (K, 2, B, n)
     compensate, gravity = arm.compensates_gravity, arm.gravity_torques
     rec = {k: np.zeros((K, B, n)) for k in ("a", "tau", "e_learn", "tau_g")}
@@ -258,7 +258,7 @@ def execute_batch_stepwise(
     arms = np.arange(B)
     rows: slice | np.ndarray = slice(None)  # the running arms' columns in the records
     columns = list(state[0])  # views, valid while q is updated in place
-    y, yd3 = task[0], task[1][..., None]
+    y, yd3 = task[0], task[1][..., None]  # y, and y' as (B, d, 1), where J q' is written
     for k in range(K):
         J, errors, joint_errors = control.J, control.errors, control.joint_errors
         for c, q_c in enumerate(columns):
@@ -269,7 +269,7 @@ def execute_batch_stepwise(
         vb = state[1]
         matmul(J, vb[..., None], out=yd3)  # y' = J q'
         sub(task_ref[k], task, out=errors)  # (e, e')
-        e_dd = YDD[k]  # unused without Ki
+        e_dd = ydd_ref[k]  # unused without Ki
         if with_ki:  # measured task acceleration J a + J' v of the last ABA step
             y_dd[:] = [arm.task_acceleration(q[:, c], v[:, c], a[:, c]) for c in range(len(arms))]
             e_dd = e_dd - y_dd
@@ -277,7 +277,7 @@ def execute_batch_stepwise(
             sub(joint_ref[k], state, out=joint_errors)  # (q_d - q, q_d' - q')
         else:  # q_d - q stays 0
             np.negative(vb, out=joint_errors[1])
-        tau, e_learn = control(e_dd, TF[k])
+        tau, e_learn = control(e_dd, tau_f_ref[k])
         if e_learn is not None:
             e_rec[k, rows] = e_learn
         task_rec[k][:, rows], joint_rec[k][:, rows], tau_rec[k, rows] = task, state, tau
@@ -354,7 +354,7 @@ def execute_batch_stepwise(
             control = control.keep(keep)
             task, y_dd, tau_g = task[:, keep], y_dd[keep], tau_g[keep]
             y, yd3 = task[0], task[1][..., None]
-            task_ref, YDD, TF = task_ref[:, :, keep], YDD[:, keep], TF[:, keep]
+            task_ref, ydd_ref, tau_f_ref = task_ref[:, :, keep], ydd_ref[:, keep], tau_f_ref[:, keep]
             walls = [w for w, kept in zip(walls, keep) if kept]
             wall_groups = _wall_groups(walls)
             clearance = clearance[keep]
