@@ -51,6 +51,32 @@ def robot_rows(name: str) -> list[tuple[str, str, str, str]]:
     ]
 
 
+def wall_row() -> tuple[str, str, str, str]:
+    """The paper's 8 reaches against the wall across target 1's, every arm facing it: a control
+    step with the conservative advancement against the same batch checked at every physics step
+    (a planar arm without the reach bound), in one run; the numbers are the same bit for bit."""
+    from cmp.learning import batch_steps, drain
+    from cmp.wall_test import wall_across_path
+
+    sc = ReachingScenario()
+    bounded, every_step = PlanarArm(sc.arm), PlanarArm(sc.arm)
+    every_step._reach = np.full(every_step.n, np.inf)  # no bound: every contact point, every step
+    q0 = sc.initial_configuration(bounded)
+    prims = [sc.primitive(t, bounded.n) for t in sc.targets()]
+    walls = [wall_across_path(prims[0].dmp.y0, sc.targets()[0])] * len(prims)
+    K = prims[0].reference.n_samples
+    t = {
+        name: median_time(lambda arm=arm: drain(batch_steps(prims, arm, q0, walls)), repeats=7) / K
+        for name, arm in (("bounded", bounded), ("every", every_step))
+    }
+    return (
+        "8 walled arms, per control step (conservative advancement / checked every physics step)",
+        us(t["bounded"]),
+        us(t["every"]) + " (every step)",
+        f"{t['every'] / t['bounded']:.2f}x",
+    )
+
+
 def run() -> list[tuple[str, str, str, str]]:
     sc = ReachingScenario()
     arm = PlanarArm(sc.arm)
@@ -105,6 +131,7 @@ def run() -> list[tuple[str, str, str, str]]:
             us(t_par / B),
             f"{per_batch / (t_par / B):.1f}x the floor",
         ),
+        wall_row(),
     ] + [row for name in ROBOTS if name != "planar3" and available(name) for row in robot_rows(name)]
 
 
