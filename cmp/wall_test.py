@@ -8,7 +8,8 @@ feedback, the same law (Eq. 8) without TP and with stiffer task gains.
   then run the collision test.
 - :func:`collision_tests`, :func:`run_walls`: the same against baselines at several control
   steps (``cmp-lab reproduce``'s 10 ms and 1 kHz), the CMP's own runs made once for all;
-  :func:`iter_collision_tests`, :func:`iter_walls` give each result as soon as it is computed.
+  :func:`iter_collision_tests` gives each result as soon as it is computed (of a
+  :func:`target_cmp`).
 
 The baseline and its gain search are :mod:`cmp.high_gain` (its names are re-exported here).
 """
@@ -113,22 +114,18 @@ def run_walls(
 ) -> list[WallResult]:
     """:func:`run_wall` for one CMP against baselines at several control steps
     (:func:`collision_tests`; by default ``wall`` and ``wall_1khz`` of ``cmp-lab reproduce``)."""
-    return list(iter_walls(scenario, target, iterations, tp_weights, fraction, stiffness, damping, baseline_sims))
+    cmp_, arm, q0, goal = target_cmp(scenario, target, iterations, tp_weights)
+    return collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims)
 
 
-def iter_walls(
+def target_cmp(
     scenario: ReachingScenario | None = None,
     target: int = 0,
     iterations: int = 25,
     tp_weights: np.ndarray | None = None,
-    fraction: float = 0.6,
-    stiffness: float = 1e5,
-    damping: float = 200.0,
-    baseline_sims: Sequence[SimParams | None] = (None, HIGH_GAIN_1KHZ),
-) -> Iterator[WallResult]:
-    """:func:`run_walls` one baseline at a time: each result as soon as it is computed (the
-    reproduction draws the 10 ms test while the 1 kHz one runs). The CMP is learned (or loaded)
-    and checked against the wall at once, so a bad wall raises at the first ``next``."""
+) -> tuple[CompliantMovementPrimitive, Robot, np.ndarray, np.ndarray]:
+    """One target's CMP of the scenario, learned for ``iterations`` from zero TPs or loaded with
+    ``tp_weights``, with its arm, start posture and goal: what the collision tests take."""
     sc = scenario or ReachingScenario()
     arm = sc.make_robot()
     q0 = sc.initial_configuration(arm)
@@ -139,7 +136,7 @@ def iter_walls(
     else:
         for _ in range(iterations):
             cmp_.iterate(arm, q0)
-    return iter_collision_tests(cmp_, arm, q0, goal, fraction, stiffness, damping, baseline_sims)
+    return cmp_, arm, q0, goal
 
 
 def collision_test(
@@ -225,10 +222,10 @@ __all__ = [
     "collision_test",
     "collision_tests",
     "iter_collision_tests",
-    "iter_walls",
     "run_wall",
     "run_walls",
     "stiffest_with_margin",
+    "target_cmp",
     "stiffer",
     "tune_high_gain",
     "wall_across_path",

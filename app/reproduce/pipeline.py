@@ -34,7 +34,7 @@ import numpy as np
 
 from cmp.errors import ParameterError
 from cmp.experiments import ReachingResult, ReachingScenario, run_reaching
-from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, iter_walls, run_walls
+from cmp.wall_test import HIGH_GAIN_1KHZ, WallResult, iter_collision_tests, run_walls, target_cmp
 
 _progress: Any = None  # the worker's queue of executions done (set by _start_worker)
 _far: ReachingResult | None = None  # the worker's half of the reaching run, kept for its figures
@@ -183,10 +183,11 @@ class Pipeline:
         wall: WallResult | str
         tests = None
         # with figures both wall tests run here (the CMP's own runs made once), the 10 ms one first;
-        # without, the worker, which has no figures to draw, runs the 1 kHz one after its half
+        # without, the worker, which has no figures to draw, runs the 1 kHz one after its half (and
+        # the CMP's own wall runs again, 0.05 s, beside this process's 10 ms test)
         sims = (None, HIGH_GAIN_1KHZ) if figures is not None else (None,)
         try:
-            tests = iter_walls(replace(scenario), 0, tp_weights=weights, baseline_sims=sims)
+            tests = iter_collision_tests(*target_cmp(replace(scenario), 0, tp_weights=weights), baseline_sims=sims)
         except ParameterError as exc:  # a wall through the arm at its start: no collision test, and why
             wall = str(exc)
         there: Future | None = None
